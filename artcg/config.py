@@ -1,0 +1,110 @@
+"""Configs: plain TOML files over built-in defaults (see configs/default.toml)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tomllib
+
+DEFAULTS = {
+    "mesh": {"up": "y"},
+    "scalp": {"center": None, "radius": None, "fit_top_fraction": 0.55},
+    "roots": {"polar_range": [8.0, 115.0], "polar_count": 18,
+              "azimuth_range": [-180.0, 180.0], "azimuth_count": 19},
+    "strands": {"points": 10, "sampling": "arclength", "curvature_weight": 4.0},
+    "repair": {"root_vicinity": 0.35, "attach_vicinity": 0.12, "min_length": 0.08},
+    "selection": {"operator": "nearest", "vicinity": 0.3},
+    "augment": {"mirror": False},
+}
+
+# keys that decide the generative input: two datasets are comparable only if these agree
+GENERATIVE_KEYS = ("roots", "strands", "selection")
+
+
+class ConfigError(ValueError):
+    """A config file or value is wrong; the message names the file and key."""
+
+
+def _check(cfg, source):
+    def fail(msg):
+        raise ConfigError(f"{source}: {msg}")
+
+    r = cfg["roots"]
+    for k in ("polar_count", "azimuth_count"):
+        if not isinstance(r[k], int) or r[k] < 1:
+            fail(f"roots.{k} must be a positive integer, got {r[k]!r}")
+    for k in ("polar_range", "azimuth_range"):
+        if not (isinstance(r[k], list) and len(r[k]) == 2 and all(isinstance(x, (int, float)) for x in r[k])):
+            fail(f"roots.{k} must be two numbers [from, to] in degrees, got {r[k]!r}")
+    if not 0 <= r["polar_range"][0] <= r["polar_range"][1] <= 180:
+        fail(f"roots.polar_range must satisfy 0 <= from <= to <= 180, got {r['polar_range']}")
+    s = cfg["strands"]
+    if not isinstance(s["points"], int) or s["points"] < 2:
+        fail(f"strands.points must be an integer >= 2, got {s['points']!r}")
+    if s["sampling"] not in ("arclength", "curvature"):
+        fail(f"strands.sampling must be 'arclength' or 'curvature', got {s['sampling']!r}")
+    if cfg["selection"]["operator"] not in ("nearest", "average", "unique"):
+        fail(f"selection.operator must be 'nearest', 'average' or 'unique', got {cfg['selection']['operator']!r}")
+    if cfg["mesh"]["up"] not in ("y", "z"):
+        fail(f"mesh.up must be 'y' or 'z', got {cfg['mesh']['up']!r}")
+    for table, key in (("repair", "root_vicinity"), ("repair", "attach_vicinity"), ("repair", "min_length"),
+                       ("selection", "vicinity"), ("strands", "curvature_weight")):
+        v = cfg[table][key]
+        if not isinstance(v, (int, float)) or v < 0:
+            fail(f"{table}.{key} must be a non-negative number, got {v!r}")
+    sc = cfg["scalp"]
+    if (sc["center"] is None) != (sc["radius"] is None):
+        fail("scalp.center and scalp.radius go together: give both, or neither to fit the sphere to --head")
+    if sc["center"] is not None and (len(sc["center"]) != 3 or not sc["radius"] > 0):
+        fail(f"scalp.center must be 3 numbers and scalp.radius positive, got {sc['center']}, {sc['radius']}")
+
+
+def load_config(path=None, overrides=None):
+    """Read a TOML config over the defaults and validate it.
+
+    Parameters
+    ----------
+    path : str, optional
+        A TOML file; its tables and keys must be ones that DEFAULTS has.
+    overrides : dict, optional
+        ``{table: {key: value}}`` applied last (command-line options).
+
+    Returns
+    -------
+    dict, the resolved config (every key present).
+    """
+    cfg = copy.deepcopy(DEFAULTS)
+    source = "built-in defaults"
+    layers = []
+    if path is not None:
+        source = os.fspath(path)
+        try:
+            with open(path, "rb") as f:
+                layers.append(tomllib.load(f))
+        except FileNotFoundError:
+            raise ConfigError(f"{source}: no such config file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    if overrides:
+        layers.append(overrides)
+    for layer in layers:
+        for table, values in layer.items():
+            if table not in cfg or not isinstance(values, dict):
+                raise ConfigError(f"{source}: unknown table [{table}]; known: {', '.join(cfg)}")
+            for key, value in values.items():
+                if key not in cfg[table]:
+                    raise ConfigError(f"{source}: unknown key {table}.{key}; known: {', '.join(cfg[table])}")
+                cfg[table][key] = value
+    _check(cfg, source)
+    return cfg
+
+
+def config_json(cfg):
+    """The resolved config as canonical JSON (stored in datasets and models)."""
+    return json.dumps(cfg, sort_keys=True)
+
+
+def generative_part(cfg):
+    """The part of a config that fixes the generative input's layout and meaning."""
+    return {k: cfg[k] for k in GENERATIVE_KEYS}

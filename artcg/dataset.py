@@ -1,0 +1,351 @@
+"""Dataset: hair meshes -> generative inputs, and the dataset .npz file.
+
+``extract`` runs the pipeline stages in order for every mesh: mesh (quads) ->
+loops (pivotal strands) -> strands (repair, resample) -> selection (scalp
+vector). Bad files are reported and skipped; the rest is still extracted.
+
+Dataset file (.npz, no pickled objects; read with ``np.load(path)``):
+
+=============== ================ =============================================
+key             shape, dtype     meaning
+=============== ================ =============================================
+strands         (n, S, P, 3) f4  generative inputs, mesh units, Y up, root first
+real            (n, S) bool      root got a real strand (else collapsed at root)
+roots           (S, 3) f8        root grid on the scalp sphere
+names           (n,) str         mesh name (``_mirror`` suffix for mirrored)
+scalp_center    (3,) f8          scalp sphere centre, mesh units
+scalp_radius    () f8            scalp sphere radius, mesh units
+coverage        (n,) f8          fraction of roots given a real strand
+config          () str           resolved config, JSON
+reports         () str           per-mesh extraction reports, JSON list
+=============== ================ =============================================
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import trimesh
+
+from .config import config_json, load_config
+from .loops import LoopReport, pivotal_strands
+from .mesh import HairMesh, MeshError, load_mesh, to_y_up
+from .scalp import Scalp, fit_head_sphere, root_grid
+from .selection import mirror_strands, select_strands
+from .strands import RepairReport, repair, resample
+
+MESH_EXTENSIONS = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
+
+
+@dataclass
+class Dataset:
+    """Generative inputs of a library of hair meshes (see the module docstring)."""
+
+    strands: np.ndarray
+    real: np.ndarray
+    roots: np.ndarray
+    names: np.ndarray
+    scalp_center: np.ndarray
+    scalp_radius: float
+    coverage: np.ndarray
+    config: dict
+    reports: list
+
+    def __len__(self):
+        return len(self.names)
+
+
+def load_head(path, up="y"):
+    """A reference head mesh (any format trimesh reads) in artcg's frame."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise MeshError(f"{path}: no such head mesh file.")
+    try:
+        head = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:
+        raise MeshError(f"{path}: trimesh could not read the head mesh ({type(exc).__name__}: {exc}).") from None
+    if not isinstance(head, trimesh.Trimesh) or len(head.faces) == 0:
+        raise MeshError(f"{path}: the head file has no triangles.")
+    if not np.isfinite(head.vertices).all():
+        raise MeshError(f"{path}: the head mesh has non-finite vertex coordinates.")
+    return trimesh.Trimesh(to_y_up(head.vertices, up), head.faces, process=False)
+
+
+def make_scalp(cfg, head=None):
+    """The Scalp for a resolved config: the config's sphere, else one fitted to ``head``.
+
+    Parameters
+    ----------
+    cfg : dict, resolved config
+    head : str, os.PathLike or trimesh.Trimesh, optional
+    """
+    head_mesh = None
+    if head is not None:
+        head_mesh = head if isinstance(head, trimesh.Trimesh) else load_head(head, cfg["mesh"]["up"])
+    sc = cfg["scalp"]
+    if sc["center"] is not None:
+        return Scalp(sc["center"], sc["radius"], head_mesh)
+    if head_mesh is None:
+        raise ValueError("no scalp sphere: pass a reference head mesh (--head HEAD.obj) "
+                         "or set scalp.center and scalp.radius in the config")
+    center, radius = fit_head_sphere(head_mesh, sc["fit_top_fraction"])
+    return Scalp(center, radius, head_mesh)
+
+
+def mesh_inputs(inputs, head=None):
+    """Expand files and folders into a sorted list of mesh files.
+
+    The reference head is left out when it sits in a folder given as input
+    (synthetic sets keep ``head.obj`` beside the hair).
+    """
+    head_real = os.path.realpath(head) if isinstance(head, (str, os.PathLike)) else None
+    files = []
+    for item in inputs:
+        item = os.fspath(item)
+        if os.path.isdir(item):
+            found = sorted(os.path.join(item, f) for f in os.listdir(item)
+                           if f.lower().endswith(MESH_EXTENSIONS))
+            files.extend(f for f in found if os.path.realpath(f) != head_real)
+        else:
+            files.append(item)  # a missing file is reported by extract, not here
+    return files
+
+
+def mesh_name(path):
+    return os.path.splitext(os.path.basename(path))[0]
+
+
+def _generative_input(strands, cfg, scalp, roots):
+    """Repaired strands -> ((S, P, 3) float, (S,) real) for one mesh."""
+    r = scalp.radius
+    s_cfg, sel = cfg["strands"], cfg["selection"]
+    if strands:
+        resampled = np.stack([resample(s, s_cfg["points"], s_cfg["sampling"], s_cfg["curvature_weight"])
+                              for s in strands])
+    else:
+        resampled = np.zeros((0, s_cfg["points"], 3))
+    return select_strands(resampled, roots, scalp, sel["operator"], sel["vicinity"] * r)
+
+
+def extract_mesh(path, cfg, scalp, roots, mirror=False):
+    """Extract one mesh (and its mirror image) into generative inputs.
+
+    Returns
+    -------
+    list of (name, strands (S, P, 3) float32, real (S,) bool, report dict)
+
+    Raises
+    ------
+    MeshError
+        Unreadable file, or nothing rooted near the scalp.
+    """
+    t0 = time.perf_counter()
+    mesh: HairMesh = load_mesh(path, cfg["mesh"]["up"])
+    r = scalp.radius
+    rp = cfg["repair"]
+    loops = LoopReport()
+    strands = pivotal_strands(mesh.vertices, mesh.quads, scalp.distance, loops, rp["root_vicinity"] * r)
+    fix = RepairReport()
+    strands = repair(strands, scalp.distance, rp["root_vicinity"] * r, rp["attach_vicinity"] * r,
+                     rp["min_length"] * r, fix)
+    if not strands:
+        raise MeshError(f"{path}: no strand is rooted within repair.root_vicinity "
+                        f"({rp['root_vicinity']} scalp radii) of the scalp; check --head, the scalp "
+                        f"sphere and mesh.up ({cfg['mesh']['up']!r}).")
+    root_dist = scalp.distance(np.array([s[0] for s in strands])) / r
+    versions = [(mesh_name(path), strands)]
+    if mirror:
+        versions.append((mesh_name(path) + "_mirror", mirror_strands(strands, scalp.center)))
+    out = []
+    for name, ss in versions:
+        gen, real = _generative_input(ss, cfg, scalp, roots)
+        report = {
+            "name": name, "path": os.fspath(path),
+            "quads": int(len(mesh.quads)), "quads_recovered": int(mesh.recovered),
+            "triangles_skipped": int(len(mesh.triangles)), "ngons_skipped": int(mesh.ngons),
+            **asdict(loops), **asdict(fix), "strands": len(ss),
+            "coverage": float(real.mean()),
+            "root_distance_radii": {"median": float(np.median(root_dist)),
+                                    "p90": float(np.quantile(root_dist, 0.9)),
+                                    "max": float(root_dist.max())},
+        }
+        out.append((name, gen.astype(np.float32), real, report))
+    seconds = time.perf_counter() - t0
+    for item in out:
+        item[3]["seconds"] = seconds / len(out)
+    return out
+
+
+# worker state for --jobs N: set once per process, so only paths cross processes
+_WORKER = {}
+
+
+def _worker_init(cfg, head, mirror):
+    scalp = make_scalp(cfg, head)
+    _WORKER.update(cfg=cfg, scalp=scalp, roots=root_grid(scalp, cfg["roots"]), mirror=mirror)
+
+
+def _worker_run(path):
+    w = _WORKER
+    try:
+        return path, extract_mesh(path, w["cfg"], w["scalp"], w["roots"], w["mirror"]), None
+    except Exception as exc:  # one bad file must not stop the batch
+        msg = str(exc) if isinstance(exc, MeshError) else f"{path}: {type(exc).__name__}: {exc}"
+        return path, None, msg
+
+
+def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False, on_mesh=None):
+    """Extract a library of hair meshes into a :class:`Dataset`.
+
+    Parameters
+    ----------
+    inputs : list of paths
+        Mesh files or folders of them.
+    config : dict or path, optional
+        A resolved config (from :func:`artcg.config.load_config`) or a TOML path.
+    head : path, optional
+        Reference head mesh: the scalp sphere is fitted to it (unless the
+        config gives one) and root distances are measured to its surface.
+    mirror : bool, optional
+        Add left-right mirrored copies; defaults to the config's augment.mirror.
+    jobs : int
+        Worker processes.
+    progress : bool
+        Show a progress bar (tqdm) over meshes.
+    on_mesh : callable, optional
+        Called as ``on_mesh(report_dict)`` for each extracted mesh and
+        ``on_mesh({"path": ..., "error": message})`` for each skipped one.
+
+    Returns
+    -------
+    Dataset
+        With ``reports`` holding one dict per extracted mesh and one
+        ``{"path", "error"}`` per skipped file.
+
+    Raises
+    ------
+    ValueError
+        When no mesh could be extracted at all.
+    """
+    cfg = config if isinstance(config, dict) else load_config(config)
+    mirror = cfg["augment"]["mirror"] if mirror is None else bool(mirror)
+    files = mesh_inputs(inputs, head)
+    if not files:
+        raise ValueError(f"no mesh files found in {list(map(os.fspath, inputs))} "
+                         f"(looked for {', '.join(MESH_EXTENSIONS)})")
+    _worker_init(cfg, head, mirror)
+    scalp, roots = _WORKER["scalp"], _WORKER["roots"]
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(files), unit="mesh", desc="extract")
+    results = {}
+    if jobs > 1 and len(files) > 1:
+        with ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=(cfg, head, mirror)) as pool:
+            stream = pool.map(_worker_run, files)
+            for path, res, err in stream:
+                results[path] = (res, err)
+                _notify(on_mesh, res, err, path, bar)
+    else:
+        for path in files:
+            path, res, err = _worker_run(path)
+            results[path] = (res, err)
+            _notify(on_mesh, res, err, path, bar)
+    if bar is not None:
+        bar.close()
+
+    items, reports = [], []
+    for path in files:
+        res, err = results[path]
+        if err is not None:
+            reports.append({"path": path, "error": err})
+        else:
+            items.extend(res)
+            reports.extend(r[3] for r in res)
+    if not items:
+        errors = "; ".join(r["error"] for r in reports)
+        raise ValueError(f"nothing could be extracted: {errors}")
+    return Dataset(
+        strands=np.stack([i[1] for i in items]),
+        real=np.stack([i[2] for i in items]),
+        roots=roots,
+        names=np.array([i[0] for i in items]),
+        scalp_center=scalp.center,
+        scalp_radius=scalp.radius,
+        coverage=np.array([i[2].mean() for i in items]),
+        config=cfg,
+        reports=reports,
+    )
+
+
+def _notify(on_mesh, res, err, path, bar):
+    if on_mesh is not None:
+        if err is not None:
+            on_mesh({"path": path, "error": err})
+        else:
+            for item in res:
+                on_mesh(item[3])
+    if bar is not None:
+        bar.update(1)
+
+
+def atomic_savez(path, **arrays):
+    """np.savez to a temporary file in the target folder, then rename over ``path``."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_dataset(path, ds: Dataset):
+    """Write a dataset .npz atomically (temporary name, then rename)."""
+    atomic_savez(
+        path,
+        strands=ds.strands.astype(np.float32), real=ds.real.astype(bool),
+        roots=np.asarray(ds.roots, np.float64), names=np.asarray(ds.names, dtype=str),
+        scalp_center=np.asarray(ds.scalp_center, np.float64),
+        scalp_radius=np.float64(ds.scalp_radius), coverage=np.asarray(ds.coverage, np.float64),
+        config=np.array(config_json(ds.config)), reports=np.array(json.dumps(ds.reports)),
+    )
+
+
+def load_dataset(path) -> Dataset:
+    """Read a dataset .npz written by :func:`save_dataset` (no pickle)."""
+    path = os.fspath(path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such dataset file; make one with data_tools/extract.py") from None
+    except Exception as exc:
+        raise ValueError(f"{path}: not a dataset .npz ({type(exc).__name__}: {exc})") from None
+    with z:
+        missing = [k for k in ("strands", "roots", "names", "scalp_center", "scalp_radius", "coverage", "config")
+                   if k not in z.files]
+        if missing:
+            raise ValueError(f"{path}: not an artcg dataset, missing {', '.join(missing)}")
+        strands = z["strands"]
+        if strands.ndim != 4 or strands.shape[-1] != 3:
+            raise ValueError(f"{path}: strands must be (n, S, P, 3), got {strands.shape}")
+        return Dataset(
+            strands=strands,
+            real=z["real"] if "real" in z.files else np.ones(strands.shape[:2], bool),
+            roots=z["roots"], names=z["names"], scalp_center=z["scalp_center"],
+            scalp_radius=float(z["scalp_radius"]), coverage=z["coverage"],
+            config=json.loads(str(z["config"])),
+            reports=json.loads(str(z["reports"])) if "reports" in z.files else [],
+        )

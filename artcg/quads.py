@@ -1,0 +1,293 @@
+"""Quad recovery: pair the triangles of a triangulated quad mesh back into quads.
+
+Hair cards are authored as strips of quads, but trimesh, glTF and most game
+assets hand us triangles. Pure geometry is a poor guide here: real hair-card
+quads are strongly sheared (in the MakeHuman set a tenth of the quads have
+corner angles near 60/120 degrees), so "most rectangular pair first" leaves
+orphans and false quads. The grid itself is the better guide: in a quad mesh
+an interior vertex has four quad edges, so a vertex with ``k`` triangle edges
+carries ``k - 4`` diagonals. We treat each interior edge as a variable
+(diagonal or real), each triangle as "exactly one diagonal", each interior
+vertex as "``k - 4`` diagonals", and solve by unit propagation. A pole
+(interior valence 3 or 5) breaks its count; the contradiction it causes is
+traced back along the chain of implications, the counts at its ends are
+dropped and the mesh solved again. What stays open (a few triangles around
+poles) is solved as a maximum-cardinality matching weighted by shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+UNKNOWN, DIAGONAL, REAL = 0, 1, 2
+
+
+@dataclass
+class QuadRecovery:
+    """Result of :func:`recover_quads`.
+
+    Attributes
+    ----------
+    quads : (Q, 4) int
+        Recovered quads, wound like their source triangles.
+    triangles : (R, 3) int
+        Triangles left unpaired.
+    pairs : (Q, 2) int
+        Indices of the two source triangles of each quad.
+    """
+
+    quads: np.ndarray
+    triangles: np.ndarray
+    pairs: np.ndarray
+
+
+def _candidates(vertices, triangles):
+    """Every interior edge shared by exactly two triangles, as a candidate quad.
+
+    Returns
+    -------
+    edges : (E, 2) int, sorted vertex pairs of all edges
+    tri_edges : (T, 3) int, edge id of each triangle side
+    cand_tris : (C, 2) int, the two triangles of each candidate
+    cand_edge : (C,) int, edge id of each candidate
+    cand_quads : (C, 4) int
+    cand_score : (C,) float, geometric quality in [0, 1], 1 is best
+    cand_ok : (C,) bool, geometrically acceptable (convex, not folded)
+    """
+    t = np.asarray(triangles, dtype=np.int64)
+    n_tri = len(t)
+    sides = np.stack([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]], axis=1)  # (T, 3, 2)
+    flat = np.sort(sides.reshape(-1, 2), axis=1)
+    edges, inverse, counts = np.unique(flat, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    tri_edges = inverse.reshape(n_tri, 3)
+
+    # group triangle sides by edge; keep edges with exactly two triangles
+    order = np.argsort(inverse, kind="stable")
+    sorted_edge = inverse[order]
+    two = counts[sorted_edge] == 2
+    order, sorted_edge = order[two], sorted_edge[two]
+    first, second = order[0::2], order[1::2]
+    cand_edge = sorted_edge[0::2]
+    tri_a, side_a = first // 3, first % 3
+    tri_b, side_b = second // 3, second % 3
+    cand_tris = np.stack([tri_a, tri_b], axis=1)
+
+    # quad (a, d, b, c): a->b is tri_a's shared side, c its third vertex,
+    # d the third vertex of tri_b
+    a = t[tri_a, side_a]
+    b = t[tri_a, (side_a + 1) % 3]
+    c = t[tri_a, (side_a + 2) % 3]
+    d = t[tri_b, (side_b + 2) % 3]
+    cand_quads = np.stack([a, d, b, c], axis=1)
+
+    p = np.asarray(vertices, dtype=np.float64)[cand_quads]  # (C, 4, 3)
+    side = np.roll(p, -1, axis=1) - p  # side i: corner i -> corner i+1
+    length = np.linalg.norm(side, axis=2)
+    unit = side / np.maximum(length, 1e-300)[..., None]
+    # parallelism of opposite sides (sheared but regular grids stay near
+    # parallelograms or trapezoids)
+    par = 0.5 * (np.abs(np.einsum("ij,ij->i", unit[:, 0], unit[:, 2]))
+                 + np.abs(np.einsum("ij,ij->i", unit[:, 1], unit[:, 3])))
+    # convexity and folding: the two triangle normals must agree, and the
+    # other diagonal c-d must cross the shared edge a-b
+    n1 = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])  # tri_a (a, b, c)
+    n2 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # tri_b (a, d, b)
+    n1n = np.linalg.norm(n1, axis=1)
+    n2n = np.linalg.norm(n2, axis=1)
+    fold = np.einsum("ij,ij->i", n1, n2) / np.maximum(n1n * n2n, 1e-300)
+    nq = n1 + n2
+    # each corner must turn the same way as the quad normal (convex)
+    prev = np.roll(side, 1, axis=1)
+    turn = np.einsum("ijk,ik->ij", np.cross(prev, side), nq)
+    convex = (turn > 0).all(axis=1)
+    nondegenerate = (n1n > 1e-12 * length.max(axis=1) ** 2) & (n2n > 1e-12 * length.max(axis=1) ** 2)
+    # artist quads are sometimes concave or folded, so shape only ranks
+    # candidates; only degenerate pairs are out (a concave quad split along its outer
+    # diagonal even gives two opposite-facing triangles)
+    cand_ok = nondegenerate
+    corner_cos = np.abs(np.einsum("ijk,ijk->ij", unit, -np.roll(unit, 1, axis=1)))
+    rect = 1.0 - corner_cos.mean(axis=1)
+    cand_score = (rect * par) * np.clip(fold, 0.0, 1.0) * np.where(convex, 1.0, 0.5)
+    return edges, tri_edges, cand_tris, cand_edge, cand_quads, cand_score, cand_ok
+
+
+class _Solver:
+    """Unit propagation over diagonal/real edge states.
+
+    Every forced assignment remembers the vertex count that forced it and the
+    assignment that set that rule off, so a contradiction can be traced back
+    to the counts that led to it.
+    """
+
+    def __init__(self, edges, tri_edges, cand_tris, edge_cand, state, need):
+        self.edges = edges.tolist()
+        self.tri_edges = tri_edges.tolist()
+        self.cand_tris = cand_tris.tolist()
+        self.edge_cand = edge_cand.tolist()
+        self.state = state.tolist()
+        self.need = need.tolist()
+        n_vert = len(self.need)
+        self.vert_edges = [[] for _ in range(n_vert)]
+        for e, (u, v) in enumerate(self.edges):
+            self.vert_edges[u].append(e)
+            self.vert_edges[v].append(e)
+        self.match = [-1] * len(self.tri_edges)
+        self.chosen = [0] * n_vert
+        self.cause = [-1] * len(self.edges)  # vertex whose count forced the edge
+        self.parent = [-1] * len(self.edges)  # assignment that set that rule off
+        self.conflicts = 0
+        self.suspects = []  # vertex counts on the paths to contradictions
+
+    def open_edges(self, tri):
+        st = self.state
+        return [e for e in self.tri_edges[tri] if st[e] == UNKNOWN]
+
+    def _assign(self, e, value, cause, parent, tris, verts):
+        self.state[e] = value
+        self.cause[e] = cause
+        self.parent[e] = parent
+        for tri in self.cand_tris[self.edge_cand[e]]:
+            tris.append((tri, e))
+        for v in self.edges[e]:
+            verts.append((v, e))
+
+    def set_real(self, e, cause, parent, tris, verts):
+        if self.state[e] == UNKNOWN:
+            self._assign(e, REAL, cause, parent, tris, verts)
+
+    def choose(self, e, cause, parent, tris, verts):
+        """Make edge e a diagonal: merge its two triangles into a quad."""
+        c = self.edge_cand[e]
+        ta, tb = self.cand_tris[c]
+        self._assign(e, DIAGONAL, cause, parent, tris, verts)
+        self.match[ta] = c
+        self.match[tb] = c
+        for v in self.edges[e]:
+            self.chosen[v] = self.chosen[v] + 1
+        for tri in (ta, tb):  # their other sides are real quad edges now
+            for f in self.tri_edges[tri]:
+                if f != e:
+                    self.set_real(f, -1, e, tris, verts)
+
+    def _blame(self, e, v=-1):
+        """Record the vertex counts on the chain of assignments ending at e."""
+        chain = [v] if v >= 0 else []
+        while e >= 0:
+            if self.cause[e] >= 0:
+                chain.append(self.cause[e])
+            e = self.parent[e]
+        self.suspects.extend(chain[:1] + chain[-1:])
+
+    def propagate(self, tris, verts):
+        """Apply forced moves until none is left; count contradictions met.
+
+        tris, verts: work lists of (triangle or vertex, triggering edge).
+        """
+        st, need, chosen, match = self.state, self.need, self.chosen, self.match
+        while tris or verts:
+            while verts:
+                v, trigger = verts.pop()
+                if need[v] < 0:
+                    continue
+                unknown = [e for e in self.vert_edges[v] if st[e] == UNKNOWN]
+                left = need[v] - chosen[v]
+                if left < 0 or left > len(unknown):
+                    self.conflicts += 1
+                    self._blame(trigger, v)
+                    need[v] = -1  # stop counting here
+                    continue
+                if not unknown:
+                    continue
+                if left == 0:
+                    for e in unknown:
+                        self.set_real(e, v, trigger, tris, verts)
+                elif left == len(unknown):
+                    for e in unknown:
+                        if st[e] == UNKNOWN:
+                            self.choose(e, v, trigger, tris, verts)
+            while tris:
+                tri, trigger = tris.pop()
+                if match[tri] >= 0:
+                    continue
+                opts = self.open_edges(tri)
+                if len(opts) == 1:
+                    self.choose(opts[0], -1, trigger, tris, verts)
+                elif not opts:
+                    self.conflicts += 1
+                    self._blame(trigger)
+
+_POLE_PASSES = 16
+
+
+def recover_quads(vertices, triangles) -> QuadRecovery:
+    """Pair triangles into quads using the grid regularity of hair strips.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        Vertex positions (any units).
+    triangles : (T, 3) int
+        Triangle vertex indices, consistently wound where possible.
+
+    Returns
+    -------
+    QuadRecovery
+        Quads, leftover triangles and the source pair of each quad.
+    """
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    n_tri = len(t)
+    if n_tri == 0:
+        return QuadRecovery(np.zeros((0, 4), np.int64), t, np.zeros((0, 2), np.int64))
+    edges, tri_edges, cand_tris, cand_edge, cand_quads, cand_score, cand_ok = _candidates(vertices, t)
+    n_edge = len(edges)
+    n_vert = int(max(t.max() + 1, len(vertices)))
+
+    # candidate of each edge (or -1): at most one per edge by construction
+    edge_cand = np.full(n_edge, -1, np.int64)
+    edge_cand[cand_edge[cand_ok]] = np.flatnonzero(cand_ok)
+    state = np.full(n_edge, REAL, np.int8)
+    state[cand_edge[cand_ok]] = UNKNOWN
+
+    edge_tris = np.bincount(tri_edges.ravel(), minlength=n_edge)
+    tri_deg = np.bincount(edges.ravel(), minlength=n_vert)
+    boundary = np.zeros(n_vert, bool)
+    boundary[edges[edge_tris != 2].ravel()] = True
+    # an interior vertex of quad valence 4 carries tri_deg - 4 diagonals.
+    # Poles (valence 3 or 5) make that count wrong and the error would run
+    # along the whole row, so where propagation meets a contradiction, the
+    # counts at both ends of the chain of implications that led to it are
+    # dropped and the mesh solved again.
+    need = np.where(boundary, -1, tri_deg - 4)
+    for _ in range(_POLE_PASSES):
+        solver = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need)
+        solver.propagate([(tri, -1) for tri in range(n_tri)],
+                         [(v, -1) for v in np.flatnonzero(need >= 0).tolist()])
+        if not solver.suspects:
+            break
+        need = need.copy()
+        need[solver.suspects] = -1
+    # what propagation left open (around poles) is a small graph: solve it
+    # as a maximum-cardinality, best-shape matching
+    match = np.asarray(solver.match, np.int64)
+    open_c = [edge_cand[e] for e in range(n_edge) if solver.state[e] == UNKNOWN]
+    graph = nx.Graph()
+    for c in open_c:
+        ta, tb = cand_tris[c]
+        if match[ta] < 0 and match[tb] < 0:
+            graph.add_edge(int(ta), int(tb), weight=float(cand_score[c]), cand=c)
+    for ta, tb in nx.max_weight_matching(graph, maxcardinality=True):
+        c = graph.edges[ta, tb]["cand"]
+        match[ta], match[tb] = c, c
+    # pair whatever is left with any free neighbour, best shape first
+    free = np.flatnonzero(cand_ok)
+    for c in free[np.argsort(-cand_score[free])].tolist():
+        ta, tb = cand_tris[c]
+        if match[ta] < 0 and match[tb] < 0:
+            match[ta], match[tb] = c, c
+
+    used = np.unique(match[match >= 0])
+    return QuadRecovery(cand_quads[used], t[match < 0], cand_tris[used])

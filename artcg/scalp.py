@@ -1,0 +1,114 @@
+"""Scalp model: a sphere fitted to a reference head, and the root grid on it.
+
+Dissertation section 3.2: roots sit on a sphere at constant intervals of
+polar angle (from the up axis, +Y) and azimuth (around it; 0 is the front,
++Z, and +90 degrees is +X). The sphere is only the grid's parametrisation:
+when a head mesh is given, distances "to the scalp" are measured to the head
+surface itself, since real hair cards hover above the skin, not a sphere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+
+class Scalp:
+    """The scalp sphere, optionally with the reference head surface.
+
+    Parameters
+    ----------
+    center : (3,) float, mesh units
+    radius : float, mesh units
+    head : trimesh.Trimesh, optional
+        Reference head in artcg's frame; when given, :meth:`distance` measures
+        to its surface.
+    head_samples : int
+        Surface samples used for head distances (resolution ~ sqrt(area / n)).
+    """
+
+    def __init__(self, center, radius, head=None, head_samples=60000):
+        self.center = np.asarray(center, np.float64).reshape(3)
+        self.radius = float(radius)
+        if not np.isfinite(self.center).all() or not np.isfinite(self.radius) or self.radius <= 0:
+            raise ValueError(f"scalp sphere must have a finite centre and positive radius, got {center}, {radius}")
+        self.head = head
+        self._tree = None
+        if head is not None:
+            # vertices plus an even surface sample: a KD-tree query is then a
+            # close upper bound on the distance to the surface, and fast
+            pts, _ = trimesh.sample.sample_surface_even(head, head_samples, seed=0)
+            self._tree = cKDTree(np.concatenate([np.asarray(head.vertices), pts]))
+
+    def distance(self, points):
+        """(N,) unsigned distance of (N, 3) points to the head surface, or to
+        the sphere when no head is given; mesh units."""
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        if self._tree is not None:
+            return self._tree.query(p)[0]
+        return np.abs(np.linalg.norm(p - self.center, axis=1) - self.radius)
+
+    def project(self, points):
+        """(N, 3) points moved radially onto the sphere."""
+        d = np.asarray(points, np.float64).reshape(-1, 3) - self.center
+        n = np.linalg.norm(d, axis=1, keepdims=True)
+        return self.center + self.radius * d / np.maximum(n, 1e-12)
+
+
+def fit_head_sphere(head, top_fraction=0.55):
+    """Fit the scalp sphere to the top of a head mesh.
+
+    Parameters
+    ----------
+    head : trimesh.Trimesh
+        In artcg's frame (Y up).
+    top_fraction : float in (0, 1]
+        Use the vertices in this top fraction of the head's height (the
+        cranium; the face and jaw are not spherical).
+
+    Returns
+    -------
+    center : (3,) float, radius : float
+    """
+    v = np.asarray(head.vertices, np.float64)
+    if len(v) < 4:
+        raise ValueError("the head mesh needs at least 4 vertices to fit a sphere")
+    lo, hi = v[:, 1].min(), v[:, 1].max()
+    top = v[v[:, 1] >= hi - top_fraction * (hi - lo)]
+    if len(top) < 4:
+        top = v
+    center, radius, _ = trimesh.nsphere.fit_nsphere(top)
+    return np.asarray(center, np.float64), float(radius)
+
+
+def root_directions(polar_range, polar_count, azimuth_range, azimuth_count):
+    """Unit directions of the root grid, polar-major order.
+
+    Parameters
+    ----------
+    polar_range : (2,) degrees from the up axis (+Y)
+    polar_count : int
+    azimuth_range : (2,) degrees around +Y, 0 = front (+Z), 90 = +X
+    azimuth_count : int
+        A full 360-degree range places the roots at 360/count intervals
+        (the end point would repeat the start).
+
+    Returns
+    -------
+    (polar_count * azimuth_count, 3) float
+    """
+    theta = np.radians(np.linspace(polar_range[0], polar_range[1], polar_count))
+    a0, a1 = azimuth_range
+    full = abs(a1 - a0) >= 360.0 - 1e-9
+    phi = np.radians(np.linspace(a0, a1, azimuth_count, endpoint=not full))
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    d = np.stack([np.sin(t) * np.sin(p), np.cos(t), np.sin(t) * np.cos(p)], axis=-1)
+    return d.reshape(-1, 3)
+
+
+def root_grid(scalp, roots_config):
+    """(S, 3) root positions on the scalp sphere from a ``[roots]`` config table."""
+    d = root_directions(roots_config["polar_range"], roots_config["polar_count"],
+                        roots_config["azimuth_range"], roots_config["azimuth_count"])
+    return scalp.center + scalp.radius * d

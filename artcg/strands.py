@@ -1,0 +1,130 @@
+"""Strands stage: the repair operator and resampling to P points.
+
+Dissertation sections 3.3.3 (repair operator) and 3.3.4 (parametrising a
+strand polyline), with the proposed curvature-concentrated sampling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass
+class RepairReport:
+    rooted: int = 0  # strands whose root lies near the scalp
+    attached: int = 0  # floating segments joined to a rooted strand
+    discarded_floating: int = 0
+    dropped_short: int = 0
+
+
+def polyline_length(points):
+    """Arc length of a (k, 3) polyline."""
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, report=None):
+    """Repair operator: root, attach floating segments, drop short strands.
+
+    A strand is *rooted* when its first point lies within ``root_vicinity``
+    of the scalp. A floating strand whose nearer end lies within
+    ``attach_vicinity`` of a rooted strand's tip is appended to it (reversed
+    if its far end was the near one); this repeats until nothing more
+    attaches, so chains of segments grow tip by tip. The rest is discarded,
+    and finally strands shorter than ``min_length`` are dropped.
+
+    Parameters
+    ----------
+    strands : list of (k_i, 3) float arrays, root first
+    scalp_distance : callable, (N, 3) -> (N,) mesh units
+    root_vicinity, attach_vicinity, min_length : float, mesh units
+    report : RepairReport, optional
+
+    Returns
+    -------
+    list of (k_i, 3) float arrays, root first
+    """
+    report = report if report is not None else RepairReport()
+    if not strands:
+        return []
+    starts = np.array([s[0] for s in strands])
+    ends = np.array([s[-1] for s in strands])
+    d_start, d_end = scalp_distance(starts), scalp_distance(ends)
+    rooted, floating = [], []
+    for s, ds, de in zip(strands, d_start, d_end):
+        if ds <= root_vicinity or de <= root_vicinity:
+            # a sub-mesh's root loop can be the wrong end on curled cards
+            rooted.append(s if ds <= de else s[::-1])
+        else:
+            floating.append(s)
+    report.rooted = len(rooted)
+
+    while floating and rooted:
+        tips = cKDTree(np.array([s[-1] for s in rooted]))
+        near_s, tip_s = tips.query(np.array([f[0] for f in floating]))
+        near_e, tip_e = tips.query(np.array([f[-1] for f in floating]))
+        use_end = near_e < near_s
+        dist = np.where(use_end, near_e, near_s)
+        tip = np.where(use_end, tip_e, tip_s)
+        taken, keep = set(), []
+        for i in np.argsort(dist, kind="stable"):
+            if dist[i] > attach_vicinity or tip[i] in taken:
+                keep.append(floating[i])
+                continue
+            seg = floating[i][::-1] if use_end[i] else floating[i]
+            base = rooted[tip[i]]
+            # a cut card shares its cut vertices: don't repeat the join point
+            if np.linalg.norm(seg[0] - base[-1]) <= 1e-9 * max(1.0, np.abs(base).max()):
+                seg = seg[1:]
+            rooted[tip[i]] = np.concatenate([base, seg])
+            taken.add(tip[i])
+            report.attached += 1
+        if not taken:
+            break
+        floating = keep
+    report.discarded_floating = len(floating)
+
+    out = [s for s in rooted if polyline_length(s) >= min_length]
+    report.dropped_short = len(rooted) - len(out)
+    return out
+
+
+def resample(polyline, n_points, sampling="arclength", curvature_weight=4.0):
+    """Resample a polyline to ``n_points`` points, root to tip (section 3.3.4).
+
+    Parameters
+    ----------
+    polyline : (k, 3) float, k >= 2
+    n_points : int >= 2
+    sampling : {"arclength", "curvature"}
+        ``"arclength"`` spaces the points evenly along the strand;
+        ``"curvature"`` concentrates them where the strand bends, spending
+        ``curvature_weight`` strand lengths of extra sampling per full turn
+        (2 pi radians) of bending.
+
+    Returns
+    -------
+    (n_points, 3) float; the first and last points are the polyline's ends.
+    """
+    p = np.asarray(polyline, np.float64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    length = seg.sum()
+    if length <= 0:
+        return np.repeat(p[:1], n_points, axis=0)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if sampling == "arclength":
+        warp = s
+    elif sampling == "curvature":
+        d = np.diff(p, axis=0) / np.maximum(seg, 1e-300)[:, None]
+        turn = np.arccos(np.clip(np.einsum("ij,ij->i", d[:-1], d[1:]), -1.0, 1.0))
+        # split each vertex's turning angle between its two segments
+        seg_turn = np.zeros(len(seg))
+        seg_turn[:-1] += 0.5 * turn
+        seg_turn[1:] += 0.5 * turn
+        warp = np.concatenate([[0.0], np.cumsum(seg + curvature_weight * length * seg_turn / (2 * np.pi))])
+    else:
+        raise ValueError(f"sampling must be 'arclength' or 'curvature', got {sampling!r}")
+    targets = np.linspace(0.0, warp[-1], n_points)
+    return np.stack([np.interp(targets, warp, p[:, k]) for k in range(3)], axis=1)
