@@ -16,7 +16,7 @@ Dissertation sections 3.3.1-3.3.3 (algorithms 3.2 and 3.3), on a quad mesh:
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,7 +31,6 @@ class LoopReport:
     strands: int = 0
     no_boundary: int = 0  # closed sub-meshes: no boundary, so no root loop
     poles_hit: int = 0  # strands stopped early at an interior pole
-    skipped: dict = field(default_factory=dict)
 
 
 def quad_edges(quads):
@@ -219,8 +218,18 @@ def pivotal_strands(vertices, quads, scalp_distance, report=None, root_vicinity=
         if not loops:
             report.no_boundary += 1
             continue
-        mean_dist = [float(scalp_distance(vertices[loop]).mean()) for loop in loops]
+        mean_dist = np.array([float(scalp_distance(vertices[loop]).mean()) for loop in loops])
         best = int(np.argmin(mean_dist))
+        if root_vicinity is not None:
+            # cards hanging close to the head put a long side about as near
+            # the scalp as the true root end: among the loops nearly as near
+            # as the nearest, take the nearest whose strands run the long way
+            near = np.flatnonzero(mean_dist <= mean_dist[best] + 0.5 * root_vicinity)
+            if len(near) > 1:
+                grown = {i: _grow(topo, vertices, loops[i], LoopReport()) for i in near}
+                reach = {i: np.mean([_length(s) for s in ss]) if ss else 0.0 for i, ss in grown.items()}
+                longest = max(reach.values())
+                best = min((i for i in near if reach[i] >= 0.8 * longest), key=lambda i: mean_dist[i])
         found = _grow(topo, vertices, loops[best], report)
         if root_vicinity is not None and mean_dist[best] > root_vicinity:
             # no boundary loop lies on the scalp: a card draped over the head

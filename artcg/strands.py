@@ -49,16 +49,36 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
     report = report if report is not None else RepairReport()
     if not strands:
         return []
-    starts = np.array([s[0] for s in strands])
-    ends = np.array([s[-1] for s in strands])
-    d_start, d_end = scalp_distance(starts), scalp_distance(ends)
+    # orient each strand nearer end first (a sub-mesh's root loop can be the
+    # wrong end on curled cards)
+    ends = np.array([[s[0], s[-1]] for s in strands])
+    d = scalp_distance(ends.reshape(-1, 3)).reshape(-1, 2)
+    flip = d[:, 1] < d[:, 0]
+    strands = [s[::-1] if f else s for s, f in zip(strands, flip)]
+    starts = np.where(flip[:, None], ends[:, 1], ends[:, 0])
+    tips = np.where(flip[:, None], ends[:, 0], ends[:, 1])
+    d_start = d.min(axis=1)
+    # a piece that touches another strand's tip continues that strand (a cut
+    # card) even when hair hangs close enough to the head to look rooted
+    # itself; touching is a tenth of the attach vicinity, so dense clumps of
+    # separate short cards are not chained
+    n = len(strands)
+    continues = np.zeros(n, bool)
+    if n > 1:
+        tree = cKDTree(tips)
+        touch = 0.1 * attach_vicinity
+        for end in (0, 1):
+            pts = starts if end == 0 else tips
+            dist, owner = tree.query(pts, k=2)
+            pick = np.where(owner[:, 0] == np.arange(n), 1, 0)
+            dist, owner = dist[np.arange(n), pick], owner[np.arange(n), pick]
+            hit = (dist <= touch) & (d_start > d_start[owner]) & ~continues
+            if end == 1:  # its far end touches a tip: it runs the other way
+                strands = [s[::-1] if h else s for s, h in zip(strands, hit)]
+            continues |= hit
     rooted, floating = [], []
-    for s, ds, de in zip(strands, d_start, d_end):
-        if ds <= root_vicinity or de <= root_vicinity:
-            # a sub-mesh's root loop can be the wrong end on curled cards
-            rooted.append(s if ds <= de else s[::-1])
-        else:
-            floating.append(s)
+    for s, ds, cont in zip(strands, d_start, continues):
+        (rooted if ds <= root_vicinity and not cont else floating).append(s)
     report.rooted = len(rooted)
 
     while floating and rooted:

@@ -1,0 +1,43 @@
+"""Re-triangulate quad meshes with a random diagonal per quad (a quad-recovery test input).
+
+    python data_tools/retriangulate.py INPUT.obj... --out DIR [--seed K]
+"""
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from artcg.mesh import load_mesh  # noqa: E402
+from artcg.synth import write_obj  # noqa: E402
+
+
+def retriangulate(quads, rng):
+    """(Q, 4) quads -> (2Q, 3) triangles, random diagonal per quad, shuffled order."""
+    flip = rng.random(len(quads)) < 0.5
+    t1 = np.where(flip[:, None], quads[:, [0, 1, 2]], quads[:, [1, 2, 3]])
+    t2 = np.where(flip[:, None], quads[:, [0, 2, 3]], quads[:, [1, 3, 0]])
+    return np.concatenate([t1, t2])[rng.permutation(2 * len(quads))]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("inputs", nargs="+")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+    for path in args.inputs:
+        mesh = load_mesh(path)
+        out = os.path.join(args.out, os.path.basename(path))
+        write_obj(out, mesh.vertices, retriangulate(mesh.quads, rng), f"re-triangulated from {path}")
+        print(f"{out}: {len(mesh.quads)} quads -> {2 * len(mesh.quads)} triangles")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

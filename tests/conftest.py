@@ -1,0 +1,39 @@
+import os
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
+MAKEHUMAN = os.path.join(SHARED, "makehuman-hair")
+MAKEHUMAN_HEAD = os.path.join(SHARED, "makehuman-head.obj")
+
+
+@pytest.fixture(scope="session")
+def makehuman():
+    """Paths of the 8 MakeHuman meshes and the head; skips when ../shared is absent."""
+    if not os.path.isdir(MAKEHUMAN) or not os.path.isfile(MAKEHUMAN_HEAD):
+        pytest.skip(f"MakeHuman data not found at {MAKEHUMAN} (a checkout without ../shared); CI has it")
+    files = sorted(os.path.join(MAKEHUMAN, f) for f in os.listdir(MAKEHUMAN) if f.endswith(".obj"))
+    return files, MAKEHUMAN_HEAD
+
+
+def grid_quads(rows, cols, offset=0):
+    """Quads of a (rows+1) x (cols+1) vertex grid, row-major vertex ids."""
+    idx = offset + np.arange((rows + 1) * (cols + 1)).reshape(rows + 1, cols + 1)
+    return np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], axis=-1).reshape(-1, 4)
+
+
+def strip_vertices(rows, cols, x0=0.0, width=0.1, length=0.1, top=1.0):
+    """A hanging strip: row i at height top - i*length, columns across x."""
+    i, j = np.meshgrid(np.arange(rows + 1), np.arange(cols + 1), indexing="ij")
+    return np.stack([x0 + j * width, top - i * length, np.zeros_like(i, float)], axis=-1).reshape(-1, 3).astype(float)
+
+
+def write_obj(path, vertices, faces):
+    with open(path, "w") as f:
+        for v in vertices:
+            f.write("v %r %r %r\n" % tuple(float(x) for x in v))
+        for face in faces:
+            f.write("f " + " ".join(str(int(i) + 1) for i in face) + "\n")
+    return str(path)

@@ -1,0 +1,84 @@
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from artcg.mesh import load_mesh
+from artcg.quads import recover_quads
+from conftest import grid_quads, strip_vertices
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data_tools"))
+from retriangulate import retriangulate  # noqa: E402
+
+
+def rates(quads, recovered):
+    orig = {frozenset(q) for q in np.asarray(quads).tolist()}
+    rec = [frozenset(q) for q in np.asarray(recovered).tolist()]
+    good = sum(r in orig for r in rec)
+    return good / len(orig), (len(rec) - good) / len(orig)
+
+
+def sheared_grid(rows, cols, shear=0.8, seed=0):
+    v = strip_vertices(rows, cols, width=0.1, length=0.1)
+    v[:, 0] += shear * (1.0 - v[:, 1])  # strongly sheared, like real cards
+    v += np.random.default_rng(seed).normal(scale=0.005, size=v.shape)
+    return v
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_sheared_grid_recovered_exactly(seed):
+    rng = np.random.default_rng(seed)
+    q = grid_quads(12, 6)
+    v = sheared_grid(12, 6, seed=seed)
+    res = recover_quads(v, retriangulate(q, rng))
+    recall, false = rates(q, res.quads)
+    assert recall == 1.0 and false == 0.0
+    assert len(res.triangles) == 0
+
+
+def test_recovered_quads_keep_winding():
+    q = grid_quads(3, 3)
+    v = strip_vertices(3, 3)
+    res = recover_quads(v, retriangulate(q, np.random.default_rng(1)))
+    p = v[res.quads]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    ref = np.cross(v[q[0, 1]] - v[q[0, 0]], v[q[0, 2]] - v[q[0, 0]])
+    assert (normal @ ref > 0).all()
+
+
+def test_real_triangles_stay_triangles():
+    # a single triangle next to nothing cannot become a quad
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
+    res = recover_quads(v, [[0, 1, 2]])
+    assert len(res.quads) == 0 and len(res.triangles) == 1
+
+
+def test_pole_grid():
+    # a fan of three quads around a valence-3 interior vertex, plus a ring
+    c = np.array([0.0, 0.0, 0.0])
+    ang = np.radians([90, 210, 330])
+    mid = np.radians([150, 270, 30])
+    ring = [c]
+    for a, m in zip(ang, mid):
+        ring.append([np.cos(a), np.sin(a), 0.0])
+        ring.append([1.2 * np.cos(m), 1.2 * np.sin(m), 0.0])
+    v = np.array(ring, float)
+    q = np.array([[0, 1, 2, 3], [0, 3, 4, 5], [0, 5, 6, 1]])
+    for seed in range(4):
+        res = recover_quads(v, retriangulate(q, np.random.default_rng(seed)))
+        assert rates(q, res.quads) == (1.0, 0.0)
+
+
+def test_makehuman_retriangulated(makehuman):
+    files, _ = makehuman
+    recalls = []
+    for path in files:
+        mesh = load_mesh(path)
+        tris = retriangulate(mesh.quads, np.random.default_rng(0))
+        res = recover_quads(mesh.vertices, tris)
+        recall, false = rates(mesh.quads, res.quads)
+        assert recall >= 0.97, (path, recall)
+        assert false <= 0.01, (path, false)
+        recalls.append(recall)
+    assert np.mean(recalls) >= 0.97

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+
+from artcg.scalp import Scalp, fit_head_sphere, root_directions
+from artcg.selection import mirror_strands, select_strands
+from artcg.strands import RepairReport, polyline_length, repair, resample
+
+import trimesh
+
+
+def test_resample_arclength_even_and_keeps_ends():
+    p = np.array([[0, 0, 0], [1, 0, 0], [1, 3, 0.0]])
+    r = resample(p, 5)
+    assert np.allclose(r[0], p[0]) and np.allclose(r[-1], p[-1])
+    assert np.allclose(np.linalg.norm(np.diff(r, axis=0), axis=1), 1.0)
+
+
+def test_resample_curvature_concentrates_at_the_bend():
+    p = np.concatenate([np.c_[np.linspace(0, 1, 20), np.zeros(20), np.zeros(20)],
+                        np.c_[np.ones(20), np.linspace(0, 1, 20)[1:].tolist() + [1.0], np.zeros(20)][:-1]])
+    even = resample(p, 9)
+    bent = resample(p, 9, "curvature", curvature_weight=8.0)
+    corner = np.array([1.0, 0.0, 0.0])
+    near = lambda r: (np.linalg.norm(r - corner, axis=1) < 0.3).sum()
+    assert near(bent) > near(even)
+    with pytest.raises(ValueError):
+        resample(p, 9, "bogus")
+
+
+def scalp_plane(p):
+    return np.abs(1.0 - np.asarray(p)[:, 1])
+
+
+def line(x, y0, y1, n=5):
+    return np.c_[np.full(n, x), np.linspace(y0, y1, n), np.zeros(n)]
+
+
+def test_repair_attaches_floating_discards_rest_drops_short():
+    rooted = line(0.0, 1.0, 0.5)
+    floating = line(0.0, 0.5, 0.1)[::-1]  # reversed: its near end is its last point
+    lost = line(3.0, 0.2, 0.0)
+    short = line(1.0, 1.0, 0.99)
+    report = RepairReport()
+    out = repair([rooted, floating, lost, short], scalp_plane, 0.05, 0.02, 0.1, report)
+    assert len(out) == 1
+    assert np.isclose(polyline_length(out[0]), 0.9)
+    assert np.isclose(out[0][0, 1], 1.0) and np.isclose(out[0][-1, 1], 0.1)
+    assert report.attached == 1 and report.discarded_floating == 1 and report.dropped_short == 1
+
+
+def test_repair_chains_segments_tip_by_tip():
+    pieces = [line(0.0, 1.0, 0.7), line(0.0, 0.7, 0.4), line(0.0, 0.4, 0.1)]
+    out = repair(pieces[::-1], scalp_plane, 0.05, 0.01, 0.0)
+    assert len(out) == 1 and np.isclose(out[0][-1, 1], 0.1)
+    assert len(out[0]) == 13  # shared join points not repeated
+
+
+def unit_scalp():
+    return Scalp([0.0, 0.0, 0.0], 1.0)
+
+
+def test_selection_operators_and_collapsed_roots():
+    scalp = unit_scalp()
+    roots = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    a = np.array([[0.0, 1.0, 0.0], [0.0, 1.5, 0.0]])
+    b = np.array([[0.05, 1.0, 0.0], [0.05, 1.5, 0.1]])
+    res = np.stack([a, b])
+    out, real = select_strands(res, roots, scalp, "nearest", 0.2)
+    assert real.tolist() == [True, False]
+    assert np.allclose(out[0], a)
+    assert np.allclose(out[1], roots[1])  # collapsed: "no hair here"
+    out, _ = select_strands(res, roots, scalp, "average", 0.2)
+    assert np.allclose(out[0], (a + b) / 2)
+    # unique: the second root prefers the strand farthest from what the first took
+    roots2 = np.array([[0.0, 1.0, 0.0], [0.02, 1.0, 0.0]])
+    c = a + [0.0, 0.0, 0.0]
+    out, _ = select_strands(np.stack([a, c, b]), scalp.project(roots2), scalp, "unique", 0.2)
+    assert np.allclose(out[0], a) and np.allclose(out[1], b)
+    with pytest.raises(ValueError):
+        select_strands(res, roots, scalp, "median", 0.2)
+
+
+def test_mirror_is_an_involution_and_flips_x():
+    s = [np.array([[0.3, 1.0, 0.2], [0.5, 0.5, 0.1]])]
+    m = mirror_strands(s, np.array([0.1, 0.0, 0.0]))
+    assert np.allclose(m[0][:, 0], 0.2 - s[0][:, 0])
+    assert np.allclose(mirror_strands(m, np.array([0.1, 0.0, 0.0]))[0], s[0])
+
+
+def test_root_grid_counts_and_full_circle():
+    d = root_directions([8, 115], 18, [-180, 180], 19)
+    assert d.shape == (342, 3)
+    assert np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    assert len(np.unique(np.round(d, 9), axis=0)) == 342  # no repeated end point
+
+
+def test_sphere_fit_to_top_of_head():
+    head = trimesh.creation.icosphere(3, radius=2.0)
+    head.apply_translation([1.0, 5.0, -1.0])
+    c, r = fit_head_sphere(head)
+    assert np.allclose(c, [1.0, 5.0, -1.0], atol=1e-6) and np.isclose(r, 2.0, rtol=1e-3)
+    scalp = Scalp(c, r, head)
+    assert scalp.distance(np.array([[1.0, 7.5, -1.0]]))[0] == pytest.approx(0.5, abs=0.02)
