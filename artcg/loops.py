@@ -149,10 +149,11 @@ def _length(polyline):
     return float(np.linalg.norm(np.diff(polyline, axis=0), axis=1).sum())
 
 
-def _grow(topo, vertices, root_loop, report):
-    """Pivotal strands grown from every vertex of a root loop."""
+def _grow(topo, vertices, root_loop):
+    """Pivotal strands grown from every vertex of a root loop, and how many
+    of them stopped at an interior pole."""
     in_root = set(root_loop)
-    strands = []
+    strands, poles = [], 0
     for r in root_loop:
         for first in sorted(topo.neighbours[r] - in_root):
             path, prev, cur = [r], r, first
@@ -163,9 +164,9 @@ def _grow(topo, vertices, root_loop, report):
                 prev, cur = cur, topo.next_along_loop(prev, cur)
             last = path[-1]
             if not topo.is_boundary(last) and topo.valence(last) != 4:
-                report.poles_hit += 1
+                poles += 1
             strands.append(vertices[path])
-    return strands
+    return strands, poles
 
 
 def _cut_at_scalp(strands, scalp_distance, root_vicinity):
@@ -220,22 +221,24 @@ def pivotal_strands(vertices, quads, scalp_distance, report=None, root_vicinity=
             continue
         mean_dist = np.array([float(scalp_distance(vertices[loop]).mean()) for loop in loops])
         best = int(np.argmin(mean_dist))
+        grown = {}
         if root_vicinity is not None:
             # cards hanging close to the head put a long side about as near
             # the scalp as the true root end: among the loops nearly as near
             # as the nearest, take the nearest whose strands run the long way
             near = np.flatnonzero(mean_dist <= mean_dist[best] + 0.5 * root_vicinity)
             if len(near) > 1:
-                grown = {i: _grow(topo, vertices, loops[i], LoopReport()) for i in near}
-                reach = {i: np.mean([_length(s) for s in ss]) if ss else 0.0 for i, ss in grown.items()}
+                grown = {i: _grow(topo, vertices, loops[i]) for i in near}
+                reach = {i: np.mean([_length(s) for s in ss]) if ss else 0.0 for i, (ss, _) in grown.items()}
                 longest = max(reach.values())
                 best = min((i for i in near if reach[i] >= 0.8 * longest), key=lambda i: mean_dist[i])
-        found = _grow(topo, vertices, loops[best], report)
+        found, poles = grown[best] if best in grown else _grow(topo, vertices, loops[best])
+        report.poles_hit += poles
         if root_vicinity is not None and mean_dist[best] > root_vicinity:
             # no boundary loop lies on the scalp: a card draped over the head
             # (both ends hanging) is rooted where it crosses the scalp, so
             # try every loop, cut its strands there, keep the best rooted
-            found = max((_cut_at_scalp(_grow(topo, vertices, loop, LoopReport()), scalp_distance, root_vicinity)
+            found = max((_cut_at_scalp(_grow(topo, vertices, loop)[0], scalp_distance, root_vicinity)
                          for loop in loops), key=lambda ss: sum(_length(s) for s in ss))
         strands.extend(found)
     report.strands += len(strands)

@@ -126,6 +126,14 @@ def _card(root_dir, is_fringe, style, rng, center, radius):
     return np.array(rows)
 
 
+def random_diagonals(quads, rng):
+    """(Q, 4) quads -> (2Q, 3) triangles, a random diagonal per quad, in shuffled order."""
+    flip = rng.random(len(quads)) < 0.5
+    t1 = np.where(flip[:, None], quads[:, [0, 1, 2]], quads[:, [1, 2, 3]])
+    t2 = np.where(flip[:, None], quads[:, [0, 2, 3]], quads[:, [1, 3, 0]])
+    return np.concatenate([t1, t2])[rng.permutation(2 * len(quads))]
+
+
 def generate(count, seed=0, triangulate=False, split_cards=False, center=HEAD_CENTER, radius=HEAD_RADIUS):
     """Generate ``count`` synthetic hairstyles, deterministically per seed.
 
@@ -173,10 +181,7 @@ def generate(count, seed=0, triangulate=False, split_cards=False, center=HEAD_CE
         v = np.concatenate(verts)
         q = np.concatenate(faces)
         if triangulate:
-            flip = diagonals.random(len(q)) < 0.5
-            t1 = np.where(flip[:, None], q[:, [0, 1, 2]], q[:, [1, 2, 3]])
-            t2 = np.where(flip[:, None], q[:, [0, 2, 3]], q[:, [1, 3, 0]])
-            q = np.concatenate([t1, t2])[diagonals.permutation(2 * len(q))]
+            q = random_diagonals(q, diagonals)
         out.append(SynthHair(f"synth{k:02d}", v, q, truth, style))
     return out
 

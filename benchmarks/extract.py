@@ -19,14 +19,13 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "data_tools"))
 
 from artcg.config import load_config  # noqa: E402
 from artcg.dataset import extract_mesh, make_scalp  # noqa: E402
 from artcg.mesh import load_mesh  # noqa: E402
 from artcg.quads import recover_quads  # noqa: E402
 from artcg.scalp import root_grid  # noqa: E402
-from retriangulate import retriangulate  # noqa: E402
+from artcg.synth import random_diagonals as retriangulate  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 DISSERTATION_S_PER_MESH = 1321 / 30

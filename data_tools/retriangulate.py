@@ -12,15 +12,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from artcg.mesh import load_mesh  # noqa: E402
-from artcg.synth import write_obj  # noqa: E402
-
-
-def retriangulate(quads, rng):
-    """(Q, 4) quads -> (2Q, 3) triangles, random diagonal per quad, shuffled order."""
-    flip = rng.random(len(quads)) < 0.5
-    t1 = np.where(flip[:, None], quads[:, [0, 1, 2]], quads[:, [1, 2, 3]])
-    t2 = np.where(flip[:, None], quads[:, [0, 2, 3]], quads[:, [1, 3, 0]])
-    return np.concatenate([t1, t2])[rng.permutation(2 * len(quads))]
+from artcg.synth import random_diagonals, write_obj  # noqa: E402
 
 
 def main(argv=None):
@@ -34,7 +26,7 @@ def main(argv=None):
     for path in args.inputs:
         mesh = load_mesh(path)
         out = os.path.join(args.out, os.path.basename(path))
-        write_obj(out, mesh.vertices, retriangulate(mesh.quads, rng), f"re-triangulated from {path}")
+        write_obj(out, mesh.vertices, random_diagonals(mesh.quads, rng), f"re-triangulated from {path}")
         print(f"{out}: {len(mesh.quads)} quads -> {2 * len(mesh.quads)} triangles")
     return 0
 

@@ -1,15 +1,10 @@
-import os
-import sys
-
 import numpy as np
 import pytest
 
 from artcg.mesh import load_mesh
 from artcg.quads import recover_quads
+from artcg.synth import random_diagonals as retriangulate
 from conftest import grid_quads, strip_vertices
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data_tools"))
-from retriangulate import retriangulate  # noqa: E402
 
 
 def rates(quads, recovered):
