@@ -16,6 +16,10 @@ DEFAULTS = {
     "repair": {"root_vicinity": 0.35, "attach_vicinity": 0.12, "min_length": 0.08},
     "selection": {"operator": "nearest", "vicinity": 0.3},
     "augment": {"mirror": False},
+    # the GP-LVM (train.py); command-line options override these
+    "train": {"kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
+              "prior": False, "noise": 0.1, "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
+              "lbfgs_iters": 500, "restarts": 1, "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
 }
 
 # keys that decide the generative input: two datasets are comparable only if these agree
@@ -53,6 +57,22 @@ def _check(cfg, source):
         v = cfg[table][key]
         if not isinstance(v, (int, float)) or v < 0:
             fail(f"{table}.{key} must be a non-negative number, got {v!r}")
+    t = cfg["train"]
+    for key in ("latent_dim", "adam_iters", "lbfgs_iters", "restarts", "seed", "manifold_size"):
+        if not isinstance(t[key], int) or isinstance(t[key], bool) or t[key] < (1 if key in ("latent_dim", "manifold_size") else 0):
+            fail(f"train.{key} must be a {'positive' if key in ('latent_dim', 'manifold_size') else 'non-negative'} integer, got {t[key]!r}")
+    for key in ("noise", "noise_floor", "adam_lr", "scalp_lift", "manifold_margin"):
+        if not isinstance(t[key], (int, float)) or isinstance(t[key], bool) or t[key] < 0:
+            fail(f"train.{key} must be a non-negative number, got {t[key]!r}")
+    if not t["noise"] > t["noise_floor"]:
+        fail(f"train.noise ({t['noise']}) must exceed train.noise_floor ({t['noise_floor']})")
+    if t["mean"] not in ("data", "scalp"):
+        fail(f"train.mean must be 'data' or 'scalp', got {t['mean']!r}")
+    for key in ("ard", "prior"):
+        if not isinstance(t[key], bool):
+            fail(f"train.{key} must be true or false, got {t[key]!r}")
+    if not isinstance(t["kernel"], str) or not t["kernel"]:
+        fail(f"train.kernel must be a kernel name such as 'rbf' or 'rbf+linear', got {t['kernel']!r}")
     sc = cfg["scalp"]
     if (sc["center"] is None) != (sc["radius"] is None):
         fail("scalp.center and scalp.radius go together: give both, or neither to fit the sphere to --head")

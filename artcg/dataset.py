@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -34,6 +33,7 @@ import numpy as np
 import trimesh
 
 from .config import config_json, load_config
+from .files import atomic_savez
 from .loops import LoopReport, pivotal_strands
 from .mesh import HairMesh, MeshError, load_mesh, to_y_up
 from .scalp import Scalp, fit_head_sphere, root_grid
@@ -296,20 +296,36 @@ def _notify(on_mesh, res, err, path, bar):
         bar.update(1)
 
 
-def atomic_savez(path, **arrays):
-    """np.savez to a temporary file in the target folder, then rename over ``path``."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
+    """The embedded default data: a synthetic set from :mod:`artcg.synth`, extracted and cached.
+
+    Meshes go to ``folder/synth-<count>-s<seed>/``, the dataset to
+    ``folder/synth-<count>-s<seed>-<config hash>.npz``; both are reused when
+    present (generation is deterministic per seed), so only the first call
+    pays for them.
+
+    Returns
+    -------
+    (Dataset, path of the cached .npz)
+    """
+    import hashlib
+
+    from .synth import write_set
+
+    cfg = config if isinstance(config, dict) else load_config(config)
+    key = hashlib.sha1(json.dumps({k: cfg[k] for k in ("mesh", "roots", "strands", "repair", "selection",
+                                                       "augment")}, sort_keys=True).encode()).hexdigest()[:10]
+    name = f"synth-{count}-s{seed}"
+    path = os.path.join(folder, f"{name}-{key}.npz")
+    if os.path.isfile(path):
+        return load_dataset(path), path
+    mesh_dir = os.path.join(folder, name)
+    head = os.path.join(mesh_dir, "head.obj")
+    if not os.path.isfile(head) or len(mesh_inputs([mesh_dir], head)) != count:
+        write_set(mesh_dir, count, seed)
+    ds = extract([mesh_dir], cfg, head=head, progress=progress)
+    save_dataset(path, ds)
+    return ds, path
 
 
 def save_dataset(path, ds: Dataset):

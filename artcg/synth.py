@@ -10,11 +10,12 @@ embedded default data of ``train.py``.
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+
+from .files import atomic_write
 
 HEAD_CENTER = np.array([0.0, 1.65, 0.0])  # metres, a real head's size
 HEAD_RADIUS = 0.1
@@ -193,19 +194,6 @@ def head_mesh(center=HEAD_CENTER, radius=HEAD_RADIUS):
     return head
 
 
-def _atomic_write(path, write):
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_obj(path, vertices, faces, comment=""):
     """Write an OBJ with polygon faces kept as given (quads stay quads), atomically."""
     def write(f):
@@ -213,7 +201,7 @@ def write_obj(path, vertices, faces, comment=""):
             f.write(f"# {comment}\n".encode())
         f.write("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertices).encode())
         f.write("".join("f " + " ".join(str(i + 1) for i in face) + "\n" for face in faces).encode())
-    _atomic_write(path, write)
+    atomic_write(path, write)
 
 
 def write_set(out_dir, count, seed=0, triangulate=False, split_cards=False):
@@ -233,7 +221,7 @@ def write_set(out_dir, count, seed=0, triangulate=False, split_cards=False):
         path = os.path.join(out_dir, hair.name + ".obj")
         write_obj(path, hair.vertices, hair.faces, f"artcg synthetic hair {hair.name}, seed {seed}, metres, Y up")
         offsets = np.concatenate([[0], np.cumsum([len(t) for t in hair.truth])])
-        _atomic_write(os.path.join(out_dir, hair.name + ".truth.npz"),
+        atomic_write(os.path.join(out_dir, hair.name + ".truth.npz"),
                       lambda f, h=hair, o=offsets: np.savez(f, points=np.concatenate(h.truth), offsets=o,
                                                             sphere_center=HEAD_CENTER,
                                                             sphere_radius=np.float64(HEAD_RADIUS)))

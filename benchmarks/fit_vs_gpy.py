@@ -1,0 +1,125 @@
+"""GP-LVM fit time and log-likelihood: artcg (torch) against GPy's GPLVM.
+
+    python benchmarks/fit_vs_gpy.py [--repeats 3] [--quick]
+
+Cases: the MakeHuman library (../shared/data/makehuman-hair, plain and
+mirrored, 10,260 values; skipped with a message when ../shared is absent) and
+synthetic sets of n = 10, 20, 30 hairstyles at 2,700 / 10,260 / 38,850 values
+(the grid of the dissertation's table 4.7). Both fit an RBF-ARD GP-LVM to the
+same normalised Y from the same PCA latent points and the same initial
+hyperparameters (the config's train table); GPy runs its default L-BFGS-B to
+convergence (max_iters=1000); artcg runs exactly what train.py runs (the
+config's starts: Adam then L-BFGS, and L-BFGS straight from PCA; best kept),
+timed end to end including normalisation and PCA. Times are medians
+over --repeats runs, after a warm-up fit of each. GPy is a benchmark-only
+dependency: pip install -e ".[bench]".
+
+Last line: ``fit_vs_gpy: min_speedup=<x> max_loglik_gap_pct=<y>`` where the gap
+is how much lower our log-likelihood is than GPy's, in percent of |GPy's|
+(0 when ours is higher).
+"""
+
+import argparse
+import os
+import statistics
+import sys
+import time
+import warnings
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from artcg.config import load_config  # noqa: E402
+from artcg.dataset import extract, synthetic_dataset  # noqa: E402
+from artcg.gplvm import pca_latent  # noqa: E402
+from artcg.model import normalised_data, train_model  # noqa: E402
+
+SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
+CONFIGS = {2700: "configs/small.toml", 10260: "configs/default.toml", 38850: "configs/large.toml"}
+
+
+def cases(quick):
+    cache = os.path.join(ROOT, "data", "bench")
+    mh, head = os.path.join(SHARED, "makehuman-hair"), os.path.join(SHARED, "makehuman-head.obj")
+    cfg = load_config(os.path.join(ROOT, CONFIGS[10260]))
+    if os.path.isdir(mh) and os.path.isfile(head):
+        ds = extract([mh], cfg, head=head, mirror=True)
+        plain = ~np.char.endswith(ds.names.astype(str), "_mirror")
+        yield "makehuman", ds.strands[plain], ds, cfg
+        yield "makehuman+mirror", ds.strands, ds, cfg
+    else:
+        print(f"# MakeHuman cases skipped: {mh} not found (a checkout without ../shared)")
+    for d, path in CONFIGS.items():
+        cfg = load_config(os.path.join(ROOT, path))
+        for n in (10, 20, 30):
+            if quick and n != 30:
+                continue
+            ds, _ = synthetic_dataset(cache, n, 0, cfg)
+            yield f"synth n={n} d={d}", ds.strands, ds, cfg
+
+
+def ours(strands, ds, cfg):
+    """The fit train.py does (config defaults: Adam then L-BFGS, plus a straight L-BFGS start)."""
+    model, h = train_model(strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    return -h["final_loss"], sum(1 for _ in h["restart_losses"])
+
+
+def gpy(Y, X0, t):
+    import GPy
+    k = GPy.kern.RBF(X0.shape[1], variance=1.0, lengthscale=1.0, ARD=True)
+    m = GPy.models.GPLVM(Y, X0.shape[1], X=X0.copy(), kernel=k)
+    m.likelihood.variance = t["noise"]
+    m.optimize(max_iters=1000)
+    return float(m.log_likelihood()), m.optimization_runs[-1].funct_eval
+
+
+def timed(f, *args):
+    t0 = time.perf_counter()
+    out = f(*args)
+    return time.perf_counter() - t0, out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="only n = 30 synthetic cases")
+    args = ap.parse_args()
+    warnings.filterwarnings("ignore", category=ImportWarning)  # GPy: "matplotlib not available"
+    try:
+        import GPy  # noqa: F401
+    except ImportError:
+        sys.exit("GPy is not installed: pip install -e '.[bench]' (benchmark-only dependency)")
+
+    # warm-up: lazy imports, thread pools
+    rng = np.random.default_rng(0)
+    cfg = load_config()
+    warm = type("D", (), {"roots": np.zeros((5, 3)) + [0, 1, 0], "scalp_center": np.zeros(3), "scalp_radius": 1.0,
+                          "names": [str(i) for i in range(6)]})
+    ours(rng.standard_normal((6, 5, 2, 3)), warm, cfg)
+    Yw = rng.standard_normal((6, 30))
+    gpy(Yw, pca_latent(Yw, 2), cfg["train"])
+
+    print(f"{'case':<22} {'n':>3} {'d':>6} {'gpy s':>8} {'artcg s':>8} {'speedup':>8} "
+          f"{'gpy loglik':>14} {'artcg loglik':>14} {'gap %':>7} {'gpy evals':>9} {'starts':>6}")
+    speedups, gaps = [], []
+    for name, strands, ds, cfg in cases(args.quick):
+        t = cfg["train"]
+        Y, _, _ = normalised_data(strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
+        X0 = pca_latent(Y, t["latent_dim"])
+        runs_g = [timed(gpy, Y, X0, t) for _ in range(args.repeats)]
+        runs_o = [timed(ours, strands, ds, cfg) for _ in range(args.repeats)]
+        tg = statistics.median(r[0] for r in runs_g)
+        to = statistics.median(r[0] for r in runs_o)
+        (llg, evg), (llo, evo) = runs_g[-1][1], runs_o[-1][1]
+        gap = max(0.0, (llg - llo) / abs(llg) * 100)
+        speedups.append(tg / to)
+        gaps.append(gap)
+        print(f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.3f} {to:>8.3f} {tg / to:>7.1f}x "
+              f"{llg:>14.2f} {llo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>6}", flush=True)
+    print(f"fit_vs_gpy: min_speedup={min(speedups):.2f} max_loglik_gap_pct={max(gaps):.4f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Leave-one-out reconstruction error of every kernel on the MakeHuman library.
+
+    python benchmarks/loo_kernels.py [--mirror] [--latent-dim 2] [--kernels rbf,linear,...]
+
+Each hairstyle is left out in turn (with its mirrored copy when --mirror), a
+model is trained on the rest with the default config and the given kernel,
+the left-out style is projected into its latent space and decoded; the error
+is the mean per-point distance in scalp radii. ``linear`` is probabilistic
+PCA, the baseline; ``mean`` predicts the mean hairstyle for everything (the
+floor any model must beat). Needs ../shared/data/makehuman-hair.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from artcg.config import load_config  # noqa: E402
+from artcg.dataset import extract  # noqa: E402
+from artcg.evaluate import leave_one_out, loo_groups, point_distance, reconstruction  # noqa: E402
+from artcg.model import train_model  # noqa: E402
+
+SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
+KERNELS = "linear,rbf,exponential,matern32,matern52,rbf+linear,rbf+bias"
+
+
+def mean_baseline(strands, names):
+    errs = []
+    for group in loo_groups(names):
+        rest = np.setdiff1d(np.arange(len(strands)), group)
+        errs.extend(point_distance(strands[rest].mean(0)[None], strands[group]))
+    return float(np.mean(errs))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mirror", action="store_true")
+    ap.add_argument("--latent-dim", type=int, default=2)
+    ap.add_argument("--kernels", default=KERNELS)
+    args = ap.parse_args()
+    mh, head = os.path.join(SHARED, "makehuman-hair"), os.path.join(SHARED, "makehuman-head.obj")
+    if not os.path.isdir(mh):
+        sys.exit(f"{mh} not found: this benchmark needs the MakeHuman meshes in ../shared")
+    cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
+    ds = extract([mh], cfg, head=head, mirror=args.mirror)
+    strands, names, r = ds.strands.astype(np.float64), list(ds.names), ds.scalp_radius
+    print(f"MakeHuman: {len(names)} hairstyles x {strands.shape[1] * strands.shape[2] * 3:,} values, "
+          f"q = {args.latent_dim}; errors in scalp radii")
+    base = mean_baseline(strands, names)
+    print(f"{'kernel':<14} {'LOO':>8} {'vs linear':>10} {'train err':>10} {'nll':>12} {'s':>6}  per style (LOO)")
+    print(f"{'mean':<14} {base:>8.4f}")
+    rows = {}
+    for spec in args.kernels.split(","):
+        cfg["train"]["kernel"], cfg["train"]["latent_dim"] = spec, args.latent_dim
+        t0 = time.perf_counter()
+        model, hist = train_model(strands, ds.roots, ds.scalp_center, r, names, cfg)
+        train_err = reconstruction(model, strands).mean() / r
+        loo = leave_one_out(strands, ds.roots, ds.scalp_center, r, names, cfg)
+        rows[spec] = loo["mean_radii"]
+        rel = "" if "linear" not in rows else f"{(loo['mean_radii'] / rows['linear'] - 1) * 100:+.1f} %"
+        per = " ".join(f"{p['name'][:8]}={p['error_radii']:.3f}" for p in loo["per_style"])
+        print(f"{spec:<14} {loo['mean_radii']:>8.4f} {rel:>10} {train_err:>10.4f} {hist['final_loss']:>12.1f} "
+              f"{time.perf_counter() - t0:>6.1f}  {per}", flush=True)
+    best = min(rows, key=rows.get)
+    print(f"loo_kernels: best={best} loo={rows[best]:.4f} linear={rows.get('linear', float('nan')):.4f} "
+          f"mean={base:.4f}")
+
+
+if __name__ == "__main__":
+    main()

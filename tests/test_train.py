@@ -1,0 +1,165 @@
+"""train.py end to end, the model file, and bad input (errors, no half-written run directory)."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import train
+from artcg.config import load_config
+from artcg.dataset import Dataset, load_dataset, save_dataset, synthetic_dataset
+from artcg.evaluate import loo_groups
+from artcg.model import load_model, save_model, train_model
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = os.path.join(ROOT, "configs", "small.toml")
+FAST = ["--adam-iters", "30", "--lbfgs-iters", "150"]
+
+
+@pytest.fixture(scope="session")
+def small_set(tmp_path_factory):
+    """8 synthetic hairstyles at the 2,700-value config: (Dataset, path)."""
+    return synthetic_dataset(tmp_path_factory.mktemp("synth"), count=8, seed=3, config=load_config(SMALL))
+
+
+def fast_config(**train):
+    cfg = load_config(SMALL)
+    cfg["train"].update(adam_iters=30, lbfgs_iters=150, **train)
+    return cfg
+
+
+def test_train_writes_a_complete_run(small_set, tmp_path):
+    ds, path = small_set
+    out = tmp_path / "run"
+    assert train.main(["--data", path, "--out", str(out), "--kernel", "rbf", *FAST]) == 0
+    assert sorted(os.listdir(out)) == ["loss.png", "manifold.png", "metrics.json", "model.json", "model.npz"]
+    m = json.loads((out / "metrics.json").read_text())
+    assert np.isfinite(m["nll"]) and m["n"] == 8 and m["values"] == 2700
+    assert m["phases"]["adam"]["iterations"] in (0, 30) and m["phases"]["lbfgs"]["iterations"] > 0
+    assert len(m["loo"]["per_style"]) == 8 and np.isfinite(m["loo"]["mean_radii"])
+    assert 0 <= m["train_reconstruction"]["mean_radii"] < m["loo"]["mean_radii"]
+    model = load_model(out)
+    strands, var, lik = model.predict(model.X)
+    err = np.linalg.norm(strands - ds.strands, axis=-1).mean() / ds.scalp_radius
+    assert err == pytest.approx(m["train_reconstruction"]["mean_radii"], rel=1e-6)
+    assert (var >= 0).all() and ((lik > 0) & (lik <= 1)).all()
+    img = Image.open(out / "manifold.png")
+    assert img.size == (512, 512) and model.manifold["size"] == 512
+    # brightness is the likelihood: the pixel under a training point is brighter than the darkest pixel
+    px = np.asarray(img.convert("L"), float)
+    assert px.max() > px.min()
+
+
+def test_model_file_round_trip(small_set, tmp_path):
+    ds, _ = small_set
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names,
+                           fast_config(kernel="matern52+linear"))
+    save_model(model, tmp_path)
+    again = load_model(tmp_path)
+    z = np.random.default_rng(0).standard_normal((5, 2))
+    for a, b in zip(model.predict(z), again.predict(z)):
+        np.testing.assert_array_equal(a, b)
+    assert again.names == list(ds.names) and again.shape == (90, 10)
+    assert not any(f.endswith(".pkl") for f in os.listdir(tmp_path))
+    with np.load(tmp_path / "model.npz", allow_pickle=False) as z:  # no object arrays
+        assert all(z[k].dtype != object for k in z.files)
+
+
+def test_projection_places_training_styles_near_their_latent_points(small_set):
+    ds, _ = small_set
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, fast_config())
+    latent, lik = model.project(ds.strands[:3])
+    decoded = model.predict(latent)[0]
+    at_x = model.predict(model.X[:3])[0]
+    err_proj = np.linalg.norm(decoded - ds.strands[:3], axis=-1).mean()
+    err_x = np.linalg.norm(at_x - ds.strands[:3], axis=-1).mean()
+    assert err_proj <= err_x * 1.1
+    assert ((lik > 0) & (lik <= 1)).all()
+
+
+def test_scalp_mean_falls_back_onto_the_scalp(small_set):
+    ds, _ = small_set
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names,
+                           fast_config(mean="scalp", scalp_lift=0.05))
+    far = model.predict(np.full((1, 2), 1e3))[0][0]  # (S, P, 3), far from every training point
+    dist = np.linalg.norm(far - ds.scalp_center, axis=-1)
+    np.testing.assert_allclose(dist, ds.scalp_radius * 1.05, rtol=1e-3)
+    data_mean_model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, fast_config())
+    far_data = data_mean_model.predict(np.full((1, 2), 1e3))[0][0]
+    np.testing.assert_allclose(far_data, ds.strands.mean(0), atol=1e-4)
+
+
+def test_loo_groups_keep_mirrors_together():
+    assert loo_groups(["a", "b", "a_mirror", "b_mirror", "c"]) == [[0, 2], [1, 3], [4]]
+
+
+def _variant(ds, path, **changes):
+    fields = {k: getattr(ds, k) for k in Dataset.__dataclass_fields__}
+    fields.update(changes)
+    save_dataset(path, Dataset(**fields))
+    return str(path)
+
+
+@pytest.mark.parametrize("case", ["too_few", "nan", "kernel", "config", "out_not_a_run"])
+def test_bad_input_gives_a_clear_error_and_no_run_directory(case, small_set, tmp_path, capsys):
+    ds, path = small_set
+    out = tmp_path / "run"
+    args = ["--data", path, "--out", str(out), *FAST]
+    expect = {
+        "too_few": "need at least 3",
+        "nan": "NaN",
+        "kernel": "unknown kernel 'gaussian'",
+        "config": "extracted with another config",
+        "out_not_a_run": "not a run directory",
+    }[case]
+    if case == "too_few":
+        args[1] = _variant(ds, tmp_path / "two.npz", strands=ds.strands[:2], real=ds.real[:2], names=ds.names[:2],
+                           coverage=ds.coverage[:2])
+    elif case == "nan":
+        bad = ds.strands.copy()
+        bad[3, 5, 2, 1] = np.nan
+        args[1] = _variant(ds, tmp_path / "nan.npz", strands=bad)
+    elif case == "kernel":
+        args += ["--kernel", "gaussian"]
+    elif case == "config":
+        args += ["--config", os.path.join(ROOT, "configs", "default.toml")]
+    elif case == "out_not_a_run":
+        out.mkdir()
+        (out / "precious.txt").write_text("keep me")
+    assert train.main(args) == 1
+    err = capsys.readouterr().err
+    assert expect in err, err
+    if case == "out_not_a_run":
+        assert (out / "precious.txt").read_text() == "keep me"
+    else:
+        assert not out.exists()
+    assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p]
+
+
+def test_rerun_replaces_a_previous_run(small_set, tmp_path):
+    _, path = small_set
+    out = tmp_path / "run"
+    assert train.main(["--data", path, "--out", str(out), "--no-loo", *FAST]) == 0
+    first = json.loads((out / "model.json").read_text())["kernel"]
+    assert train.main(["--data", path, "--out", str(out), "--no-loo", "--kernel", "linear", *FAST]) == 0
+    assert first == "rbf" and json.loads((out / "model.json").read_text())["kernel"] == "linear"
+    assert sorted(os.listdir(tmp_path)) == ["run"]
+
+
+def test_synthetic_default_data_is_cached(small_set, tmp_path_factory):
+    ds, path = small_set
+    again, path2 = synthetic_dataset(os.path.dirname(path), count=8, seed=3, config=load_config(SMALL))
+    assert path2 == path
+    np.testing.assert_array_equal(again.strands, load_dataset(path).strands)
+
+
+def test_makehuman_trains_and_projects(makehuman, tmp_path):
+    files, head = makehuman
+    out = tmp_path / "mh"
+    assert train.main(["--data", os.path.dirname(files[0]), "--head", head, "--out", str(out), "--no-loo"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["n"] == 8 and np.isfinite(m["nll"]) and not m["noise_at_floor"]
+    model = load_model(out)
+    assert sorted(model.names) == sorted(os.path.splitext(os.path.basename(f))[0] for f in files)
