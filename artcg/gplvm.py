@@ -13,6 +13,7 @@ Training runs in float64.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import time
@@ -24,6 +25,23 @@ from torch import nn
 from .kernels import Positive
 
 JITTER_TRIES = 5  # GPy's jitchol: 5 tries, x10 each, from 1e-6 x mean diagonal
+
+
+@contextlib.contextmanager
+def small_ops(n):
+    """One intra-op thread while optimising an n x n problem (n < 512).
+
+    Matrices this small never gain from threads, and idle OpenMP workers
+    spinning between the many tiny ops steal the core the optimiser runs on
+    (measured: fits 30-50 % slower on 2 cores).
+    """
+    old = torch.get_num_threads()
+    if n < 512:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 class GPLVMError(ValueError):
@@ -171,6 +189,11 @@ def fit(model, adam_iters=300, adam_lr=0.05, lbfgs_iters=500, adam_latent=True, 
     dict with ``losses`` (the objective after each step / L-BFGS evaluation),
     ``adam_iters``, ``lbfgs_iters``, ``lbfgs_evals``, ``adam_seconds``, ``lbfgs_seconds``.
     """
+    with small_ops(model.n):
+        return _fit(model, adam_iters, adam_lr, lbfgs_iters, adam_latent, progress, desc)
+
+
+def _fit(model, adam_iters, adam_lr, lbfgs_iters, adam_latent, progress, desc):
     scale = 1.0 / (model.n * model.d)
     params = [p for p in model.parameters() if p.requires_grad]
     losses = []
@@ -284,6 +307,11 @@ def project(posterior, Y_new, X_train, Y_train, prior=False, starts=3, iters=200
     -------
     (m, q) float64 array of latent points
     """
+    with small_ops(len(X_train)):
+        return _project(posterior, Y_new, X_train, Y_train, prior, starts, iters)
+
+
+def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters):
     Y_new = torch.as_tensor(np.asarray(Y_new), dtype=torch.float64)
     Y_train = torch.as_tensor(np.asarray(Y_train), dtype=torch.float64)
     X_train = torch.as_tensor(np.asarray(X_train), dtype=torch.float64)

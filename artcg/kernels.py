@@ -4,8 +4,9 @@ Every kernel maps latent points ``x1`` (n1, q) and ``x2`` (n2, q) to a
 covariance matrix (n1, n2) with ``forward(x1, x2)`` and gives its diagonal
 ``diag(x)`` (n,). Hyperparameters live as unconstrained ``raw_*`` parameters;
 the :class:`Positive` transform maps them to positive values and is kept out of
-the covariance maths. Distances are matmul expressions (no ``torch.cdist``) so
-the same code traces to plain ONNX ops.
+the covariance maths. Distances are matmul expressions (no ``torch.cdist``) and
+shapes come from the inputs (``ones_like``), so the same code traces to plain
+ONNX ops with a dynamic batch.
 
 ``make_kernel("rbf+linear", q)`` builds sums; the names are in ``KERNELS``.
 """
@@ -108,7 +109,7 @@ class Stationary(Kernel):
         return self.variance * self.profile(self.scaled_sq_dist(x1, x2))
 
     def diag(self, x):
-        return self.variance * torch.ones(len(x), dtype=x.dtype)
+        return self.variance * torch.ones_like(x[:, 0])
 
     def relevance(self):
         return 1.0 / self.lengthscale.expand(self.q)
@@ -207,7 +208,7 @@ class _ScalarVariance(Kernel):
         return self.positive(self.raw_variance)
 
     def diag(self, x):
-        return self.variance * torch.ones(len(x), dtype=x.dtype)
+        return self.variance * torch.ones_like(x[:, 0])
 
     def describe(self):
         return {"variance": self.variance.item()}
@@ -219,7 +220,7 @@ class Bias(_ScalarVariance):
     name = "bias"
 
     def forward(self, x1, x2):
-        return self.variance * torch.ones(len(x1), len(x2), dtype=x1.dtype)
+        return self.variance * torch.ones_like(x1[:, :1]) * torch.ones_like(x2[:, 0])
 
 
 class White(_ScalarVariance):
@@ -233,7 +234,7 @@ class White(_ScalarVariance):
     def forward(self, x1, x2):
         if x1 is x2:
             return self.variance * torch.eye(len(x1), dtype=x1.dtype)
-        return torch.zeros(len(x1), len(x2), dtype=x1.dtype)
+        return torch.zeros_like(x1[:, :1]) * torch.zeros_like(x2[:, 0])
 
 
 class Sum(Kernel):

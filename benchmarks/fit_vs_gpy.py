@@ -14,6 +14,9 @@ timed end to end including normalisation and PCA. Times are medians
 over --repeats runs, after a warm-up fit of each. GPy is a benchmark-only
 dependency: pip install -e ".[bench]".
 
+The right-hand columns time a single start (L-BFGS straight from PCA, GPy's
+own path) for reference; the verdict uses the default training.
+
 Last line: ``fit_vs_gpy: min_speedup=<x> max_loglik_gap_pct=<y>`` where the gap
 is how much lower our log-likelihood is than GPy's, in percent of |GPy's|
 (0 when ours is higher).
@@ -66,6 +69,13 @@ def ours(strands, ds, cfg):
     return -h["final_loss"], sum(1 for _ in h["restart_losses"])
 
 
+def ours_single(strands, ds, cfg):
+    """One start only: L-BFGS straight from PCA, the same optimiser path GPy takes."""
+    single = {**cfg, "train": {**cfg["train"], "adam_iters": 0, "restarts": 0}}
+    model, h = train_model(strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, single)
+    return -h["final_loss"], 1
+
+
 def gpy(Y, X0, t):
     import GPy
     k = GPy.kern.RBF(X0.shape[1], variance=1.0, lengthscale=1.0, ARD=True)
@@ -102,7 +112,8 @@ def main():
     gpy(Yw, pca_latent(Yw, 2), cfg["train"])
 
     print(f"{'case':<22} {'n':>3} {'d':>6} {'gpy s':>8} {'artcg s':>8} {'speedup':>8} "
-          f"{'gpy loglik':>14} {'artcg loglik':>14} {'gap %':>7} {'gpy evals':>9} {'starts':>6}")
+          f"{'gpy loglik':>14} {'artcg loglik':>14} {'gap %':>7} {'gpy evals':>9} | "
+          f"{'1-start s':>9} {'speedup':>8} {'gap %':>7}")
     speedups, gaps = [], []
     for name, strands, ds, cfg in cases(args.quick):
         t = cfg["train"]
@@ -110,14 +121,17 @@ def main():
         X0 = pca_latent(Y, t["latent_dim"])
         runs_g = [timed(gpy, Y, X0, t) for _ in range(args.repeats)]
         runs_o = [timed(ours, strands, ds, cfg) for _ in range(args.repeats)]
+        runs_1 = [timed(ours_single, strands, ds, cfg) for _ in range(args.repeats)]
+        t1 = statistics.median(r[0] for r in runs_1)
         tg = statistics.median(r[0] for r in runs_g)
         to = statistics.median(r[0] for r in runs_o)
-        (llg, evg), (llo, evo) = runs_g[-1][1], runs_o[-1][1]
+        (llg, evg), (llo, _) = runs_g[-1][1], runs_o[-1][1]
         gap = max(0.0, (llg - llo) / abs(llg) * 100)
         speedups.append(tg / to)
         gaps.append(gap)
         print(f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.3f} {to:>8.3f} {tg / to:>7.1f}x "
-              f"{llg:>14.2f} {llo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>6}", flush=True)
+              f"{llg:>14.2f} {llo:>14.2f} {gap:>7.3f} {evg:>9} | "
+              f"{t1:>9.3f} {tg / t1:>7.1f}x {max(0.0, (llg - runs_1[-1][1][0]) / abs(llg) * 100):>7.3f}", flush=True)
     print(f"fit_vs_gpy: min_speedup={min(speedups):.2f} max_loglik_gap_pct={max(gaps):.4f}")
 
 
