@@ -2,20 +2,34 @@
 
 Pipeline stages, one module each, data flowing one way:
 mesh -> quads -> loops -> strands -> scalp / selection (generative input) -> dataset
--> kernels / gplvm (GP-LVM) -> model (strands in mesh units, model file) -> evaluate, plots.
+-> kernels / gplvm (GP-LVM) -> model (strands in mesh units, model file) -> decoder (ONNX)
+-> runtime (numpy + onnxruntime only, for hosts).
+
+Names below are imported on first use, so ``import artcg.runtime`` in a host
+application loads neither torch nor trimesh.
 """
 
 __version__ = "0.1.0"
 
-from .config import ConfigError, load_config
-from .dataset import Dataset, extract, load_dataset, save_dataset
-from .mesh import HairMesh, MeshError, load_mesh
-from .quads import recover_quads
-from .gplvm import GPLVMError
-from .model import HairModel, load_model, save_model, train_model
+_EXPORTS = {
+    "ConfigError": "config", "load_config": "config",
+    "Dataset": "dataset", "extract": "dataset", "load_dataset": "dataset", "save_dataset": "dataset",
+    "HairMesh": "mesh", "MeshError": "mesh", "load_mesh": "mesh",
+    "recover_quads": "quads",
+    "GPLVMError": "gplvm",
+    "HairModel": "model", "load_model": "model", "save_model": "model", "train_model": "model",
+    "export_decoder": "decoder",
+    "Runtime": "runtime",
+}
 
-__all__ = [
-    "ConfigError", "Dataset", "GPLVMError", "HairMesh", "HairModel", "MeshError", "extract", "load_config",
-    "load_dataset", "load_mesh", "load_model", "recover_quads", "save_dataset", "save_model", "train_model",
-    "__version__",
-]
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'artcg' has no attribute {name!r}")
+    import importlib
+    module = importlib.import_module(f".{_EXPORTS[name]}", __name__)
+    value = getattr(module, "export" if name == "export_decoder" else name)
+    globals()[name] = value
+    return value

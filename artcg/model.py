@@ -145,9 +145,10 @@ class HairModel:
 
         The window is square in latent units: the training points' extent in
         the two most relevant dimensions plus ``margin`` each side. Other
-        latent dimensions are held at the training mean. Pixel (row j, col i)
-        maps to ``dims[0] = x0 + (i + 0.5) * step`` and
-        ``dims[1] = y1 - (j + 0.5) * step`` (row 0 at the top).
+        latent dimensions are held at the training mean. Image coordinates
+        (u, v), pixels from the top-left corner, map to ``dims[0] = x0 + u * step``
+        and ``dims[1] = y1 - v * step``; the grid holds the pixel centres
+        (u, v) = (i + 0.5, j + 0.5).
 
         Returns
         -------

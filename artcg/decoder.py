@@ -1,0 +1,233 @@
+"""The predictive mean and variance of a trained model, frozen into an ONNX graph.
+
+The graph maps ``latent`` (B, q) to
+
+* ``strands`` (B, S, P, 3): mesh units, normalisation undone inside the graph;
+* ``variance`` (B,): predictive variance of each strand coordinate, mesh units squared;
+* ``likelihood`` (B,): the normalised likelihood ``sqrt(noise / (noise + v))`` in (0, 1]
+
+exactly as :meth:`artcg.model.HairModel.predict` defines them. Everything that
+needs a factorisation is done once at export: ``alpha' = scale K^-1 Y`` and
+``L^-1`` (the inverse Cholesky factor, so ``v = k(x, x) - |L^-1 k(X, x)|^2``, a
+sum of squares that stays accurate in float32, where ``k K^-1 k`` would cancel
+badly). The graph is then kernel arithmetic, two matrix products and a few
+element-wise ops: standard ONNX, opset 18, no Cholesky, solve, inverse, cdist
+or ``com.microsoft`` ops.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import os
+import warnings
+
+import numpy as np
+import torch
+from torch import nn
+
+from . import __version__
+from .files import atomic_write
+
+OPSET = 18  # >= 17 asked for; 18 is what the torch.export-based exporter emits natively
+LIKELIHOOD_DEFINITION = ("likelihood = sqrt(noise / (noise + v)), v = k(x,x) - k(x,X) K^-1 k(X,x) the latent "
+                         "predictive variance in normalised units; 1 where the model is certain")
+VARIANCE_DEFINITION = "variance = scale^2 * v: predictive variance of each strand coordinate, mesh units squared"
+FORBIDDEN_OPS = {"Cholesky", "Inverse", "Solve", "CDist", "Det"}
+
+
+class ExportError(RuntimeError):
+    """Export refused (parity or validity); the message gives the measured figures."""
+
+
+def frozen_kernel(kernel):
+    """A copy of ``kernel`` with its positive hyperparameters evaluated once.
+
+    The raw parameters are replaced by their constrained values and each
+    positivity transform by the identity, so the exported graph holds the
+    hyperparameters as plain constants (no Softplus per call).
+    """
+    frozen = copy.deepcopy(kernel).requires_grad_(False)
+    for module in frozen.modules():
+        if hasattr(module, "positive"):
+            with torch.no_grad():
+                for _, p in module.named_parameters(recurse=False):
+                    p.copy_(module.positive(p))
+            module.positive = nn.Identity()
+    return frozen
+
+
+class Decoder(nn.Module):
+    """latent (B, q) -> strands (B, S, P, 3), variance (B,), likelihood (B,), with constants precomputed.
+
+    Parameters
+    ----------
+    model : artcg.model.HairModel
+    dtype : torch.float32 or torch.float64
+    """
+
+    def __init__(self, model, dtype=torch.float32):
+        super().__init__()
+        post = model.posterior
+        S, P = model.shape
+        self.S, self.P = S, P
+        n = len(post.X)
+        with torch.no_grad():
+            L_inv = torch.linalg.solve_triangular(post.L, torch.eye(n, dtype=torch.float64), upper=False)
+            self.kernel = frozen_kernel(post.kernel).to(dtype)
+            self.register_buffer("X", post.X.to(dtype))
+            self.register_buffer("alpha", (post.alpha * model.scale).to(dtype))          # (n, d)
+            self.register_buffer("mean", torch.from_numpy(np.asarray(model.mean)).to(dtype))  # (d,)
+            self.register_buffer("L_inv_T", L_inv.T.contiguous().to(dtype))              # (n, n)
+            self.register_buffer("noise", torch.tensor(post.noise, dtype=dtype))
+            self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
+
+    def forward(self, latent):
+        Ks = self.kernel(latent, self.X)                                   # (B, n)
+        strands = (Ks @ self.alpha + self.mean).reshape(-1, self.S, self.P, 3)
+        w = Ks @ self.L_inv_T                                              # (B, n)
+        v = (self.kernel.diag(latent) - (w * w).sum(-1)).clamp_min(0.0)
+        return strands, v * self.scale2, torch.sqrt(self.noise / (self.noise + v))
+
+
+def metadata(model, dtype_name, manifold_image=None):
+    """``metadata_props`` of the exported graph: everything a host needs besides the graph."""
+    S, P = model.shape
+    m = model.manifold or {}
+    return {
+        "artcg_version": __version__,
+        "format": "artcg-decoder-1",
+        "kernel": model.kernel_spec,
+        "latent_dim": str(model.latent_dim),
+        "dtype": dtype_name,
+        "roots_count": str(S),
+        "points_per_strand": str(P),
+        "roots": json.dumps(np.asarray(model.roots).round(7).tolist()),
+        "scalp_center": json.dumps(np.asarray(model.scalp_center).tolist()),
+        "scalp_radius": repr(float(model.scalp_radius)),
+        "training_names": json.dumps(list(model.names)),
+        "training_latent": json.dumps(np.asarray(model.X).round(9).tolist()),
+        "manifold": json.dumps(m),
+        "manifold_image": manifold_image or "",
+        "manifold_pixel_mapping": ("image coordinates (u, v) in pixels from the top-left corner of the "
+                                   "size x size manifold image (pixel (i, j) covers [i, i+1) x [j, j+1)) <-> "
+                                   "latent[dims[0]] = bounds[0] + u * step, latent[dims[1]] = bounds[3] - v * step, "
+                                   "other dimensions = fixed; brightness = likelihood at the pixel centre"),
+        "outputs": "strands (B, S, P, 3) mesh units, Y up, root first; variance (B,); likelihood (B,)",
+        "likelihood_definition": LIKELIHOOD_DEFINITION,
+        "variance_definition": VARIANCE_DEFINITION,
+    }
+
+
+def parity_latents(model, grid=24, beyond=256, seed=0):
+    """Latent points for the parity check: a grid over the manifold window plus random points beyond it."""
+    latent, info = model.manifold_grid(size=grid)
+    x0, x1, y0, y1 = info["bounds"]
+    rng = np.random.default_rng(seed)
+    far = np.tile(np.asarray(info["fixed"]), (beyond, 1))
+    cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2
+    far[:, info["dims"][0]] = cx + rng.uniform(-4, 4, beyond) * half
+    far[:, info["dims"][1]] = cy + rng.uniform(-4, 4, beyond) * half
+    if model.latent_dim > 2:
+        others = [d for d in range(model.latent_dim) if d not in info["dims"]]
+        far[:, others] += rng.normal(0, 2 * half, (beyond, len(others)))
+    return np.concatenate([latent, far])
+
+
+def to_onnx(model, dtype="float32"):
+    """The decoder as an ``onnx.ModelProto`` (not yet checked or written)."""
+    import onnx
+
+    tdtype = {"float32": torch.float32, "float64": torch.float64}[dtype]
+    dec = Decoder(model, tdtype).eval()
+    example = torch.zeros(2, model.latent_dim, dtype=tdtype)
+    # the torch.export-based exporter (needs onnxscript); the batch axis stays dynamic.
+    # Its notes about absent torchvision ops and internal deprecations are noise here.
+    logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        program = torch.onnx.export(dec, (example,), input_names=["latent"],
+                                    output_names=["strands", "variance", "likelihood"],
+                                    dynamic_shapes=({0: torch.export.Dim("batch")},),
+                                    opset_version=OPSET, dynamo=True, verbose=False)
+    return onnx.load_from_string(program.model_proto.SerializeToString())
+
+
+def check_graph(proto):
+    """onnx.checker with full checking, plus artcg's rules: opset >= 17, standard ops only."""
+    import onnx
+
+    onnx.checker.check_model(proto, full_check=True)
+    domains = {op.domain for op in proto.graph.node if op.domain not in ("", "ai.onnx")}
+    bad = FORBIDDEN_OPS.intersection(op.op_type for op in proto.graph.node)
+    opset = max(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx"))
+    if domains or bad or opset < OPSET:
+        raise ExportError(f"graph uses non-standard domains {sorted(domains)} or ops {sorted(bad)}, opset {opset}")
+    return sorted({op.op_type for op in proto.graph.node})
+
+
+def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
+    """Export, check and verify the decoder; write ``path`` only when parity holds.
+
+    Parameters
+    ----------
+    model : artcg.model.HairModel
+    path : str, the .onnx file to write
+    dtype : "float32" or "float64"
+    tolerance : float
+        Maximum allowed |onnxruntime - torch| of strands, in scalp radii.
+    manifold_png : bool
+        Also write the manifold image beside the ONNX file as ``<stem>_manifold.png``.
+
+    Returns
+    -------
+    dict of measured figures: max strand error (mesh units and scalp radii), max variance and
+    likelihood errors, number of latent points checked, op types, file size.
+
+    Raises
+    ------
+    ExportError when the parity check fails (nothing is written).
+    """
+    import onnxruntime as ort
+
+    from .plots import manifold_image
+    from .files import save_png
+
+    path = os.fspath(path)
+    stem = os.path.splitext(os.path.basename(path))[0]
+    png_name = f"{stem}_manifold.png" if manifold_png else None
+    image = None
+    if manifold_png or not model.manifold:
+        image, model.manifold = manifold_image(model)
+    proto = to_onnx(model, dtype)
+    for key, value in metadata(model, dtype, png_name).items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    ops = check_graph(proto)
+    data = proto.SerializeToString()
+
+    latent = parity_latents(model)
+    ref_strands, ref_var, ref_lik = model.predict(latent)
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sess = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+    strands, var, lik = sess.run(None, {"latent": latent.astype(dtype)})
+    err = float(np.abs(strands - ref_strands).max())
+    report = {
+        "points_checked": len(latent), "dtype": dtype,
+        "max_strand_error_units": err, "max_strand_error_radii": err / model.scalp_radius,
+        "tolerance_radii": tolerance,
+        "max_variance_error": float(np.abs(var - ref_var).max()),
+        "max_likelihood_error": float(np.abs(lik - ref_lik).max()),
+        "ops": ops, "bytes": len(data),
+    }
+    if not err / model.scalp_radius <= tolerance:
+        raise ExportError(f"parity check failed: onnxruntime strands differ from torch by {err:.3g} mesh units "
+                          f"= {err / model.scalp_radius:.3g} scalp radii > {tolerance:g} over {len(latent)} latent "
+                          f"points; nothing written (try --dtype float64)")
+    atomic_write(path, lambda f: f.write(data), ".onnx")
+    if png_name:
+        save_png(image, os.path.join(os.path.dirname(os.path.abspath(path)), png_name))
+    report["path"] = path
+    return report

@@ -1,0 +1,104 @@
+"""Decode latent points with an exported ONNX decoder: numpy and onnxruntime only (no torch).
+
+    from artcg.runtime import Runtime
+    rt = Runtime("runs/rbf/decoder.onnx")
+    strands, variance, likelihood = rt.decode([[0.3, -1.2]])   # (1, S, P, 3), (1,), (1,)
+    latent = rt.pixel_to_latent(u, v)                           # mouse position on the manifold image
+
+Everything a host needs is in the file's metadata (see ``Runtime.meta``): roots,
+scalp sphere, training names and latent points, the manifold image's window
+and pixel mapping, and the definitions of variance and likelihood.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import onnxruntime as ort
+
+_JSON_KEYS = ("roots", "scalp_center", "training_names", "training_latent", "manifold")
+
+
+class Runtime:
+    """An ONNX decoder session.
+
+    Parameters
+    ----------
+    path : str, the .onnx file written by ``export.py``
+    threads : int, onnxruntime intra-op threads (1 is fastest for single latents)
+    """
+
+    def __init__(self, path, threads=1):
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"{path}: no such decoder file; write one with python export.py RUN_DIR")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:
+            raise ValueError(f"{path}: onnxruntime cannot load this file ({type(exc).__name__}: {exc})") from None
+        raw = self.session.get_modelmeta().custom_metadata_map
+        if raw.get("format") != "artcg-decoder-1":
+            raise ValueError(f"{path}: not an artcg decoder (metadata format {raw.get('format')!r})")
+        self.meta = {k: (json.loads(v) if k in _JSON_KEYS else v) for k, v in raw.items()}
+        self.path = path
+        self.latent_dim = int(raw["latent_dim"])
+        self.shape = (int(raw["roots_count"]), int(raw["points_per_strand"]))
+        self.roots = np.asarray(self.meta["roots"], np.float64)
+        self.scalp_center = np.asarray(self.meta["scalp_center"], np.float64)
+        self.scalp_radius = float(raw["scalp_radius"])
+        self.names = list(self.meta["training_names"])
+        self.training_latent = np.asarray(self.meta["training_latent"], np.float64)
+        self.dtype = np.dtype(raw["dtype"])
+        self._input = self.session.get_inputs()[0].name
+
+    def decode(self, latent):
+        """Decode latent points.
+
+        Parameters
+        ----------
+        latent : array-like (B, q) or (q,), real numbers
+
+        Returns
+        -------
+        strands (B, S, P, 3) mesh units; variance (B,) mesh units squared; likelihood (B,) in (0, 1]
+        """
+        z = np.asarray(latent)
+        if z.dtype.kind not in "fiu":
+            raise TypeError(f"latent must be real numbers, got dtype {z.dtype}")
+        if z.ndim == 1:
+            z = z[None, :]
+        if z.ndim != 2 or z.shape[1] != self.latent_dim or z.shape[0] == 0:
+            raise ValueError(f"latent must be (B, {self.latent_dim}) with B >= 1, got shape {np.shape(latent)}")
+        z = np.ascontiguousarray(z, dtype=self.dtype)
+        if not np.isfinite(z).all():
+            raise ValueError("latent contains NaN or infinite values")
+        strands, variance, likelihood = self.session.run(None, {self._input: z})
+        return strands, variance, likelihood
+
+    def pixel_to_latent(self, u, v):
+        """Latent point (q,) at image coordinates (u, v) of the manifold image.
+
+        (u, v) are pixels from the image's top-left corner, as a mouse reports
+        them; pixel (i, j) covers [i, i+1) x [j, j+1), its centre is (i + 0.5, j + 0.5).
+        """
+        m = self.meta["manifold"]
+        z = np.asarray(m["fixed"], np.float64).copy()
+        z[m["dims"][0]] = m["bounds"][0] + u * m["step"]
+        z[m["dims"][1]] = m["bounds"][3] - v * m["step"]
+        return z
+
+    def latent_to_pixel(self, latent):
+        """Image coordinates (u, v) of latent point (q,) on the manifold image."""
+        m = self.meta["manifold"]
+        z = np.asarray(latent, np.float64)
+        return (z[m["dims"][0]] - m["bounds"][0]) / m["step"], (m["bounds"][3] - z[m["dims"][1]]) / m["step"]
+
+    def manifold_image_path(self):
+        """Path of the manifold image written beside the decoder, or None."""
+        name = self.meta.get("manifold_image")
+        return os.path.join(os.path.dirname(os.path.abspath(self.path)), name) if name else None

@@ -1,0 +1,162 @@
+"""Decode latency and throughput: the ONNX decoder (onnxruntime) against torch eager and GPy's predict.
+
+    python benchmarks/decode.py [--calls 2000] [--batch 4096]
+
+The model: RBF GP-LVM on the embedded default data (n = 30 synthetic styles,
+S = 342 roots x P = 10 points = 10,260 values), exported as float32. Single
+latency is the median over --calls individual calls of one latent point
+(onnxruntime with one intra-op thread; the full artcg.runtime.decode,
+input checks included, and the bare session.run), measured in a child
+process that imports numpy and onnxruntime only, as a host application would
+(torch's idle OpenMP workers in the training process would otherwise compete
+for the 2 cores). Batch throughput is the
+median over 7 runs of --batch random latents in the manifold window. GPy's
+predict runs on a GPy GPLVM holding the same X, normalised Y and
+hyperparameters (pip install -e ".[bench]").
+
+Last line: ``decode: single_us=<a> batch_per_s=<b> speedup_vs_gpy=<c>`` with c =
+GPy's single-latent predict time / ours.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import statistics
+import sys
+import tempfile
+import time
+import warnings
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from artcg.runtime import Runtime  # noqa: E402
+
+
+def median_seconds(f, runs, warm):
+    """Median wall time of ``runs`` calls of f after ``warm`` untimed ones."""
+    for _ in range(warm):
+        f()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def per_call(f, calls, warm=200):
+    return median_seconds(f, calls, warm)
+
+
+def per_batch(f, batch, runs=7):
+    return batch / median_seconds(f, runs, 1)
+
+
+def host_timings(path, calls, batch, lo, hi):
+    """onnxruntime figures, measured as a host sees them: numpy + onnxruntime only, no torch in the process."""
+    rng = np.random.default_rng(0)
+    one = rng.uniform(lo, hi, (1, len(lo))).astype(np.float32)
+    many = rng.uniform(lo, hi, (batch, len(lo))).astype(np.float32)
+    rt = Runtime(path, threads=1)
+    feed = {"latent": one}
+    out = {"single_rt": per_call(lambda: rt.decode(one), calls),
+           "single_run": per_call(lambda: rt.session.run(None, feed), calls),
+           "batch_rt": per_batch(lambda: rt.decode(many), batch)}
+    rt_all = Runtime(path, threads=os.cpu_count())
+    out["batch_rt_all"] = per_batch(lambda: rt_all.decode(many), batch)
+    return out
+
+
+def gpy_model(model):
+    warnings.filterwarnings("ignore", category=ImportWarning)
+    import GPy
+    gp = model.gplvm
+    k = GPy.kern.RBF(model.latent_dim, variance=gp.kernel.variance.item(),
+                     lengthscale=gp.kernel.lengthscale.detach().numpy(), ARD=True)
+    m = GPy.models.GPLVM(gp.Y.numpy(), model.latent_dim, X=model.X.copy(), kernel=k)
+    m.likelihood.variance = gp.noise.item()
+    return m
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--calls", type=int, default=2000)
+    ap.add_argument("--batch", type=int, default=4096)
+    ap.add_argument("--host", nargs=3, metavar=("ONNX", "LO", "HI"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.host:  # the child process: no torch imported
+        path, lo, hi = args.host[0], json.loads(args.host[1]), json.loads(args.host[2])
+        print(json.dumps(host_timings(path, args.calls, args.batch, np.array(lo), np.array(hi))))
+        assert "torch" not in sys.modules
+        return
+
+    import torch
+
+    from artcg.config import load_config
+    from artcg.dataset import synthetic_dataset
+    from artcg.decoder import export
+    from artcg.model import train_model
+
+    cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
+    ds, _ = synthetic_dataset(os.path.join(ROOT, "data"), 30, 0, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    n, (S, P) = len(model.names), model.shape
+    tmp = tempfile.mkdtemp()
+    path = os.path.join(tmp, "decoder.onnx")
+    export(model, path, "float32", manifold_png=False)
+    print(f"model: rbf, n={n}, S={S}, P={P} ({S * P * 3:,} values), decoder {os.path.getsize(path) / 1e6:.2f} MB "
+          f"(alpha alone {n * S * P * 3 * 4 / 1e6:.2f} MB float32)")
+
+    rng = np.random.default_rng(0)
+    lo, hi = model.X.min(0), model.X.max(0)
+    one32 = rng.uniform(lo, hi, (1, model.latent_dim)).astype(np.float32)
+    one64 = one32.astype(np.float64)
+    many32 = rng.uniform(lo, hi, (args.batch, model.latent_dim)).astype(np.float32)
+
+    child = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--batch", str(args.batch),
+                            "--host", path, json.dumps(lo.tolist()), json.dumps(hi.tolist())],
+                           capture_output=True, text=True, check=True)
+    h = json.loads(child.stdout.strip().splitlines()[-1])
+    single_rt, batch_rt = h["single_rt"], h["batch_rt"]
+    rows = [("onnxruntime, artcg.runtime.decode", single_rt, batch_rt),
+            ("onnxruntime, bare session.run", h["single_run"], None),
+            (f"onnxruntime, {os.cpu_count()} threads (batch)", None, h["batch_rt_all"])]
+    batch_rt_all = h["batch_rt_all"]
+
+    torch.set_num_threads(1)
+    single_torch = per_call(lambda: model.predict(one64), args.calls)
+    batch_torch = per_batch(lambda: model.predict(many32.astype(np.float64)), args.batch)
+    rows.append(("torch eager, HairModel.predict (float64)", single_torch, batch_torch))
+    from artcg.decoder import Decoder
+    dec = Decoder(model, torch.float32).eval()
+    t_one, t_many = torch.from_numpy(one32), torch.from_numpy(many32)
+    with torch.no_grad():
+        single_dec = per_call(lambda: dec(t_one), args.calls)
+        batch_dec = per_batch(lambda: dec(t_many), args.batch)
+    rows.append(("torch eager, the exported Decoder (float32)", single_dec, batch_dec))
+
+    single_gpy = batch_gpy = None
+    try:
+        m = gpy_model(model)
+        single_gpy = per_call(lambda: m.predict(one64), min(args.calls, 1000))
+        batch_gpy = per_batch(lambda: m.predict(many32.astype(np.float64)), args.batch, runs=3)
+        rows.append(("GPy GPLVM.predict", single_gpy, batch_gpy))
+    except ImportError:
+        print("# GPy not installed (pip install -e '.[bench]'): GPy rows skipped")
+
+    print(f"{'decoder':<42} {'single latent, us':>18} {'batch, latents/s':>18}")
+    for name, single, batch in rows:
+        s = f"{single * 1e6:>18.1f}" if single else f"{'':>18}"
+        b = f"{batch:>18,.0f}" if batch else f"{'':>18}"
+        print(f"{name:<42} {s} {b}")
+    speed = single_gpy / single_rt if single_gpy else float("nan")
+    print(f"decode: single_us={single_rt * 1e6:.1f} batch_per_s={max(batch_rt, batch_rt_all):.0f} "
+          f"speedup_vs_gpy={speed:.1f}")
+
+
+if __name__ == "__main__":
+    main()

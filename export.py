@@ -1,0 +1,51 @@
+"""Freeze a trained model into an ONNX decoder: latent -> strands, variance, likelihood.
+
+    python export.py RUN_DIR [--out decoder.onnx] [--dtype float32|float64]
+
+Writes RUN_DIR/decoder.onnx by default, and <stem>_manifold.png beside it.
+The graph is checked (onnx.checker, full) and run with onnxruntime against the
+torch model on a latent grid over the manifold and random points beyond it;
+when strands differ by more than 1e-4 scalp radii nothing is written and the
+exit status is 1. The measured figure is printed either way. Hosts decode with
+artcg.runtime (numpy + onnxruntime only) or any ONNX runtime.
+"""
+
+import argparse
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, ROOT)
+
+from artcg.decoder import ExportError, export  # noqa: E402
+from artcg.model import load_model  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run_dir", help="run directory written by train.py")
+    ap.add_argument("--out", help="ONNX file to write (default RUN_DIR/decoder.onnx)")
+    ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--tolerance", type=float, default=1e-4, help="max strand error allowed, scalp radii")
+    args = ap.parse_args(argv)
+    try:
+        model = load_model(args.run_dir)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    out = args.out or os.path.join(args.run_dir, "decoder.onnx")
+    try:
+        r = export(model, out, args.dtype, args.tolerance)
+    except ExportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"parity ({r['points_checked']} latent points, {args.dtype}): max strand error "
+          f"{r['max_strand_error_units']:.3g} mesh units = {r['max_strand_error_radii']:.3g} scalp radii "
+          f"(limit {args.tolerance:g}); variance {r['max_variance_error']:.3g}, likelihood "
+          f"{r['max_likelihood_error']:.3g}")
+    print(f"wrote {out} ({r['bytes'] / 1e6:.2f} MB, ops: {', '.join(r['ops'])})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

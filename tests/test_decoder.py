@@ -1,0 +1,135 @@
+"""ONNX export: graph rules, metadata, parity gate, dynamic batch; the torch-free runtime."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import onnx
+import pytest
+from PIL import Image
+
+import export as export_cli
+from artcg.config import load_config
+from artcg.dataset import synthetic_dataset
+from artcg.decoder import FORBIDDEN_OPS, OPSET, ExportError, export
+from artcg.model import save_model, train_model
+from artcg.runtime import Runtime
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A small trained model (q = 3, matern52+linear+bias) saved as a run directory."""
+    cfg = load_config(os.path.join(ROOT, "configs", "small.toml"))
+    cfg["train"].update(kernel="matern52+linear+bias", latent_dim=3, adam_iters=30, lbfgs_iters=150)
+    ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 7, 5, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    out = tmp_path_factory.mktemp("run")
+    save_model(model, out)
+    return out, model
+
+
+@pytest.fixture(scope="module")
+def exported(run_dir):
+    out, model = run_dir
+    path = out / "decoder.onnx"
+    assert export_cli.main([str(out)]) == 0
+    return path, model
+
+
+def test_graph_is_standard_onnx(exported):
+    path, _ = exported
+    proto = onnx.load(path)
+    onnx.checker.check_model(proto, full_check=True)
+    ops = {n.op_type for n in proto.graph.node}
+    assert not ops & FORBIDDEN_OPS and all(n.domain in ("", "ai.onnx") for n in proto.graph.node)
+    assert max(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx")) >= OPSET
+    assert [i.name for i in proto.graph.input] == ["latent"]
+    assert [o.name for o in proto.graph.output] == ["strands", "variance", "likelihood"]
+
+
+def test_metadata_is_enough_for_a_host(exported):
+    path, model = exported
+    rt = Runtime(path)
+    assert rt.latent_dim == 3 and rt.shape == model.shape and rt.names == model.names
+    np.testing.assert_allclose(rt.roots, model.roots, atol=1e-6)
+    np.testing.assert_allclose(rt.training_latent, model.X, atol=1e-8)
+    assert rt.scalp_radius == model.scalp_radius
+    for key in ("artcg_version", "kernel", "likelihood_definition", "manifold_pixel_mapping"):
+        assert rt.meta[key]
+    # the manifold image sits beside the decoder, and the pixel mapping places the training points on it
+    img = np.asarray(Image.open(rt.manifold_image_path()).convert("RGB"), float)
+    assert img.shape[:2] == (rt.meta["manifold"]["size"],) * 2
+    dims = rt.meta["manifold"]["dims"]
+    for z in rt.training_latent:
+        u, v = rt.latent_to_pixel(z)
+        back = rt.pixel_to_latent(u, v)
+        np.testing.assert_allclose(back[dims], z[dims], atol=1e-9)
+        r, g, b = img[int(v), int(u)]
+        assert r > g + 60 and r > b + 60  # the red training-point marker
+
+
+@pytest.mark.parametrize("batch", [1, 7, 1000])
+def test_onnx_matches_torch_with_a_dynamic_batch(exported, batch):
+    path, model = exported
+    z = np.random.default_rng(batch).normal(0, 2, (batch, 3))
+    strands, variance, likelihood = Runtime(path).decode(z)
+    ref = model.predict(z)
+    assert strands.shape == (batch, *model.shape, 3) and variance.shape == likelihood.shape == (batch,)
+    assert np.abs(strands - ref[0]).max() <= 1e-4 * model.scalp_radius
+    np.testing.assert_allclose(likelihood, ref[2], atol=1e-5)
+    np.testing.assert_allclose(variance, ref[1], rtol=1e-3, atol=1e-9 * model.scale ** 2)
+
+
+def test_float64_export_is_tighter(run_dir, tmp_path):
+    _, model = run_dir
+    r32 = export(model, tmp_path / "a.onnx", "float32", manifold_png=False)
+    r64 = export(model, tmp_path / "b.onnx", "float64", manifold_png=False)
+    assert r64["max_strand_error_radii"] < r32["max_strand_error_radii"] <= 1e-4
+    assert Runtime(tmp_path / "b.onnx").decode(np.zeros(3))[0].dtype == np.float64
+
+
+def test_parity_gate_refuses_to_write(run_dir, tmp_path, capsys):
+    out, model = run_dir
+    target = tmp_path / "refused.onnx"
+    with pytest.raises(ExportError, match="parity check failed"):
+        export(model, target, "float32", tolerance=0.0)
+    assert export_cli.main([str(out), "--out", str(target), "--tolerance", "0"]) == 1
+    assert "scalp radii" in capsys.readouterr().err
+    assert not target.exists() and os.listdir(tmp_path) == []
+
+
+def test_runtime_rejects_bad_input(exported, tmp_path):
+    path, _ = exported
+    rt = Runtime(path)
+    with pytest.raises(ValueError, match=r"latent must be \(B, 3\)"):
+        rt.decode(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        rt.decode([[0.0, np.nan, 1.0]])
+    with pytest.raises(TypeError, match="real numbers"):
+        rt.decode(np.array([["a", "b", "c"]]))
+    with pytest.raises(TypeError, match="real numbers"):
+        rt.decode(np.zeros((1, 3), complex))
+    with pytest.raises(FileNotFoundError, match="no such decoder"):
+        Runtime(tmp_path / "missing.onnx")
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"not a graph")
+    with pytest.raises(ValueError, match="cannot load"):
+        Runtime(junk)
+
+
+def test_runtime_imports_no_torch(exported):
+    path, _ = exported
+    code = ("import sys; from artcg.runtime import Runtime; "
+            f"s, v, l = Runtime({str(path)!r}).decode([[0.0, 0.0, 0.0]]); "
+            "assert s.shape[0] == 1; bad = [m for m in ('torch', 'trimesh', 'scipy') if m in sys.modules]; "
+            "assert not bad, bad; print('ok')")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
+
+
+def test_export_cli_errors_on_a_non_run(tmp_path, capsys):
+    assert export_cli.main([str(tmp_path)]) == 1
+    assert "is this a run directory" in capsys.readouterr().err
