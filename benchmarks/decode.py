@@ -6,10 +6,11 @@ The model: RBF GP-LVM on the embedded default data (n = 30 synthetic styles,
 S = 342 roots x P = 10 points = 10,260 values), exported as float32. Single
 latency is the median over --calls individual calls of one latent point
 (onnxruntime with one intra-op thread; the full artcg.runtime.decode,
-input checks included, and the bare session.run), measured in a child
-process that imports numpy and onnxruntime only, as a host application would
-(torch's idle OpenMP workers in the training process would otherwise compete
-for the 2 cores). Batch throughput is the
+input checks included, and the bare session.run), measured in --processes
+fresh child processes that import numpy and onnxruntime only, as a host
+application would; the median over processes is reported (single-call
+latency is bimodal from process to process here, ~35 or ~65 us, which looks
+like where the 1.2 MB alpha lands in the cache). Batch throughput is the
 median over 7 runs of --batch random latents in the manifold window. GPy's
 predict runs on a GPy GPLVM holding the same X, normalised Y and
 hyperparameters (pip install -e ".[bench]").
@@ -86,41 +87,56 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--calls", type=int, default=2000)
     ap.add_argument("--batch", type=int, default=4096)
+    ap.add_argument("--processes", type=int, default=5, help="fresh host processes; the median is reported")
     ap.add_argument("--host", nargs=3, metavar=("ONNX", "LO", "HI"), help=argparse.SUPPRESS)
+    ap.add_argument("--prepare", metavar="DIR", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.host:  # the child process: no torch imported
+    if args.host:  # child process 2: the host's view, no torch imported
         path, lo, hi = args.host[0], json.loads(args.host[1]), json.loads(args.host[2])
         print(json.dumps(host_timings(path, args.calls, args.batch, np.array(lo), np.array(hi))))
         assert "torch" not in sys.modules
         return
 
-    import torch
+    if args.prepare:  # child process 1: train and export, so the timing child starts on a quiet machine
+        from artcg.config import load_config
+        from artcg.dataset import synthetic_dataset
+        from artcg.decoder import export
+        from artcg.model import save_model, train_model
+        cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
+        ds, _ = synthetic_dataset(os.path.join(ROOT, "data"), 30, 0, cfg)
+        model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+        save_model(model, args.prepare)
+        export(model, os.path.join(args.prepare, "decoder.onnx"), "float32", manifold_png=False)
+        return
 
-    from artcg.config import load_config
-    from artcg.dataset import synthetic_dataset
-    from artcg.decoder import export
-    from artcg.model import train_model
-
-    cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
-    ds, _ = synthetic_dataset(os.path.join(ROOT, "data"), 30, 0, cfg)
-    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
-    n, (S, P) = len(model.names), model.shape
     tmp = tempfile.mkdtemp()
     path = os.path.join(tmp, "decoder.onnx")
-    export(model, path, "float32", manifold_png=False)
+    subprocess.run([sys.executable, __file__, "--prepare", tmp], check=True)
+    meta = Runtime(path).training_latent
+    lo, hi = meta.min(0), meta.max(0)
+    hosts = []
+    for _ in range(args.processes):
+        child = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--batch", str(args.batch),
+                                "--host", path, json.dumps(lo.tolist()), json.dumps(hi.tolist())],
+                               capture_output=True, text=True, check=True)
+        hosts.append(json.loads(child.stdout.strip().splitlines()[-1]))
+    h = {k: statistics.median(x[k] for x in hosts) for k in hosts[0]}
+    print("onnxruntime single-latent medians per process, us: "
+          + ", ".join(f"{x['single_rt'] * 1e6:.1f}" for x in hosts))
+
+    import torch
+
+    from artcg.model import load_model
+    model = load_model(tmp)
+    n, (S, P) = len(model.names), model.shape
     print(f"model: rbf, n={n}, S={S}, P={P} ({S * P * 3:,} values), decoder {os.path.getsize(path) / 1e6:.2f} MB "
           f"(alpha alone {n * S * P * 3 * 4 / 1e6:.2f} MB float32)")
-
     rng = np.random.default_rng(0)
     lo, hi = model.X.min(0), model.X.max(0)
     one32 = rng.uniform(lo, hi, (1, model.latent_dim)).astype(np.float32)
     one64 = one32.astype(np.float64)
     many32 = rng.uniform(lo, hi, (args.batch, model.latent_dim)).astype(np.float32)
 
-    child = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--batch", str(args.batch),
-                            "--host", path, json.dumps(lo.tolist()), json.dumps(hi.tolist())],
-                           capture_output=True, text=True, check=True)
-    h = json.loads(child.stdout.strip().splitlines()[-1])
     single_rt, batch_rt = h["single_rt"], h["batch_rt"]
     rows = [("onnxruntime, artcg.runtime.decode", single_rt, batch_rt),
             ("onnxruntime, bare session.run", h["single_run"], None),
