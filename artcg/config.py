@@ -20,6 +20,10 @@ DEFAULTS = {
     "train": {"kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
               "prior": False, "noise": 0.1, "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
               "lbfgs_iters": 500, "restarts": 1, "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
+    # hair cards from predicted strands (artcg generate / preview)
+    "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False},
+    # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
+    "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0},
 }
 
 # keys that decide the generative input: two datasets are comparable only if these agree
@@ -73,6 +77,21 @@ def _check(cfg, source):
             fail(f"train.{key} must be true or false, got {t[key]!r}")
     if not isinstance(t["kernel"], str) or not t["kernel"]:
         fail(f"train.kernel must be a kernel name such as 'rbf' or 'rbf+linear', got {t['kernel']!r}")
+    c = cfg["cards"]
+    for key in ("width", "tip"):
+        if not isinstance(c[key], (int, float)) or isinstance(c[key], bool) or c[key] < 0:
+            fail(f"cards.{key} must be a non-negative number, got {c[key]!r}")
+    if c["profile"] not in ("linear", "quadratic", "constant"):
+        fail(f"cards.profile must be 'linear', 'quadratic' or 'constant', got {c['profile']!r}")
+    if not isinstance(c["segments"], int) or c["segments"] < 0:
+        fail(f"cards.segments must be 0 (one quad per strand segment) or a positive integer, got {c['segments']!r}")
+    g = cfg["generate"]
+    if not isinstance(g["smooth"], int) or g["smooth"] < 0:
+        fail(f"generate.smooth must be a non-negative integer, got {g['smooth']!r}")
+    if not (isinstance(g["margin"], (int, float)) and g["margin"] >= 0):
+        fail(f"generate.margin must be a non-negative number, got {g['margin']!r}")
+    if not (isinstance(g["min_likelihood"], (int, float)) and 0 <= g["min_likelihood"] <= 1):
+        fail(f"generate.min_likelihood must be in [0, 1], got {g['min_likelihood']!r}")
     sc = cfg["scalp"]
     if (sc["center"] is None) != (sc["radius"] is None):
         fail("scalp.center and scalp.radius go together: give both, or neither to fit the sphere to --head")

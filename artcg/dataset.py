@@ -299,8 +299,8 @@ def _notify(on_mesh, res, err, path, bar):
 def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     """The embedded default data: a synthetic set from :mod:`artcg.synth`, extracted and cached.
 
-    Meshes go to ``folder/synth-<count>-s<seed>/``, the dataset to
-    ``folder/synth-<count>-s<seed>-<config hash>.npz``; both are reused when
+    Meshes go to ``folder/synth<version>-<count>-s<seed>/``, the dataset to
+    ``folder/synth<version>-<count>-s<seed>-<config hash>.npz``; both are reused when
     present (generation is deterministic per seed), so only the first call
     pays for them.
 
@@ -310,12 +310,12 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     """
     import hashlib
 
-    from .synth import write_set
+    from .synth import VERSION, write_set
 
     cfg = config if isinstance(config, dict) else load_config(config)
     key = hashlib.sha1(json.dumps({k: cfg[k] for k in ("mesh", "roots", "strands", "repair", "selection",
                                                        "augment")}, sort_keys=True).encode()).hexdigest()[:10]
-    name = f"synth-{count}-s{seed}"
+    name = f"synth{VERSION}-{count}-s{seed}"
     path = os.path.join(folder, f"{name}-{key}.npz")
     if os.path.isfile(path):
         return load_dataset(path), path

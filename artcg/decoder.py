@@ -106,6 +106,9 @@ def metadata(model, dtype_name, manifold_image=None):
         "roots": json.dumps(np.asarray(model.roots).round(7).tolist()),
         "scalp_center": json.dumps(np.asarray(model.scalp_center).tolist()),
         "scalp_radius": repr(float(model.scalp_radius)),
+        # Gaussian noise variance per strand coordinate, mesh units squared: with ``variance`` it gives
+        # the full predictive variance, which projection (artcg project) needs
+        "noise_units": repr(float(model.posterior.noise * model.scale ** 2)),
         "training_names": json.dumps(list(model.names)),
         "training_latent": json.dumps(np.asarray(model.X).round(9).tolist()),
         "manifold": json.dumps(m),
@@ -117,6 +120,8 @@ def metadata(model, dtype_name, manifold_image=None):
         "outputs": "strands (B, S, P, 3) mesh units, Y up, root first; variance (B,); likelihood (B,)",
         "likelihood_definition": LIKELIHOOD_DEFINITION,
         "variance_definition": VARIANCE_DEFINITION,
+        # the resolved config: lets a host extract new meshes onto the same roots (artcg project)
+        "config": json.dumps(model.config, sort_keys=True),
     }
 
 

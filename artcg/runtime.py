@@ -18,7 +18,7 @@ import os
 import numpy as np
 import onnxruntime as ort
 
-_JSON_KEYS = ("roots", "scalp_center", "training_names", "training_latent", "manifold")
+_JSON_KEYS = ("roots", "scalp_center", "training_names", "training_latent", "manifold", "config")
 
 
 class Runtime:
@@ -51,6 +51,7 @@ class Runtime:
         self.roots = np.asarray(self.meta["roots"], np.float64)
         self.scalp_center = np.asarray(self.meta["scalp_center"], np.float64)
         self.scalp_radius = float(raw["scalp_radius"])
+        self.noise = float(raw.get("noise_units", "nan"))
         self.names = list(self.meta["training_names"])
         self.training_latent = np.asarray(self.meta["training_latent"], np.float64)
         self.dtype = np.dtype(raw["dtype"])

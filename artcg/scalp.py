@@ -38,8 +38,14 @@ class Scalp:
         if head is not None:
             # vertices plus an even surface sample: a KD-tree query is then a
             # close upper bound on the distance to the surface, and fast
-            pts, _ = trimesh.sample.sample_surface_even(head, head_samples, seed=0)
-            self._tree = cKDTree(np.concatenate([np.asarray(head.vertices), pts]))
+            pts, faces = trimesh.sample.sample_surface_even(head, head_samples, seed=0)
+            self._samples = np.concatenate([np.asarray(head.vertices), pts])
+            normals = np.concatenate([np.asarray(head.vertex_normals), np.asarray(head.face_normals)[faces]])
+            # outward normals whatever the file's winding: most should point away from the centroid
+            if np.einsum("ij,ij->", self._samples - self._samples.mean(0), normals) < 0:
+                normals = -normals
+            self._normals = normals
+            self._tree = cKDTree(self._samples)
 
     def distance(self, points):
         """(N,) unsigned distance of (N, 3) points to the head surface, or to
@@ -48,6 +54,29 @@ class Scalp:
         if self._tree is not None:
             return self._tree.query(p)[0]
         return np.abs(np.linalg.norm(p - self.center, axis=1) - self.radius)
+
+    def inside(self, points):
+        """(N,) bool: inside the head mesh (when given) or the sphere.
+
+        For a head, a point is inside when it lies behind the outward normal of
+        its nearest surface sample: robust for open meshes (necks, eye holes)
+        where ray-parity tests fail.
+        """
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        if self._tree is None:
+            return np.linalg.norm(p - self.center, axis=1) < self.radius * (1 - 1e-9)
+        _, i = self._tree.query(p)
+        return np.einsum("ij,ij->i", p - self._samples[i], self._normals[i]) < 0
+
+    def lift(self, points, margin):
+        """(N, 3) points moved onto the surface (head or sphere) plus ``margin`` mesh units outward."""
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        if self._tree is None:
+            d = p - self.center
+            return self.center + (self.radius + margin) * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True),
+                                                                         1e-12)
+        _, i = self._tree.query(p)
+        return self._samples[i] + margin * self._normals[i]
 
     def project(self, points):
         """(N, 3) points moved radially onto the sphere."""
@@ -112,3 +141,48 @@ def root_grid(scalp, roots_config):
     d = root_directions(roots_config["polar_range"], roots_config["polar_count"],
                         roots_config["azimuth_range"], roots_config["azimuth_count"])
     return scalp.center + scalp.radius * d
+
+
+def push_outside(strands, scalp, margin=0.02, smooth=3):
+    """Scalp repair after prediction: no strand point inside the head (or the sphere).
+
+    Points inside are moved to the surface plus ``margin`` (scalp radii); then
+    the moved strands are smoothed ``smooth`` times (each interior point halfway
+    to its neighbours' midpoint, roots kept) and pushed out again, so a repaired
+    strand bends smoothly around the head instead of kinking at the surface.
+
+    Parameters
+    ----------
+    strands : (S, P, 3) or (B, S, P, 3) array, mesh units
+    scalp : Scalp (with a head mesh: tested against the head surface)
+
+    Returns
+    -------
+    (repaired strands, same shape; report dict with ``inside_before`` and
+    ``inside_after``, fractions of all points)
+    """
+    x = np.array(strands, np.float64)
+    shape = x.shape
+    x = x.reshape(-1, shape[-2], 3)
+    m = margin * scalp.radius
+    inside = scalp.inside(x.reshape(-1, 3)).reshape(x.shape[:2])
+    before = float(inside.mean())
+    touched = inside.any(1)
+    if touched.any():
+        y = x[touched]
+        for it in range(smooth + 1):
+            flat = y.reshape(-1, 3)
+            bad = scalp.inside(flat)
+            flat[bad] = scalp.lift(flat[bad], m)
+            y = flat.reshape(y.shape)
+            if it == smooth:
+                break
+            mid = 0.5 * (y[:, :-2] + y[:, 2:])
+            y[:, 1:-1] += 0.5 * (mid - y[:, 1:-1])
+        # the last smoothing pass may dip a point back in by a hair: a final lift keeps the promise
+        flat = y.reshape(-1, 3)
+        bad = scalp.inside(flat)
+        flat[bad] = scalp.lift(flat[bad], m)
+        x[touched] = flat.reshape(y.shape)
+    after = float(scalp.inside(x.reshape(-1, 3)).mean())
+    return x.reshape(shape), {"inside_before": before, "inside_after": after}

@@ -72,7 +72,10 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
             dist, owner = tree.query(pts, k=2)
             pick = np.where(owner[:, 0] == np.arange(n), 1, 0)
             dist, owner = dist[np.arange(n), pick], owner[np.arange(n), pick]
-            hit = (dist <= touch) & (d_start > d_start[owner]) & ~continues
+            # ...but a copy of that strand (overlapping cards, both rooted at the same
+            # spot) touches its tip too: a continuation starts somewhere else
+            same_start = np.linalg.norm(starts - starts[owner], axis=1) <= touch
+            hit = (dist <= touch) & (d_start > d_start[owner]) & ~same_start & ~continues
             if end == 1:  # its far end touches a tip: it runs the other way
                 strands = [s[::-1] if h else s for s, h in zip(strands, hit)]
             continues |= hit

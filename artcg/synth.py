@@ -19,6 +19,10 @@ from .files import atomic_write
 
 HEAD_CENTER = np.array([0.0, 1.65, 0.0])  # metres, a real head's size
 HEAD_RADIUS = 0.1
+# how fast a strand turns downward: about two radians over its length, so hair falls instead of sticking out
+GRAVITY = 2.0
+# bump when generated hair changes, so cached default data (artcg.dataset.synthetic_dataset) is rebuilt
+VERSION = 2
 
 
 @dataclass
@@ -116,7 +120,7 @@ def _card(root_dir, is_fringe, style, rng, center, radius):
         rows.append(row)
         # step on: gravity bends the strand down, volume keeps it off the head
         out = (centre - center) / np.linalg.norm(centre - center)
-        t = t + (0.55 / L) * np.array([0.0, -1.0, 0.0]) + (lift / length) * out * 0.3
+        t = t + (GRAVITY / L) * np.array([0.0, -1.0, 0.0]) + (lift / length) * out * 0.3
         t /= np.linalg.norm(t)
         b = b - (b @ t) * t
         b /= np.linalg.norm(b)

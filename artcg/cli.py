@@ -1,0 +1,205 @@
+"""The ``artcg`` command: generate hair cards, preview the latent space, project existing hair.
+
+    artcg generate MODEL --latent X Y --out hair.glb [--head HEAD.obj] [--min-likelihood T]
+    artcg preview MODEL --out grid.png [--grid 4] [--at grid|peaks] [--head HEAD.obj]
+    artcg project MODEL mesh.obj [--head HEAD.obj] [--json]
+
+MODEL is a run directory (train.py) or a decoder.onnx (export.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _head(path):
+    if path is None:
+        return None
+    from .dataset import load_head
+    return load_head(path)
+
+
+def _card_options(ap):
+    ap.add_argument("--width", type=float, help="card width at the root, scalp radii (config cards.width)")
+    ap.add_argument("--tip", type=float, help="tip width as a fraction of the root width")
+    ap.add_argument("--profile", choices=("linear", "quadratic", "constant"), help="taper root -> tip")
+    ap.add_argument("--segments", type=int, help="quads along each card (level of detail)")
+    ap.add_argument("--crossed", action="store_true", default=None, help="add a second ribbon at 90 degrees")
+    ap.add_argument("--margin", type=float, help="scalp repair margin, scalp radii")
+
+
+def _config(source, args):
+    cfg = {k: dict(v) for k, v in source.config.items()}
+    for key in ("width", "tip", "profile", "segments", "crossed"):
+        if getattr(args, key, None) is not None:
+            cfg["cards"][key] = getattr(args, key)
+    if getattr(args, "margin", None) is not None:
+        cfg["generate"]["margin"] = args.margin
+    return cfg
+
+
+def cmd_generate(args):
+    from .cards import write_cards
+    from .generate import Source, generate
+
+    source = Source(args.model)
+    hair = generate(source, args.latent, _head(args.head), args.min_likelihood, _config(source, args))
+    write_cards(hair.cards, args.out)
+    if args.strands:
+        from .files import atomic_savez
+        atomic_savez(args.strands, strands=hair.strands.astype(np.float32), latent=hair.latent,
+                     likelihood=np.float64(hair.likelihood))
+    c = hair.cards
+    print(f"latent {np.round(hair.latent, 4).tolist()}: likelihood {hair.likelihood:.3f}; "
+          f"{len(np.unique(c.strand))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; "
+          f"points inside the head {hair.repair['inside_before']:.2%} -> {hair.repair['inside_after']:.2%}; "
+          f"decode {hair.seconds['decode'] * 1e3:.2f} ms, repair {hair.seconds['repair'] * 1e3:.2f} ms, "
+          f"cards {hair.seconds['cards'] * 1e3:.2f} ms")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def preview_points(source, info, k, at, grid=128):
+    """k*k latent points and their image coordinates (u, v) on the manifold image.
+
+    ``grid``: the centres of a k x k grid over the window; ``peaks``: the k*k
+    highest local maxima of the likelihood (the dissertation's suggested previews).
+    """
+    size, step, (x0, _, _, y1) = info["size"], info["step"], info["bounds"]
+    if at == "grid":
+        cells = (np.arange(k) + 0.5) / k * size
+        uu, vv = np.meshgrid(cells, cells)
+        uv = np.stack([uu.ravel(), vv.ravel()], 1)
+    else:
+        from scipy.ndimage import maximum_filter
+        lik = source.likelihood_grid(grid)
+        peak = lik == maximum_filter(lik, size=max(3, grid // (2 * k)), mode="nearest")
+        rows, cols = np.nonzero(peak)
+        order = np.argsort(-lik[rows, cols], kind="stable")[: k * k]
+        uv = np.stack([cols[order] + 0.5, rows[order] + 0.5], 1) * (size / grid)
+    latent = np.tile(np.asarray(info["fixed"], np.float64), (len(uv), 1))
+    latent[:, info["dims"][0]] = x0 + uv[:, 0] * step
+    latent[:, info["dims"][1]] = y1 - uv[:, 1] * step
+    return latent, uv
+
+
+def cmd_preview(args):
+    from PIL import Image, ImageDraw
+
+    from .cards import hair_cards
+    from .files import save_png
+    from .generate import Source
+    from .plots import _font
+    from .render import fit_extent, render
+    from .scalp import Scalp, push_outside
+
+    source = Source(args.model)
+    cfg = _config(source, args)
+    image, info = source.manifold_image()
+    latent, uv = preview_points(source, info, args.grid, args.at)
+    strands, _, likelihood = source.decode(latent)
+    scalp = Scalp(source.scalp_center, source.scalp_radius, _head(args.head))
+    strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
+    c, r = source.scalp_center, source.scalp_radius
+    cards = [hair_cards(s, c, r, cfg["cards"]["width"], cfg["cards"]["tip"], cfg["cards"]["profile"],
+                        cfg["cards"]["segments"] or None, cfg["cards"]["crossed"], cfg["repair"]["min_length"])
+             for s in strands]
+    extent = max(fit_extent(c, r, cards=k) for k in cards)  # one scale for every thumbnail
+    thumb = args.thumb
+    k = args.grid
+    side = image.size[0]
+    sheet = Image.new("RGB", (side + k * 2 * thumb, max(side, k * thumb)), "white")
+    marked = image.copy()
+    draw_m = ImageDraw.Draw(marked)
+    font = _font(max(10, thumb // 10))
+    for i, (u, v) in enumerate(uv):
+        draw_m.ellipse([u - 7, v - 7, u + 7, v + 7], outline=(30, 90, 220), width=2)
+        draw_m.text((u + 8, v - 8), str(i + 1), fill=(30, 90, 220), font=font, stroke_width=1, stroke_fill="white")
+    sheet.paste(marked, (0, 0))
+    head = scalp.head
+    for i, card in enumerate(cards):
+        img = render(c, r, cards=card, head=head, size=thumb, extent=extent)
+        d = ImageDraw.Draw(img)
+        d.text((4, 2), f"{i + 1}  L={likelihood[i]:.2f}", fill=(30, 90, 220), font=font)
+        sheet.paste(img, (side + (i % k) * 2 * thumb, (i // k) * thumb))
+    save_png(sheet, args.out)
+    print(f"wrote {args.out}: manifold ({side} px) and {len(cards)} previews at the {args.at} points, "
+          f"likelihood {likelihood.min():.2f} .. {likelihood.max():.2f}")
+    return 0
+
+
+def cmd_project(args):
+    from .config import load_config
+    from .dataset import extract
+    from .generate import Source
+
+    source = Source(args.model)
+    cfg = load_config(overrides={k: v for k, v in source.config.items()
+                                 if k in ("mesh", "roots", "strands", "repair", "selection")})
+    # the model's scalp sphere, so the mesh lands on the same roots
+    cfg["scalp"]["center"], cfg["scalp"]["radius"] = list(map(float, source.scalp_center)), float(source.scalp_radius)
+    t0 = time.perf_counter()
+    ds = extract([args.mesh], cfg, head=args.head, mirror=False)
+    latent, likelihood = source.project(ds.strands)
+    result = [{"name": str(n), "latent": z.tolist(), "likelihood": float(lk), "coverage": float(cv)}
+              for n, z, lk, cv in zip(ds.names, latent, likelihood, ds.coverage)]
+    if args.json:
+        print(json.dumps(result if len(result) > 1 else result[0]))
+    else:
+        for r in result:
+            print(f"{r['name']}: latent {np.round(r['latent'], 4).tolist()}, likelihood {r['likelihood']:.3f} "
+                  f"(coverage {r['coverage']:.1%}, {time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="artcg", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("generate", help="latent point -> hair cards (OBJ keeps quads; GLB, glTF, PLY)")
+    g.add_argument("model", help="run directory or decoder.onnx")
+    g.add_argument("--latent", type=float, nargs="+", required=True, help="latent coordinates (q numbers)")
+    g.add_argument("--out", required=True, help="hair.obj, hair.glb, hair.gltf or hair.ply")
+    g.add_argument("--head", help="reference head mesh: scalp repair tests against its surface")
+    g.add_argument("--min-likelihood", type=float, help="refuse latents below this normalised likelihood")
+    g.add_argument("--strands", help="also write the repaired strands to this .npz")
+    _card_options(g)
+    g.set_defaults(run=cmd_generate)
+
+    p = sub.add_parser("preview", help="the manifold image beside rendered thumbnails across it")
+    p.add_argument("model", help="run directory or decoder.onnx")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--grid", type=int, default=4, help="k: k x k thumbnails")
+    p.add_argument("--at", choices=("grid", "peaks"), default="grid",
+                   help="thumbnails at a grid over the window, or at the brightest likelihood peaks")
+    p.add_argument("--thumb", type=int, default=128, help="thumbnail view size, pixels")
+    p.add_argument("--head", help="reference head mesh (silhouette and scalp repair)")
+    _card_options(p)
+    p.set_defaults(run=cmd_preview)
+
+    j = sub.add_parser("project", help="an existing hairstyle -> latent coordinates and likelihood")
+    j.add_argument("model", help="run directory or decoder.onnx")
+    j.add_argument("mesh", help="hair mesh (OBJ, GLB, PLY, ...)")
+    j.add_argument("--head", help="reference head mesh (root distances)")
+    j.add_argument("--json", action="store_true", help="print JSON")
+    j.set_defaults(run=cmd_project)
+
+    args = ap.parse_args(argv)
+    from .config import ConfigError
+    from .generate import LikelihoodError
+    from .mesh import MeshError
+    try:
+        return args.run(args)
+    except (LikelihoodError, MeshError, ConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

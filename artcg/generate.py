@@ -1,0 +1,184 @@
+"""Generation: latent point -> strands (decoder) -> likelihood check -> scalp repair -> hair cards.
+
+``open_model`` accepts a run directory (the torch model; exact gradients for
+projection) or a ``decoder.onnx`` (onnxruntime only), and gives both the same
+interface, so the ``artcg`` command and hosts work with either.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cards import Cards, hair_cards
+from .config import DEFAULTS
+from .scalp import Scalp, push_outside
+
+
+class LikelihoodError(ValueError):
+    """A latent point is outside what the model learned (likelihood below the threshold)."""
+
+
+def resolved(config):
+    """A model's stored config completed with today's defaults (older runs lack newer tables)."""
+    cfg = copy.deepcopy(DEFAULTS)
+    for table, values in (config or {}).items():
+        if table in cfg and isinstance(values, dict):
+            cfg[table].update(values)
+    return cfg
+
+
+class Source:
+    """A trained model to decode from: ``decode``, ``project`` and the metadata hosts need."""
+
+    def __init__(self, path):
+        path = os.fspath(path)
+        self.path = path
+        if os.path.isdir(path):
+            from .model import load_model
+            self.model = load_model(path)
+            self.runtime = None
+            m = self.model
+            self.latent_dim, self.names, self.training_latent = m.latent_dim, list(m.names), m.X
+            self.scalp_center, self.scalp_radius, self.roots = m.scalp_center, m.scalp_radius, m.roots
+            self.config, self.manifold = resolved(m.config), dict(m.manifold)
+        elif os.path.isfile(path) and path.lower().endswith(".onnx"):
+            from .runtime import Runtime
+            self.model = None
+            self.runtime = rt = Runtime(path)
+            self.latent_dim, self.names, self.training_latent = rt.latent_dim, rt.names, rt.training_latent
+            self.scalp_center, self.scalp_radius, self.roots = rt.scalp_center, rt.scalp_radius, rt.roots
+            self.config, self.manifold = resolved(rt.meta.get("config")), dict(rt.meta["manifold"])
+        else:
+            raise ValueError(f"{path}: not a run directory (train.py) or a .onnx decoder (export.py)")
+
+    def decode(self, latent):
+        """strands (B, S, P, 3), variance (B,), likelihood (B,) for latent (B, q)."""
+        if self.model is not None:
+            return self.model.predict(np.atleast_2d(np.asarray(latent, np.float64)))
+        return tuple(np.asarray(a, np.float64) for a in self.runtime.decode(latent))
+
+    def manifold_image(self):
+        """The manifold image (PIL) and its window info."""
+        from PIL import Image
+        if self.model is not None:
+            from .plots import manifold_image
+            img, info = manifold_image(self.model)
+            return img, info
+        png = self.runtime.manifold_image_path()
+        if not png or not os.path.isfile(png):
+            raise ValueError(f"{self.path}: its manifold image {png!r} is missing; re-run export.py")
+        return Image.open(png).convert("RGB"), self.manifold
+
+    def likelihood_grid(self, n=128):
+        """Normalised likelihood (n, n) at the pixel centres of an n x n grid over the manifold window.
+
+        Row 0 is the top, like the manifold image (whose own pixels carry markers and labels).
+        """
+        m = self.manifold
+        x0, x1, y0, y1 = m["bounds"]
+        step = (x1 - x0) / n
+        cells = (np.arange(n) + 0.5) * step
+        gx, gy = np.meshgrid(x0 + cells, y1 - cells)
+        latent = np.tile(np.asarray(m["fixed"], np.float64), (n * n, 1))
+        latent[:, m["dims"][0]], latent[:, m["dims"][1]] = gx.ravel(), gy.ravel()
+        if self.model is not None:
+            import torch
+            post = self.model.posterior
+            with torch.no_grad():
+                lik = post.likelihood(post.variance(torch.from_numpy(latent))).numpy()
+        else:  # chunks: each decode also returns the strands
+            lik = np.concatenate([self.decode(chunk)[2] for chunk in np.array_split(latent, max(1, n * n // 2048))])
+        return lik.reshape(n, n)
+
+    def project(self, strands):
+        """Latent points (m, q) and likelihoods (m,) of hairstyles (m, S, P, 3)."""
+        strands = np.asarray(strands, np.float64)
+        if self.model is not None:
+            return self.model.project(strands)
+        return _project_onnx(self, strands)
+
+
+def _project_onnx(source, strands, starts=3):
+    """Projection with onnxruntime alone: Nelder-Mead on the negative log predictive density.
+
+    ``-log p(y | x) = d/2 log(s2) + |y - mean(x)|^2 / (2 s2) + const`` with
+    ``s2 = variance(x) + noise`` per coordinate (mesh units), from the nearest
+    training points' latents.
+    """
+    from scipy.optimize import minimize
+
+    rt = source.runtime
+    d = strands[0].size
+    train = source.decode(source.training_latent)[0].reshape(len(source.training_latent), -1)
+    out = []
+    for y in strands.reshape(len(strands), -1):
+        def nlp(z):
+            mean, var, _ = source.decode(z[None])
+            s2 = var[0] + rt.noise
+            return 0.5 * np.log(s2) + 0.5 * ((y - mean[0].ravel()) ** 2).mean() / s2
+        order = np.argsort(((train - y) ** 2).sum(1))[:starts]
+        best = min((minimize(nlp, source.training_latent[i], method="Nelder-Mead",
+                             options={"xatol": 1e-4, "fatol": 1e-9, "maxiter": 400 * source.latent_dim})
+                    for i in order), key=lambda r: r.fun)
+        out.append(best.x)
+    latent = np.array(out)
+    return latent, source.decode(latent)[2]
+
+
+@dataclass
+class Hair:
+    """One generated hairstyle."""
+
+    latent: np.ndarray      # (q,)
+    strands: np.ndarray     # (S, P, 3) mesh units, after scalp repair
+    likelihood: float
+    variance: float
+    repair: dict            # inside_before / inside_after fractions
+    cards: Cards
+    seconds: dict
+
+
+def generate(source, latent, head=None, min_likelihood=None, config=None):
+    """Decode one latent point into strands and hair cards.
+
+    Parameters
+    ----------
+    source : Source
+    latent : (q,) array
+    head : trimesh.Trimesh, optional
+        Reference head in artcg's frame: scalp repair then tests against its surface.
+    min_likelihood : float, optional
+        Refuse latents whose normalised likelihood is below this (default: the
+        config's ``generate.min_likelihood``).
+    config : dict, optional
+        Resolved config for ``cards`` and ``generate`` (default: the model's).
+
+    Raises
+    ------
+    LikelihoodError when the likelihood is below ``min_likelihood``.
+    """
+    cfg = config or source.config
+    g, c = cfg["generate"], cfg["cards"]
+    threshold = g["min_likelihood"] if min_likelihood is None else min_likelihood
+    z = np.asarray(latent, np.float64).reshape(-1)
+    if len(z) != source.latent_dim:
+        raise ValueError(f"the model has a {source.latent_dim}-D latent space; got {len(z)} coordinates")
+    t0 = time.perf_counter()
+    strands, variance, likelihood = source.decode(z[None])
+    t1 = time.perf_counter()
+    if likelihood[0] < threshold:
+        raise LikelihoodError(f"latent {z.tolist()} has likelihood {likelihood[0]:.3f} < {threshold:g}: outside "
+                              "what the model learned; pick a brighter point of the manifold image")
+    scalp = Scalp(source.scalp_center, source.scalp_radius, head)
+    repaired, report = push_outside(strands[0], scalp, g["margin"], g["smooth"])
+    t2 = time.perf_counter()
+    cards = hair_cards(repaired, source.scalp_center, source.scalp_radius, c["width"], c["tip"], c["profile"],
+                       c["segments"] or None, c["crossed"], cfg["repair"]["min_length"])
+    t3 = time.perf_counter()
+    return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, cards,
+                {"decode": t1 - t0, "repair": t2 - t1, "cards": t3 - t2})

@@ -1,0 +1,152 @@
+"""Generation end to end: the artcg command (generate, preview, project), rendering, round trip."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from artcg import cli
+from artcg.config import load_config
+from artcg.dataset import extract, synthetic_dataset
+from artcg.decoder import export
+from artcg.generate import LikelihoodError, Source, generate
+from artcg.model import save_model, train_model
+from artcg.render import BACKGROUND, HEAD, render
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A small model on 8 synthetic styles (default 342-root config), its run dir, ONNX and meshes."""
+    cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
+    cfg["train"].update(adam_iters=30, lbfgs_iters=200)
+    data = tmp_path_factory.mktemp("synth")
+    ds, _ = synthetic_dataset(data, 8, 21, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    run = tmp_path_factory.mktemp("run")
+    save_model(model, run)
+    export(model, run / "decoder.onnx")
+    meshes = data / "synth2-8-s21"
+    return {"run": run, "onnx": run / "decoder.onnx", "model": model, "ds": ds, "meshes": meshes,
+            "head": meshes / "head.obj"}
+
+
+def test_generate_from_run_dir_and_onnx_agree(trained, tmp_path, capsys):
+    z = trained["model"].X[2]
+    a, b = tmp_path / "a.glb", tmp_path / "b.obj"
+    assert cli.main(["generate", str(trained["run"]), "--latent", *map(str, z), "--out", str(a)]) == 0
+    out = capsys.readouterr().out
+    assert "likelihood" in out and "cards" in out and a.stat().st_size > 0
+    assert cli.main(["generate", str(trained["onnx"]), "--latent", *map(str, z), "--out", str(b),
+                     "--head", str(trained["head"]), "--crossed", "--segments", "5"]) == 0
+    sa = generate(Source(trained["run"]), z)
+    sb = generate(Source(trained["onnx"]), z)
+    assert np.abs(sa.strands - sb.strands).max() < 1e-4 * trained["ds"].scalp_radius
+    assert sa.repair["inside_after"] == 0.0
+    assert len(np.unique(sa.cards.strand)) > 100
+
+
+def test_min_likelihood_refuses_far_latents(trained, tmp_path, capsys):
+    out = tmp_path / "far.glb"
+    assert cli.main(["generate", str(trained["onnx"]), "--latent", "40", "-40", "--out", str(out),
+                     "--min-likelihood", "0.5"]) == 1
+    assert "likelihood" in capsys.readouterr().err and not out.exists()
+    with pytest.raises(LikelihoodError, match="outside what the model learned"):
+        generate(Source(trained["run"]), np.array([40.0, -40.0]), min_likelihood=0.5)
+    near = generate(Source(trained["run"]), trained["model"].X[0], min_likelihood=0.5)
+    assert near.likelihood >= 0.5
+
+
+def test_generate_rejects_a_wrong_latent(trained, tmp_path, capsys):
+    assert cli.main(["generate", str(trained["run"]), "--latent", "1", "2", "3", "--out",
+                     str(tmp_path / "x.glb")]) == 1
+    assert "2-D latent space" in capsys.readouterr().err
+    assert cli.main(["generate", str(tmp_path / "nothing"), "--latent", "0", "0", "--out",
+                     str(tmp_path / "x.glb")]) == 1
+    assert "not a run directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("at", ["grid", "peaks"])
+def test_preview_sheet(trained, tmp_path, at):
+    out = tmp_path / f"{at}.png"
+    assert cli.main(["preview", str(trained["onnx"]), "--out", str(out), "--grid", "3", "--thumb", "96",
+                     "--at", at]) == 0
+    img = Image.open(out)
+    assert img.size == (512 + 3 * 2 * 96, 512)
+    thumbs = np.asarray(img.convert("RGB"))[:, 512:]
+    assert (np.abs(thumbs.astype(int) - BACKGROUND).sum(-1) > 60).mean() > 0.02  # something was drawn
+
+
+def test_project_recovers_training_styles(trained, capsys):
+    model = trained["model"]
+    mesh = trained["meshes"] / f"{model.names[4]}.obj"
+    assert cli.main(["project", str(trained["run"]), str(mesh), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    spread = np.ptp(model.X, axis=0).max()
+    assert np.linalg.norm(np.array(res["latent"]) - model.X[4]) < 0.1 * spread
+    assert 0 < res["likelihood"] <= 1
+    assert cli.main(["project", str(trained["onnx"]), str(mesh), "--json"]) == 0
+    res_onnx = json.loads(capsys.readouterr().out)
+    assert np.linalg.norm(np.array(res_onnx["latent"]) - np.array(res["latent"])) < 0.05 * spread
+
+
+def test_round_trip_generate_then_extract(trained, tmp_path):
+    """Cards written as OBJ and extracted again give back the decoded strands.
+
+    Each strand the extractor finds (two per card: its edge loops) lies within half
+    a card width plus 1 % of the scalp radius of the decoded strand it came from,
+    on average, and every card is found. Through the selection operator the roots
+    mostly get their own strand back (median), though crowded crown cards can
+    hand a root its neighbour's strand.
+    """
+    from artcg.cards import write_cards
+    from artcg.loops import pivotal_strands
+    from artcg.mesh import load_mesh
+    from artcg.scalp import Scalp
+    from artcg.strands import repair, resample
+
+    source = Source(trained["run"])
+    r, cfg = source.scalp_radius, source.config
+    hair = generate(source, trained["model"].X[1])
+    path = tmp_path / "hair.obj"
+    write_cards(hair.cards, path)
+    tol = 0.5 * cfg["cards"]["width"] * r + 0.01 * r
+
+    mesh = load_mesh(path)
+    scalp = Scalp(source.scalp_center, r)
+    rep = cfg["repair"]
+    found = pivotal_strands(mesh.vertices, mesh.quads, scalp.distance, root_vicinity=rep["root_vicinity"] * r)
+    found = repair(found, scalp.distance, rep["root_vicinity"] * r, rep["attach_vicinity"] * r, rep["min_length"] * r)
+    extracted = np.stack([resample(f, hair.strands.shape[1]) for f in found])
+    decoded = hair.strands[np.unique(hair.cards.strand)]
+    d = np.linalg.norm(extracted[:, None] - decoded[None], axis=-1).mean(-1)  # (extracted, decoded)
+    assert len(extracted) >= 2 * len(decoded) * 0.95
+    assert d.min(1).mean() <= tol, (d.min(1).mean() / r, tol / r)
+    assert (d.min(0) <= tol).all()  # no card lost
+
+    sel = load_config(overrides={k: cfg[k] for k in ("roots", "strands", "repair", "selection")})
+    sel["scalp"]["center"], sel["scalp"]["radius"] = source.scalp_center.tolist(), r
+    ds = extract([path], sel)
+    carded = np.zeros(len(hair.strands), bool)
+    carded[np.unique(hair.cards.strand)] = True
+    assert (ds.real[0] == carded).mean() > 0.95
+    both = carded & ds.real[0]
+    per_root = np.linalg.norm(ds.strands[0][both] - hair.strands[both], axis=-1).mean(-1)
+    assert np.median(per_root) <= tol
+
+
+def test_render_depth_sorts_hair_and_head():
+    c, r = np.array([0.0, 0.0, 0.0]), 1.0
+    # two vertical strands crossing the head's middle: one behind it (z < 0), one in front (x offset)
+    behind = np.stack([np.full(10, -0.3), np.linspace(0.5, -0.5, 10), np.full(10, -1.5)], 1)
+    front = np.stack([np.full(10, 0.3), np.linspace(0.5, -0.5, 10), np.full(10, 1.5)], 1)
+    img = np.asarray(render(c, r, strands=np.stack([behind, front]), size=200, views=("front",), extent=2.0))
+    scale = 200 / 4.0
+    px = lambda x, y: img[int(100 - y * scale), int(100 + x * scale)]  # noqa: E731
+    assert tuple(px(-0.3, 0.0)) == HEAD               # hidden behind the head
+    assert tuple(px(0.3, 0.0)) not in (HEAD, BACKGROUND)  # drawn over it
+    side = render(c, r, strands=np.stack([behind, front]), size=100)
+    assert side.size == (200, 100)
