@@ -10,8 +10,9 @@ surface itself, since real hair cards hover above the skin, not a sphere.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
-from scipy.spatial import cKDTree
+
+# trimesh and scipy are imported where a head mesh is used: with a sphere only this
+# module needs numpy alone, so hosts such as the Blender add-on can use scalp repair
 
 
 class Scalp:
@@ -38,6 +39,8 @@ class Scalp:
         if head is not None:
             # vertices plus an even surface sample: a KD-tree query is then a
             # close upper bound on the distance to the surface, and fast
+            import trimesh
+            from scipy.spatial import cKDTree
             pts, faces = trimesh.sample.sample_surface_even(head, head_samples, seed=0)
             self._samples = np.concatenate([np.asarray(head.vertices), pts])
             normals = np.concatenate([np.asarray(head.vertex_normals), np.asarray(head.face_normals)[faces]])
@@ -100,6 +103,7 @@ def fit_head_sphere(head, top_fraction=0.55):
     -------
     center : (3,) float, radius : float
     """
+    import trimesh
     v = np.asarray(head.vertices, np.float64)
     if len(v) < 4:
         raise ValueError("the head mesh needs at least 4 vertices to fit a sphere")

@@ -106,7 +106,7 @@ def main():
         ds, _ = synthetic_dataset(os.path.join(ROOT, "data"), 30, 0, cfg)
         model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
         save_model(model, args.prepare)
-        export(model, os.path.join(args.prepare, "decoder.onnx"), "float32", manifold_png=False)
+        export(model, os.path.join(args.prepare, "decoder.onnx"), "float32")
         return
 
     tmp = tempfile.mkdtemp()

@@ -1,0 +1,306 @@
+"""What the artcg operators do, as plain functions and a Session (testable without a window).
+
+Frames: artcg works Y up (face toward +Z); Blender is Z up. A point (x, y, z)
+of artcg is (x, -z, y) in Blender, in the decoder's mesh units (one unit = one
+Blender unit).
+"""
+
+import json
+import os
+import tempfile
+import time
+from datetime import datetime, timezone
+
+import bpy
+import numpy as np
+
+from ._deps import cards as cardlib
+from ._deps import runtime as rtlib
+from ._deps import scalp as scalplib
+
+COLLECTION = "artcg"
+STRANDS = "artcg strands"
+CARDS = "artcg cards"
+_DECODERS = {}
+
+
+def to_blender(p):
+    """(..., 3) artcg (Y up) -> Blender (Z up)."""
+    p = np.asarray(p, np.float64)
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+
+
+def from_blender(p):
+    """(..., 3) Blender (Z up) -> artcg (Y up)."""
+    p = np.asarray(p, np.float64)
+    return np.stack([p[..., 0], p[..., 2], -p[..., 1]], axis=-1)
+
+
+def load_decoder(path):
+    """The decoder at ``path`` (cached); a clear error when it is missing or not an artcg decoder."""
+    path = bpy.path.abspath(path) if path else ""
+    if not path:
+        raise FileNotFoundError("no decoder chosen: use Load decoder and pick a decoder.onnx from export.py")
+    if path not in _DECODERS:
+        _DECODERS[path] = rtlib.Runtime(path)
+    return _DECODERS[path]
+
+
+def manifold_image(rt):
+    """The decoder's manifold image as a Blender image (loaded once)."""
+    png = rt.manifold_image_path()
+    if not png or not os.path.isfile(png):
+        raise FileNotFoundError(f"{rt.path}: its manifold image {png or '(none named)'} is missing; "
+                                "re-run export.py, which writes it beside the decoder")
+    return bpy.data.images.load(png, check_existing=True)
+
+
+def show_image(context, image):
+    """Show ``image`` in an Image Editor of the current screen, if there is one (not in background mode)."""
+    screen = getattr(context, "screen", None)
+    for area in (screen.areas if screen else []):
+        if area.type == "IMAGE_EDITOR":
+            area.spaces.active.image = image
+            return True
+    return False
+
+
+def image_coords(context, event, image):
+    """Mouse position -> image coordinates (u, v): pixels from the image's top-left corner.
+
+    In an Image Editor the region's view maps the mouse to image UV (0..1, from
+    the bottom-left); elsewhere (scripts, tests) the event's region coordinates
+    are taken as image coordinates directly.
+    """
+    region = getattr(context, "region", None)
+    x, y = event.mouse_region_x, event.mouse_region_y
+    if region is not None and getattr(context, "area", None) is not None and context.area.type == "IMAGE_EDITOR":
+        s, t = region.view2d.region_to_view(x, y)
+        w, h = image.size
+        return s * w, (1.0 - t) * h
+    return float(x), float(y)
+
+
+def _collection(scene):
+    col = bpy.data.collections.get(COLLECTION)
+    if col is None:
+        col = bpy.data.collections.new(COLLECTION)
+    if col.name not in scene.collection.children:
+        scene.collection.children.link(col)
+    return col
+
+
+def hair_objects(scene, create=True):
+    """The strands (Curves) and cards (Mesh) objects, created on first use."""
+    strands, cards = bpy.data.objects.get(STRANDS), bpy.data.objects.get(CARDS)
+    if create:
+        col = _collection(scene)
+        if strands is None:
+            strands = bpy.data.objects.new(STRANDS, bpy.data.hair_curves.new(STRANDS))
+            col.objects.link(strands)
+        if cards is None:
+            cards = bpy.data.objects.new(CARDS, bpy.data.meshes.new(CARDS))
+            col.objects.link(cards)
+    return strands, cards
+
+
+def set_strands(obj, strands, radius):
+    """Guide strands (S, P, 3) artcg frame into a Curves object; ``radius`` (S, P) its taper."""
+    curves = obj.data
+    S, P, _ = strands.shape
+    if len(curves.curves) != S or len(curves.points) != S * P:
+        if len(curves.curves):
+            curves.remove_curves()
+        curves.add_curves([P] * S)
+    curves.position_data.foreach_set("vector", to_blender(strands).astype(np.float32).ravel())
+    attr = curves.attributes.get("radius") or curves.attributes.new("radius", "FLOAT", "POINT")
+    attr.data.foreach_set("value", np.asarray(radius, np.float32).ravel())
+    curves.update_tag()
+
+
+def get_strands(obj):
+    """(S, P, 3) artcg frame and (S, P) radius back from the Curves object."""
+    curves = obj.data
+    S = len(curves.curves)
+    if S == 0:
+        return np.zeros((0, 0, 3)), np.zeros((0, 0))
+    pos = np.empty(len(curves.points) * 3, np.float32)
+    curves.position_data.foreach_get("vector", pos)
+    rad = np.empty(len(curves.points), np.float32)
+    if curves.attributes.get("radius"):
+        curves.attributes["radius"].data.foreach_get("value", rad)
+    P = len(curves.points) // S
+    return from_blender(pos.reshape(S, P, 3)), rad.reshape(S, P)
+
+
+def set_cards(obj, vertices, quads, uv=None, uv_loops=None):
+    """Card mesh (artcg frame) into a Mesh object, with a UV map (per vertex ``uv`` or per loop ``uv_loops``)."""
+    mesh = obj.data
+    mesh.clear_geometry()
+    V, F = len(vertices), len(quads)
+    mesh.vertices.add(V)
+    mesh.vertices.foreach_set("co", to_blender(vertices).astype(np.float32).ravel())
+    mesh.loops.add(4 * F)
+    mesh.loops.foreach_set("vertex_index", np.asarray(quads, np.int32).ravel())
+    mesh.polygons.add(F)
+    mesh.polygons.foreach_set("loop_start", np.arange(F, dtype=np.int32) * 4)
+    mesh.polygons.foreach_set("loop_total", np.full(F, 4, np.int32))
+    if F:
+        if uv_loops is None:
+            uv_loops = np.asarray(uv, np.float32)[np.asarray(quads).ravel()]
+        mesh.uv_layers.new(name="UVMap").data.foreach_set("uv", np.asarray(uv_loops, np.float32).ravel())
+    mesh.update()
+
+
+def get_cards(obj):
+    """(vertices (V, 3) artcg frame, quads (F, 4), uv per loop (4F, 2)) of the card mesh."""
+    mesh = obj.data
+    co = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    idx = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", idx)
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    if mesh.uv_layers:
+        mesh.uv_layers[0].data.foreach_get("uv", uv)
+    return from_blender(co.reshape(-1, 3)), idx.reshape(-1, 4), uv.reshape(-1, 2)
+
+
+def snapshot(scene):
+    """The hair objects' current geometry, to restore on cancel (None parts: the object did not exist)."""
+    strands, cards = hair_objects(scene, create=False)
+    return {"strands": get_strands(strands) if strands else None, "cards": get_cards(cards) if cards else None}
+
+
+def _remove(obj, datablocks):
+    data = obj.data
+    bpy.data.objects.remove(obj)
+    datablocks.remove(data)
+
+
+def restore(scene, snap):
+    """Put the hair objects back as ``snapshot`` found them (removing ones that did not exist)."""
+    strands, cards = hair_objects(scene, create=False)
+    if strands is not None:
+        if snap["strands"] is None:
+            _remove(strands, bpy.data.hair_curves)
+        elif len(snap["strands"][0]):
+            set_strands(strands, *snap["strands"])
+        elif len(strands.data.curves):
+            strands.data.remove_curves()
+    if cards is not None:
+        if snap["cards"] is None:
+            _remove(cards, bpy.data.meshes)
+        else:
+            v, q, uv_loops = snap["cards"]
+            set_cards(cards, v, q, uv_loops=uv_loops)
+
+
+def write_log(folder, record):
+    """One selection's activity log (dissertation table 4.3) as JSON, written atomically; returns its path."""
+    folder = bpy.path.abspath(folder) if folder.startswith("//") else folder
+    os.makedirs(folder, exist_ok=True)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+    path = os.path.join(folder, f"artcg-selection-{stamp}.json")
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+class Session:
+    """One latent selection: start, follow the cursor, then confirm or cancel.
+
+    Parameters come from the scene's ``artcg`` settings (see ``from_context``).
+    """
+
+    def __init__(self, scene, rt, image, threshold=0.0, width=0.15, tip=0.25, profile="linear", build="BOTH",
+                 margin=0.02, log_dir=""):
+        self.scene, self.rt, self.image = scene, rt, image
+        self.threshold, self.width, self.tip, self.profile = threshold, width, tip, profile
+        self.build, self.margin, self.log_dir = build, margin, log_dir
+        self.scalp = scalplib.Scalp(rt.scalp_center, rt.scalp_radius)
+        self.min_length = float(rt.meta.get("config", {}).get("repair", {}).get("min_length", 0.08))
+        self.last = None
+
+    @classmethod
+    def from_context(cls, context):
+        s = context.scene.artcg
+        rt = load_decoder(s.decoder_path)
+        return cls(context.scene, rt, manifold_image(rt), s.threshold, s.width, s.tip, s.profile, s.build,
+                   s.margin, s.log_dir)
+
+    def start(self):
+        self.t0 = time.perf_counter()
+        self.started = datetime.now(timezone.utc).isoformat()
+        self.path = []
+        self.updates = 0
+        self.update_seconds = 0.0
+        self.previous = snapshot(self.scene)
+        return self
+
+    def rate(self):
+        """Decode + rebuild updates per second so far."""
+        return self.updates / self.update_seconds if self.update_seconds else 0.0
+
+    def move(self, u, v):
+        """Decode the latent point under image coordinates (u, v) and rebuild the hair; returns the likelihood."""
+        t = time.perf_counter()
+        w, h = self.image.size
+        u, v = min(max(u, 0.0), w), min(max(v, 0.0), h)
+        latent = self.rt.pixel_to_latent(u, v)
+        strands, variance, likelihood = self.rt.decode(latent[None].astype(self.rt.dtype))
+        repaired, report = scalplib.push_outside(strands[0], self.scalp, self.margin)
+        r = self.rt.scalp_radius
+        cards = cardlib.hair_cards(repaired, self.rt.scalp_center, r, self.width, self.tip, self.profile,
+                                   min_length=self.min_length)
+        strand_obj, card_obj = hair_objects(self.scene)
+        if self.build in ("CURVES", "BOTH"):
+            seg = np.linalg.norm(np.diff(repaired, axis=1), axis=-1)
+            vv = np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, 1)], 1)
+            vv = vv / np.maximum(vv[:, -1:], 1e-12)
+            set_strands(strand_obj, repaired, 0.5 * self.width * r * cardlib.taper(vv, self.profile, self.tip))
+        if self.build in ("CARDS", "BOTH"):
+            set_cards(card_obj, cards.vertices, cards.quads, cards.uv)
+        self.path.append([float(u), float(v)])
+        self.last = {"latent": latent, "likelihood": float(likelihood[0]), "variance": float(variance[0]),
+                     "strands": repaired, "repair": report, "cards": cards}
+        self.updates += 1
+        self.update_seconds += time.perf_counter() - t
+        return self.last["likelihood"]
+
+    def cancel(self):
+        restore(self.scene, self.previous)
+        return {"state": "cancelled"}
+
+    def confirm(self):
+        """Keep the current hair and log the selection; below the threshold it is marked and not kept."""
+        if self.last is None:
+            return self.cancel()
+        lik = self.last["likelihood"]
+        if lik < self.threshold:
+            restore(self.scene, self.previous)
+            self.scene.artcg.status = f"not kept: likelihood {lik:.3f} below the threshold {self.threshold:.3f}"
+            return {"state": "rejected", "likelihood": lik}
+        p = np.asarray(self.path)
+        record = {
+            "model": os.path.basename(self.rt.path), "model_path": self.rt.path, "started": self.started,
+            "seconds": time.perf_counter() - self.t0, "cursor_path": self.path,
+            "path_length_px": float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0,
+            "likelihood": lik, "latent": self.last["latent"].tolist(), "variance": self.last["variance"],
+            "updates": self.updates, "updates_per_second": self.rate(),
+            "generative_input": self.last["strands"].round(6).tolist(),
+            "roots": len(self.last["strands"]), "points_per_strand": self.last["strands"].shape[1],
+        }
+        log = write_log(self.log_dir or os.path.join(tempfile.gettempdir(), "artcg_logs"), record)
+        for obj in hair_objects(self.scene, create=False):
+            if obj is not None:
+                obj["artcg_latent"] = record["latent"]
+                obj["artcg_likelihood"] = lik
+        self.scene.artcg.status = f"kept: likelihood {lik:.3f}"
+        return {"state": "kept", "likelihood": lik, "log": log}

@@ -1,0 +1,139 @@
+"""The Blender add-on in real Blender (bpy 5.0.1 as a module, in its own venv: bpy pins numpy 1.26).
+
+The Blender Python is ARTCG_BLENDER_PYTHON, else .venv-blender/bin/python in the
+checkout (``.ci/run`` makes it: ``pip install bpy==5.0.1 onnxruntime``). Without
+it these tests skip, saying so.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from artcg.cards import hair_cards
+from artcg.config import load_config
+from artcg.dataset import synthetic_dataset
+from artcg.decoder import export
+from artcg.model import train_model
+from artcg.runtime import Runtime
+from artcg.scalp import Scalp, push_outside
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def blender_python():
+    exe = os.environ.get("ARTCG_BLENDER_PYTHON") or os.path.join(ROOT, ".venv-blender", "bin", "python")
+    if not os.path.isfile(exe):
+        return None, f"no Blender Python at {exe} (pip install bpy==5.0.1 onnxruntime into .venv-blender)"
+    probe = subprocess.run([exe, "-c", "import bpy, onnxruntime"], capture_output=True, text=True)
+    if probe.returncode:
+        return None, f"{exe} cannot import bpy and onnxruntime: {probe.stderr.strip()[-200:]}"
+    return exe, ""
+
+
+@pytest.fixture(scope="module")
+def blender_run(tmp_path_factory):
+    exe, why = blender_python()
+    if exe is None:
+        pytest.skip(why)
+    cfg = load_config(os.path.join(ROOT, "configs", "small.toml"))
+    cfg["train"].update(adam_iters=30, lbfgs_iters=150)
+    ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 6, 2, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    run = tmp_path_factory.mktemp("run")
+    export(model, run / "decoder.onnx")
+    out = tmp_path_factory.mktemp("blender")
+    res = subprocess.run([exe, os.path.join(ROOT, "tests", "blender_driver.py"), str(run / "decoder.onnx"), str(out)],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    result = json.loads((out / "result.json").read_text())
+    geometry = dict(np.load(out / "geometry.npz"))
+    return result, geometry, run / "decoder.onnx"
+
+
+def test_registers_loads_and_reports_missing_models(blender_run):
+    result, _, _ = blender_run
+    assert result["blender"].startswith("5.0") and result["registered"]
+    assert result["load"] == ["FINISHED"] and result["image"][0] == "decoder_manifold.png"
+    assert "no such decoder file" in result["missing_model"] and "Traceback" not in result["missing_model"]
+    assert result["torch_loaded"] is False
+
+
+def test_curves_and_mesh_match_the_decoder(blender_run):
+    _, geo, decoder = blender_run
+    rt = Runtime(decoder)
+    strands, _, _ = rt.decode(geo["latent"][None].astype(np.float32))
+    repaired, _ = push_outside(strands[0], Scalp(rt.scalp_center, rt.scalp_radius), 0.02)
+    cards = hair_cards(repaired, rt.scalp_center, rt.scalp_radius, 0.12, 0.3, "linear",
+                       min_length=rt.meta["config"]["repair"]["min_length"])
+    tol = 1e-5 * rt.scalp_radius + 1e-6  # Blender stores float32 positions
+    assert geo["strands"].shape == repaired.shape
+    assert np.abs(geo["strands"] - repaired).max() < tol
+    assert np.abs(geo["vertices"] - cards.vertices).max() < tol
+    np.testing.assert_array_equal(geo["quads"], cards.quads)
+    np.testing.assert_allclose(geo["uv_loops"], cards.uv[cards.quads.ravel()], atol=1e-6)
+    assert (np.diff(geo["radius"], axis=1) <= 1e-9).all()  # tapered curves
+
+
+def test_activity_log_has_every_field(blender_run):
+    result, geo, _ = blender_run
+    log = result["log"]
+    assert len(result["logs"]) == 1 and log is not None
+    for key in ("model", "started", "seconds", "cursor_path", "path_length_px", "likelihood", "latent",
+                "generative_input"):
+        assert key in log, key
+    path = np.array(log["cursor_path"])
+    np.testing.assert_allclose(path, geo["path"])
+    assert log["path_length_px"] == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    assert np.asarray(log["generative_input"]).shape == geo["strands"].shape
+    np.testing.assert_allclose(log["latent"], geo["latent"])
+    assert result["confirm"] == ["FINISHED"] and result["pass_through"] == ["PASS_THROUGH"]
+
+
+def test_cancel_and_threshold_restore(blender_run):
+    result, _, _ = blender_run
+    for key, moved, returned, restored in result["esc"]:
+        assert moved and returned == ["CANCELLED"] and restored, key
+    assert result["low_likelihood"] < 0.999
+    assert result["threshold_confirm"] == ["CANCELLED"] and result["threshold_restored"]
+    assert "below the threshold" in result["threshold_status"] and result["logs_after"] == 1
+    assert result["cards_only_cancel"] == "cancelled"
+
+
+def test_unregister_leaves_nothing(blender_run):
+    result, _, _ = blender_run
+    assert result["unregistered"]
+
+
+def test_update_rate_is_measured(blender_run):
+    result, _, _ = blender_run
+    assert result["updates_per_second"] > 0 and np.isfinite(result["update_ms_median"])
+
+
+def test_built_extension_runs_on_its_bundled_modules(blender_run, tmp_path):
+    """The zip from build.py (without wheels here: no network in tests) works with no artcg checkout on the path."""
+    import zipfile
+    exe, _ = blender_python()
+    _, geo, decoder = blender_run
+    sys.path.insert(0, os.path.join(ROOT, "integrations", "blender"))
+    try:
+        import build
+    finally:
+        sys.path.pop(0)
+    zpath = build.build(str(tmp_path / "dist"), [], wheels=False)
+    ext = tmp_path / "extensions" / "artcg_hair"
+    with zipfile.ZipFile(zpath) as z:
+        assert "blender_manifest.toml" in z.namelist() and "_artcg/runtime.py" in z.namelist()
+        z.extractall(ext)
+    code = (f"import sys; sys.path.insert(0, {str(ext.parent)!r}); import bpy, numpy as np, artcg_hair; "
+            "artcg_hair.register(); from artcg_hair import core, _deps; "
+            "assert _deps.runtime.__name__ == 'artcg_hair._artcg.runtime', _deps.runtime.__name__; "
+            f"bpy.ops.artcg.load_decoder(filepath={str(decoder)!r}); "
+            "s = core.Session.from_context(bpy.context).start(); s.move(100, 200); "
+            "print(len(core.get_strands(bpy.data.objects[core.STRANDS])[0])); artcg_hair.unregister()")
+    res = subprocess.run([exe, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip().splitlines()[-1] == str(len(geo["strands"]))
