@@ -3,6 +3,7 @@
     artcg generate MODEL --latent X Y --out hair.glb [--head HEAD.obj] [--min-likelihood T]
     artcg preview MODEL --out grid.png [--grid 4] [--at grid|peaks] [--head HEAD.obj]
     artcg project MODEL mesh.obj [--head HEAD.obj] [--json]
+    artcg serve MODEL [--port 8000] [--host 127.0.0.1] [--head HEAD.obj]
 
 MODEL is a run directory (train.py) or a decoder.onnx (export.py).
 """
@@ -158,6 +159,21 @@ def cmd_project(args):
     return 0
 
 
+def cmd_serve(args):
+    from .serve import make_server
+
+    server = make_server(args.model, args.host, args.port, args.head)
+    host, port = server.server_address[:2]
+    print(f"artcg explorer on http://{host}:{port}/  (activity log: {server.log_path}; Ctrl-C stops)", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="artcg", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -190,13 +206,21 @@ def main(argv=None):
     j.add_argument("--json", action="store_true", help="print JSON")
     j.set_defaults(run=cmd_project)
 
+    w = sub.add_parser("serve", help="the browser explorer: decode in the page with onnxruntime-web")
+    w.add_argument("model", help="run directory (with decoder.onnx) or decoder.onnx")
+    w.add_argument("--port", type=int, default=8000)
+    w.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    w.add_argument("--head", help="reference head mesh to draw (default: the scalp sphere)")
+    w.set_defaults(run=cmd_serve)
+
     args = ap.parse_args(argv)
     from .config import ConfigError
+    from .serve import ServeError
     from .generate import LikelihoodError
     from .mesh import MeshError
     try:
         return args.run(args)
-    except (LikelihoodError, MeshError, ConfigError, ValueError, FileNotFoundError) as exc:
+    except (LikelihoodError, MeshError, ConfigError, ServeError, ValueError, FileNotFoundError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
 

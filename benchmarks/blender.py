@@ -19,9 +19,10 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+from decode import prepared_model  # noqa: E402
 
 
 def main():
@@ -32,8 +33,7 @@ def main():
     if not os.path.isfile(exe):
         sys.exit(f"no Blender Python at {exe}: python3 -m venv .venv-blender && "
                  ".venv-blender/bin/pip install bpy==5.0.1 onnxruntime")
-    tmp = tempfile.mkdtemp()
-    subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "decode.py"), "--prepare", tmp], check=True)
+    tmp = prepared_model()
     out = os.path.join(tmp, "blender")
     os.makedirs(out)
     subprocess.run([exe, os.path.join(ROOT, "tests", "blender_driver.py"), os.path.join(tmp, "decoder.onnx"), out,

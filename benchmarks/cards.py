@@ -18,17 +18,18 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 
 from artcg.cards import hair_cards  # noqa: E402
 from artcg.runtime import Runtime  # noqa: E402
 from artcg.scalp import Scalp, push_outside  # noqa: E402
+from decode import prepared_model  # noqa: E402
 
 DISSERTATION_S = 0.1
 
@@ -49,8 +50,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=1000)
     args = ap.parse_args()
-    tmp = tempfile.mkdtemp()
-    subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "decode.py"), "--prepare", tmp], check=True)
+    tmp = prepared_model()
     rt = Runtime(os.path.join(tmp, "decoder.onnx"))
     c, r = rt.scalp_center, rt.scalp_radius
     scalp = Scalp(c, r)

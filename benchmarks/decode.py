@@ -57,6 +57,17 @@ def per_batch(f, batch, runs=7):
     return batch / median_seconds(f, runs, 1)
 
 
+def prepared_model():
+    """Train and export the default benchmark model in a child process; returns its folder.
+
+    The folder holds model.npz / model.json, decoder.onnx and decoder_manifold.png.
+    A child process keeps torch (and its idle thread pool) out of the measuring process.
+    """
+    folder = tempfile.mkdtemp()
+    subprocess.run([sys.executable, os.path.abspath(__file__), "--prepare", folder], check=True)
+    return folder
+
+
 def host_timings(path, calls, batch, lo, hi):
     """onnxruntime figures, measured as a host sees them: numpy + onnxruntime only, no torch in the process."""
     rng = np.random.default_rng(0)
@@ -109,9 +120,8 @@ def main():
         export(model, os.path.join(args.prepare, "decoder.onnx"), "float32")
         return
 
-    tmp = tempfile.mkdtemp()
+    tmp = prepared_model()
     path = os.path.join(tmp, "decoder.onnx")
-    subprocess.run([sys.executable, __file__, "--prepare", tmp], check=True)
     meta = Runtime(path).training_latent
     lo, hi = meta.min(0), meta.max(0)
     hosts = []

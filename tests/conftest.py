@@ -37,3 +37,19 @@ def write_obj(path, vertices, faces):
         for face in faces:
             f.write("f " + " ".join(str(int(i) + 1) for i in face) + "\n")
     return str(path)
+
+
+def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
+    """Train a quick model on a synthetic set and export it: (run dir with decoder.onnx, HairModel, Dataset)."""
+    from artcg.config import load_config
+    from artcg.dataset import synthetic_dataset
+    from artcg.decoder import export
+    from artcg.model import train_model
+
+    cfg = load_config(os.path.join(ROOT, "configs", config))
+    cfg["train"].update({"adam_iters": 30, "lbfgs_iters": 150, **train})
+    ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), count, seed, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    run = tmp_path_factory.mktemp("run")
+    export(model, run / "decoder.onnx")
+    return run, model, ds

@@ -13,11 +13,8 @@ import sys
 import numpy as np
 import pytest
 
+from conftest import small_decoder
 from artcg.cards import hair_cards
-from artcg.config import load_config
-from artcg.dataset import synthetic_dataset
-from artcg.decoder import export
-from artcg.model import train_model
 from artcg.runtime import Runtime
 from artcg.scalp import Scalp, push_outside
 
@@ -39,12 +36,7 @@ def blender_run(tmp_path_factory):
     exe, why = blender_python()
     if exe is None:
         pytest.skip(why)
-    cfg = load_config(os.path.join(ROOT, "configs", "small.toml"))
-    cfg["train"].update(adam_iters=30, lbfgs_iters=150)
-    ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 6, 2, cfg)
-    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
-    run = tmp_path_factory.mktemp("run")
-    export(model, run / "decoder.onnx")
+    run, _, _ = small_decoder(tmp_path_factory, 6, 2)
     out = tmp_path_factory.mktemp("blender")
     res = subprocess.run([exe, os.path.join(ROOT, "tests", "blender_driver.py"), str(run / "decoder.onnx"), str(out)],
                          capture_output=True, text=True, timeout=600)

@@ -1,0 +1,138 @@
+"""artcg serve: the server's rules, and the page end to end in headless Debian Chromium (playwright-core).
+
+Browser tests need node, web/node_modules (npm ci --prefix web), the vendored
+front-end files (npm run --prefix web vendor) and /usr/bin/chromium (Debian's
+chromium package); .ci/run installs all of them. Elsewhere they skip, saying so.
+"""
+
+import http.client
+import json
+import os
+import shutil
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+
+from conftest import small_decoder
+from artcg.runtime import Runtime
+from artcg.serve import VENDOR, ServeError, check_log, make_server
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return small_decoder(tmp_path_factory, 8, 4)[0]
+
+
+@pytest.fixture(scope="module")
+def server(run_dir):
+    if not os.path.isfile(os.path.join(VENDOR, "ort-wasm-simd-threaded.wasm")):
+        pytest.skip(f"front-end files not vendored in {VENDOR}: npm ci --prefix web && npm run --prefix web vendor")
+    srv = make_server(run_dir, "127.0.0.1", 0)
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    yield srv
+    srv.shutdown()
+    srv.server_close()
+
+
+def request(srv, method, path, body=None, headers=None):
+    conn = http.client.HTTPConnection(*srv.server_address[:2], timeout=30)
+    conn.request(method, path, body=body, headers=headers or {})
+    res = conn.getresponse()
+    data = res.read()
+    conn.close()
+    return res.status, data
+
+
+def good_record(rt):
+    S, P = rt.shape
+    return {"model": "run", "started": "2026-12-14T00:00:00Z", "seconds": 1.5, "cursor_path": [[1, 2], [3, 4]],
+            "distance": 2.83, "likelihood": 0.5, "latent": [0.0] * rt.latent_dim,
+            "outputs": np.zeros((S, P, 3)).tolist()}
+
+
+def log_lines(srv):
+    return open(srv.log_path).read().splitlines() if os.path.exists(srv.log_path) else []
+
+
+def test_serves_only_its_files(server):
+    assert request(server, "GET", "/")[0] == 200
+    status, meta = request(server, "GET", "/model/meta.json")
+    assert status == 200 and json.loads(meta)["roots_count"] == 90
+    assert request(server, "GET", "/model/decoder.onnx")[0] == 200
+    assert request(server, "GET", "/vendor/ort-wasm-simd-threaded.wasm")[0] == 200
+    for bad in ("/../decoder.onnx", "/model/../model.npz", "/vendor/../../serve.py", "/%2e%2e/%2e%2e/etc/passwd",
+                "/model/model.npz", "/etc/passwd", "/vendor/", "/model//decoder.onnx"):
+        assert request(server, "GET", bad)[0] == 404, bad
+    assert server.server_address[0] == "127.0.0.1"
+
+
+def test_log_posts_are_validated(server, run_dir):
+    rt = Runtime(run_dir / "decoder.onnx")
+    before = len(log_lines(server))
+    rec = good_record(rt)
+    bad_bodies = [b"{not json", b'"a string"', json.dumps({**rec, "latent": [1.0]}).encode(),
+                  json.dumps({k: v for k, v in rec.items() if k != "cursor_path"}).encode(),
+                  json.dumps({**rec, "likelihood": "high"}).encode(),
+                  json.dumps({**rec, "outputs": [[1, 2, 3]]}).encode(), b"\xff\xfe"]
+    for body in bad_bodies:
+        assert request(server, "POST", "/log", body, {"Content-Type": "application/json"})[0] == 400, body[:40]
+    assert request(server, "POST", "/log", b"x" * 10, {"Content-Length": str(10 ** 9)})[0] == 413
+    assert request(server, "POST", "/elsewhere", json.dumps(rec).encode())[0] == 404
+    assert len(log_lines(server)) == before  # nothing appended
+    assert request(server, "POST", "/log", json.dumps(rec).encode(), {"Content-Type": "application/json"})[0] == 200
+    lines = log_lines(server)
+    assert len(lines) == before + 1 and json.loads(lines[-1])["latent"] == rec["latent"]
+
+
+def test_check_log_and_missing_model(tmp_path):
+    assert check_log([], 2, (3, 2)) == "the log must be a JSON object"
+    with pytest.raises(ServeError, match="no decoder.onnx"):
+        make_server(tmp_path)
+
+
+def browser_prereqs():
+    missing = []
+    if shutil.which("node") is None:
+        missing.append("node")
+    if not os.path.isdir(os.path.join(ROOT, "web", "node_modules", "playwright-core")):
+        missing.append("web/node_modules/playwright-core (npm ci --prefix web)")
+    if not os.path.isfile("/usr/bin/chromium"):
+        missing.append("/usr/bin/chromium (apt-get install chromium)")
+    return missing
+
+
+def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
+    missing = browser_prereqs()
+    if missing:
+        pytest.skip("browser test needs " + ", ".join(missing))
+    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    before = len(log_lines(server))
+    res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "e2e.mjs"), url, str(tmp_path), "60"],
+                         capture_output=True, text=True, timeout=300)
+    out = json.loads((tmp_path / "e2e.json").read_text()) if (tmp_path / "e2e.json").exists() else {}
+    assert res.returncode == 0, (res.stderr[-2000:], out.get("errors"))
+    assert not out["errors"], out["errors"]
+    os.makedirs(ARTIFACTS, exist_ok=True)
+    shutil.copy(tmp_path / "browser.png", os.path.join(ARTIFACTS, "browser.png"))
+    rt = Runtime(run_dir / "decoder.onnx")
+    st = out["state"]
+    strands, _, lik = rt.decode(np.array([st["latent"]], np.float32))
+    page = np.asarray(st["strands"], np.float32).reshape(strands.shape)
+    assert np.abs(page - strands).max() <= 1e-4 * rt.scalp_radius
+    assert st["likelihood"] == pytest.approx(float(lik[0]), abs=1e-5)
+    assert st["path"] == 60 and st["cards"]["quads"] > 0 and st["obj_lines"] > st["cards"]["vertices"]
+    assert out["posts"] == [200] and "kept and logged" in out["status"]
+    lines = log_lines(server)
+    assert len(lines) == before + 1
+    rec = json.loads(lines[-1])
+    assert check_log(rec, rt.latent_dim, rt.shape) is None
+    assert rec["latent"] == out["kept_latent"] and len(rec["cursor_path"]) >= 60
+    assert (tmp_path / "hair.glb").read_bytes()[:4] == b"glTF"
+    med = float(np.median(st["stats"]["total_ms"]))
+    print(f"decode + draw per mouse move (median of {len(st['stats']['total_ms'])}): {med:.2f} ms")
