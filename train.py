@@ -41,6 +41,9 @@ DEFAULT_COUNT, DEFAULT_SEED = 30, 0
 
 def parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", choices=("gplvm", "bayesian"),
+                    help="gplvm (MAP / maximum likelihood X) or bayesian (variational q(X), inducing inputs)")
+    ap.add_argument("--inducing", type=int, help="inducing inputs of the Bayesian GP-LVM (default 10)")
     ap.add_argument("--kernel", help="rbf, exponential, linear, matern32, matern52, bias, white or a sum (rbf+linear)")
     ap.add_argument("--data", help="dataset .npz (data_tools/extract.py) or a folder of meshes; "
                                    "default: the embedded synthetic library")
@@ -69,7 +72,7 @@ def main(argv=None):
     t_start = time.perf_counter()
 
     # 1. The config: a plain TOML file over the defaults; command-line options win.
-    options = {"kernel": args.kernel, "latent_dim": args.latent_dim, "seed": args.seed, "mean": args.mean,
+    options = {"model": args.model, "inducing": args.inducing, "kernel": args.kernel, "latent_dim": args.latent_dim, "seed": args.seed, "mean": args.mean,
                "prior": args.prior, "adam_iters": args.adam_iters, "lbfgs_iters": args.lbfgs_iters,
                "restarts": args.restarts}
     try:
@@ -77,7 +80,8 @@ def main(argv=None):
     except ConfigError as exc:
         return fail(exc)
     t = cfg["train"]
-    out = os.path.abspath(args.out or os.path.join(ROOT, "runs", t["kernel"].replace("+", "-")))
+    name = t["kernel"].replace("+", "-") + ("-bayesian" if t["model"] == "bayesian" else "")
+    out = os.path.abspath(args.out or os.path.join(ROOT, "runs", name))
 
     # 2. Checks that need no data, so a typo costs nothing.
     try:
@@ -149,7 +153,7 @@ def main(argv=None):
         save_png(loss_image(history), os.path.join(tmp, "loss.png"))
         save_model(model, tmp)
         metrics = {
-            "kernel": t["kernel"], "latent_dim": t["latent_dim"], "n": n, "values": S * P * 3, "data": source,
+            "model": t["model"], "kernel": t["kernel"], "latent_dim": t["latent_dim"], "n": n, "values": S * P * 3, "data": source,
             "names": list(map(str, ds.names)), "nll": gp.nll().item(), "objective": history["final_loss"],
             "noise": gp.noise.item(), "noise_at_floor": gp.noise_at_floor(), "jitter": model.posterior.jitter,
             "hyperparameters": model.hyperparameters(),

@@ -17,7 +17,7 @@ DEFAULTS = {
     "selection": {"operator": "nearest", "vicinity": 0.3},
     "augment": {"mirror": False},
     # the GP-LVM (train.py); command-line options override these
-    "train": {"kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
+    "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
               "prior": False, "noise": 0.1, "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
               "lbfgs_iters": 500, "restarts": 1, "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)
@@ -70,6 +70,12 @@ def _check(cfg, source):
             fail(f"train.{key} must be a non-negative number, got {t[key]!r}")
     if not t["noise"] > t["noise_floor"]:
         fail(f"train.noise ({t['noise']}) must exceed train.noise_floor ({t['noise_floor']})")
+    if t["model"] not in ("gplvm", "bayesian"):
+        fail(f"train.model must be 'gplvm' or 'bayesian', got {t['model']!r}")
+    if not isinstance(t["inducing"], int) or isinstance(t["inducing"], bool) or t["inducing"] < 1:
+        fail(f"train.inducing must be a positive integer, got {t['inducing']!r}")
+    if not isinstance(t["x_variance"], (int, float)) or not t["x_variance"] > 0:
+        fail(f"train.x_variance must be a positive number, got {t['x_variance']!r}")
     if t["mean"] not in ("data", "scalp"):
         fail(f"train.mean must be 'data' or 'scalp', got {t['mean']!r}")
     for key in ("ard", "prior"):

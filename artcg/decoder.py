@@ -8,9 +8,9 @@ The graph maps ``latent`` (B, q) to
 
 exactly as :meth:`artcg.model.HairModel.predict` defines them. Everything that
 needs a factorisation is done once at export: ``alpha' = scale K^-1 Y`` and
-``L^-1`` (the inverse Cholesky factor, so ``v = k(x, x) - |L^-1 k(X, x)|^2``, a
-sum of squares that stays accurate in float32, where ``k K^-1 k`` would cancel
-badly). The graph is then kernel arithmetic, two matrix products and a few
+a variance factor F (``L^-T`` for the GP-LVM, K = L L^T), so
+``v = k(x, x) - |k(x, X) F|^2``, a sum of squares that stays accurate in float32
+where ``k K^-1 k`` would cancel badly). The graph is then kernel arithmetic, two matrix products and a few
 element-wise ops: standard ONNX, opset 18, no Cholesky, solve, inverse, cdist
 or ``com.microsoft`` ops.
 """
@@ -72,21 +72,19 @@ class Decoder(nn.Module):
         post = model.posterior
         S, P = model.shape
         self.S, self.P = S, P
-        n = len(post.X)
         with torch.no_grad():
-            L_inv = torch.linalg.solve_triangular(post.L, torch.eye(n, dtype=torch.float64), upper=False)
             self.kernel = frozen_kernel(post.kernel).to(dtype)
-            self.register_buffer("X", post.X.to(dtype))
+            self.register_buffer("X", post.inputs.to(dtype))                              # X or inducing Z
             self.register_buffer("alpha", (post.alpha * model.scale).to(dtype))          # (n, d)
             self.register_buffer("mean", torch.from_numpy(np.asarray(model.mean)).to(dtype))  # (d,)
-            self.register_buffer("L_inv_T", L_inv.T.contiguous().to(dtype))              # (n, n)
+            self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
             self.register_buffer("noise", torch.tensor(post.noise, dtype=dtype))
             self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
 
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
         strands = (Ks @ self.alpha + self.mean).reshape(-1, self.S, self.P, 3)
-        w = Ks @ self.L_inv_T                                              # (B, n)
+        w = Ks @ self.factor                                               # (B, r)
         v = (self.kernel.diag(latent) - (w * w).sum(-1)).clamp_min(0.0)
         return strands, v * self.scale2, torch.sqrt(self.noise / (self.noise + v))
 

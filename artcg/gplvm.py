@@ -174,6 +174,13 @@ class GPLVM(nn.Module):
         """True when the optimum drove the noise to its floor (a degenerate, interpolating fit)."""
         return self.noise.item() < self.noise_floor * 1.05 + 1e-12
 
+    def posterior_parts(self):
+        """(inputs X, alpha = K^-1 Y, factor = L^-T, jitter) for :class:`Posterior`."""
+        L, jitter = jitchol(self.covariance())
+        eye = torch.eye(self.n, dtype=torch.float64)
+        factor = torch.linalg.solve_triangular(L, eye, upper=False).T
+        return self.X.detach().clone(), torch.cholesky_solve(self.Y, L), factor, jitter
+
 
 def fit(model, adam_iters=300, adam_lr=0.05, lbfgs_iters=500, adam_latent=True, progress=False, desc="fit"):
     """Optimise X and the hyperparameters: Adam, then L-BFGS (strong Wolfe line search).
@@ -249,35 +256,33 @@ def _fit(model, adam_iters, adam_lr, lbfgs_iters, adam_latent, progress, desc):
 
 
 class Posterior:
-    """Predictive distribution of a trained GP-LVM, precomputed once.
+    """Predictive distribution of a trained model, precomputed once.
 
-    ``mean(x*) = k(x*, X) alpha`` with ``alpha = K^-1 Y``;
-    ``var(x*) = k(x*, x*) - k(x*, X) K^-1 k(X, x*)`` (latent function, normalised units).
+    ``mean(x*) = k(x*, inputs) alpha`` and ``var(x*) = k(x*, x*) - |k(x*, inputs) factor|^2``
+    (latent function, normalised units). For the GP-LVM the inputs are X,
+    ``alpha = K^-1 Y`` and ``factor = L^-T`` (K = L L^T); the Bayesian GP-LVM gives
+    its inducing inputs and the matching sparse quantities (``model.posterior_parts``).
     """
 
     def __init__(self, model):
         with torch.no_grad():
             # a frozen copy: projection differentiates w.r.t. new latent points only
             self.kernel = copy.deepcopy(model.kernel).requires_grad_(False)
-            self.X = model.X.detach().clone()
             self.noise = model.noise.item()
-            self.L, self.jitter = jitchol(model.covariance())
-            self.alpha = torch.cholesky_solve(model.Y, self.L)
-            eye = torch.eye(len(self.X), dtype=torch.float64)
-            self.K_inv = torch.cholesky_solve(eye, self.L)
+            self.inputs, self.alpha, self.factor, self.jitter = model.posterior_parts()
 
     def predict(self, Xnew):
         """Mean (B, d) and latent variance (B,) at latent points ``Xnew`` (B, q); differentiable in Xnew."""
-        Ks = self.kernel(Xnew, self.X)
+        Ks = self.kernel(Xnew, self.inputs)
         return Ks @ self.alpha, self._variance(Xnew, Ks)
 
     def variance(self, Xnew):
         """Latent variance (B,) only: O(B n^2), for dense grids such as the manifold image."""
-        return self._variance(Xnew, self.kernel(Xnew, self.X))
+        return self._variance(Xnew, self.kernel(Xnew, self.inputs))
 
     def _variance(self, Xnew, Ks):
-        v = torch.linalg.solve_triangular(self.L, Ks.T, upper=False)
-        return (self.kernel.diag(Xnew) - (v * v).sum(0)).clamp_min(0.0)
+        w = Ks @ self.factor
+        return (self.kernel.diag(Xnew) - (w * w).sum(-1)).clamp_min(0.0)
 
     def likelihood(self, var):
         """Normalised likelihood in (0, 1] from the latent variance: ``sqrt(noise / (noise + var))``.

@@ -12,10 +12,11 @@ and ``scale`` one scalar (the RMS of ``Y - mean``), so near-constant values
 (roots that are bald in every style) are not blown up.
 
 Model file (``RUN_DIR/model.npz`` + ``RUN_DIR/model.json``; no pickle):
-``model.npz`` holds ``X`` (n, q), ``Y`` (n, d) normalised training data,
-``mean`` (d,), ``roots`` (S, 3), ``scalp_center`` (3,), ``raw_noise`` and the
-kernel's raw parameters as ``kernel.<name>``; ``model.json`` holds the format
-tag, artcg version, kernel spec, latent dimension, scale, shapes, names,
+``model.npz`` holds ``X`` (n, q) (the means of q(X) for the Bayesian model),
+``Y`` (n, d) normalised training data, ``mean`` (d,), ``roots`` (S, 3),
+``scalp_center`` (3,), ``raw_noise``, the kernel's raw parameters as
+``kernel.<name>``, and for the Bayesian model ``Z`` and ``raw_X_variance``; ``model.json`` holds the format
+tag, artcg version, model kind (gplvm or bayesian), kernel spec, latent dimension, scale, shapes, names,
 scalp radius, the resolved config, readable hyperparameters and the manifold
 window.
 """
@@ -215,6 +216,17 @@ def normalised_data(strands, roots, scalp_center, scalp_radius, train_config):
     return Yc / scale, mean, scale
 
 
+def build_gplvm(train, Y, X, kernel):
+    """The configured model (``train.model``): the GP-LVM, or the Bayesian GP-LVM with inducing inputs."""
+    if train["model"] == "bayesian":
+        from .bgplvm import BayesianGPLVM, inducing_init
+        from .kernels import Linear
+        m = train["inducing"] if not isinstance(kernel, Linear) else min(train["inducing"], X.shape[1])  # rank <= q
+        return BayesianGPLVM(Y, X, kernel, inducing_init(X, m, train["seed"]),
+                             X_variance=train["x_variance"], noise=train["noise"], noise_floor=train["noise_floor"])
+    return GPLVM(Y, X, kernel, noise=train["noise"], noise_floor=train["noise_floor"], prior=train["prior"])
+
+
 def train_model(strands, roots, scalp_center, scalp_radius, names, config, progress=False, desc="fit"):
     """Normalise, initialise by PCA and fit a GP-LVM (with restarts).
 
@@ -241,15 +253,19 @@ def train_model(strands, roots, scalp_center, scalp_radius, names, config, progr
     # which of the first two wins varies from dataset to dataset.
     rng = np.random.default_rng(t["seed"])
     best = None
-    restart_losses = []
+    restart_losses, failures = [], []
     for r in range(t["restarts"] + 1):
         torch.manual_seed(t["seed"] + r)
         X = X0 if r < 2 else X0 + 0.3 * rng.standard_normal(X0.shape)
         adam_iters = 0 if r == 1 else t["adam_iters"]
-        gp = GPLVM(Y, X, make_kernel(t["kernel"], q, t["ard"]), noise=t["noise"],
-                   noise_floor=t["noise_floor"], prior=t["prior"])
-        hist = fit(gp, adam_iters, t["adam_lr"], t["lbfgs_iters"], progress=progress,
-                   desc=desc if not t["restarts"] else f"{desc} {r + 1}/{t['restarts'] + 1}")
+        gp = build_gplvm(t, Y, X, make_kernel(t["kernel"], q, t["ard"]))
+        try:
+            hist = fit(gp, adam_iters, t["adam_lr"], t["lbfgs_iters"], progress=progress,
+                       desc=desc if not t["restarts"] else f"{desc} {r + 1}/{t['restarts'] + 1}")
+        except GPLVMError as exc:  # this start wandered somewhere singular: the others may not
+            failures.append(f"start {r}: {exc}")
+            restart_losses.append(math.inf)
+            continue
         hist["start"] = r
         restart_losses.append(hist["final_loss"])
         if not math.isfinite(hist["final_loss"]):
@@ -257,9 +273,11 @@ def train_model(strands, roots, scalp_center, scalp_radius, names, config, progr
         if best is None or hist["final_loss"] < best[1]["final_loss"]:
             best = (gp, hist)
     if best is None:
-        raise GPLVMError("every fit diverged (non-finite objective); lower train.adam_lr or raise train.noise_floor")
+        raise GPLVMError("every start failed (" + ("; ".join(failures) or "non-finite objective")
+                         + "); lower train.adam_lr or raise train.noise_floor")
     gp, hist = best
     hist["restart_losses"] = restart_losses
+    hist["failed_starts"] = failures
     model = HairModel(gp, mean, scale, np.asarray(roots, np.float64), np.asarray(scalp_center, np.float64),
                       float(scalp_radius), list(map(str, names)), config, t["kernel"])
     return model, hist
@@ -273,10 +291,14 @@ def save_model(model, folder):
               "scalp_center": model.scalp_center, "raw_noise": gp.raw_noise.detach().numpy()}
     for name, p in gp.kernel.state_dict().items():
         arrays["kernel." + name] = p.detach().numpy()
+    if hasattr(gp, "Z"):  # Bayesian GP-LVM: q(X) variances and the inducing inputs
+        arrays["Z"] = gp.Z.detach().numpy()
+        arrays["raw_X_variance"] = gp.raw_X_variance.detach().numpy()
     atomic_savez(os.path.join(folder, "model.npz"), **arrays)
     S, P = model.shape
     write_json(os.path.join(folder, "model.json"), {
         "format": FORMAT, "artcg_version": __version__, "kernel": model.kernel_spec,
+        "model": "bayesian" if hasattr(gp, "Z") else "gplvm",
         "latent_dim": model.latent_dim, "ard": model.config["train"]["ard"], "prior": gp.prior,
         "noise_floor": gp.noise_floor, "scale": model.scale, "roots": S, "points": P,
         "scalp_radius": model.scalp_radius, "names": model.names, "manifold": model.manifold,
@@ -306,8 +328,15 @@ def load_model(run_dir):
     with np.load(npath, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     kernel = make_kernel(meta["kernel"], meta["latent_dim"], meta["ard"])
-    gp = GPLVM(arrays["Y"], arrays["X"], kernel, noise=meta["noise_floor"] + 1.0,
-               noise_floor=meta["noise_floor"], prior=meta["prior"])
+    if meta.get("model", "gplvm") == "bayesian":
+        from .bgplvm import BayesianGPLVM
+        gp = BayesianGPLVM(arrays["Y"], arrays["X"], kernel, arrays["Z"], noise=meta["noise_floor"] + 1.0,
+                           noise_floor=meta["noise_floor"])
+        with torch.no_grad():
+            gp.raw_X_variance.copy_(torch.from_numpy(arrays["raw_X_variance"]))
+    else:
+        gp = GPLVM(arrays["Y"], arrays["X"], kernel, noise=meta["noise_floor"] + 1.0,
+                   noise_floor=meta["noise_floor"], prior=meta["prior"])
     with torch.no_grad():
         gp.raw_noise.copy_(torch.from_numpy(arrays["raw_noise"]))
     kernel.load_state_dict({k[len("kernel."):]: torch.from_numpy(v) for k, v in arrays.items()

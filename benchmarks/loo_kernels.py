@@ -1,6 +1,6 @@
 """Leave-one-out reconstruction error of every kernel on the MakeHuman library.
 
-    python benchmarks/loo_kernels.py [--mirror] [--latent-dim 2] [--kernels rbf,linear,...]
+    python benchmarks/loo_kernels.py [--mirror] [--latent-dim 2] [--kernels rbf,linear,...] [--model gplvm|bayesian]
 
 Each hairstyle is left out in turn (with its mirrored copy when --mirror), a
 model is trained on the rest with the default config and the given kernel,
@@ -42,6 +42,8 @@ def main():
     ap.add_argument("--mirror", action="store_true")
     ap.add_argument("--latent-dim", type=int, default=2)
     ap.add_argument("--kernels", default=KERNELS)
+    ap.add_argument("--model", choices=("gplvm", "bayesian"), default="gplvm")
+    ap.add_argument("--prior", action="store_true", help="GP-LVM with the N(0, I) prior on X (MAP)")
     args = ap.parse_args()
     mh, head = os.path.join(SHARED, "makehuman-hair"), os.path.join(SHARED, "makehuman-head.obj")
     if not os.path.isdir(mh):
@@ -50,13 +52,13 @@ def main():
     ds = extract([mh], cfg, head=head, mirror=args.mirror)
     strands, names, r = ds.strands.astype(np.float64), list(ds.names), ds.scalp_radius
     print(f"MakeHuman: {len(names)} hairstyles x {strands.shape[1] * strands.shape[2] * 3:,} values, "
-          f"q = {args.latent_dim}; errors in scalp radii")
+          f"q = {args.latent_dim}, model {args.model}{' (MAP)' if args.prior else ''}; errors in scalp radii")
     base = mean_baseline(strands, names)
     print(f"{'kernel':<14} {'LOO':>8} {'vs linear':>10} {'train err':>10} {'nll':>12} {'s':>6}  per style (LOO)")
     print(f"{'mean':<14} {base:>8.4f}")
     rows = {}
     for spec in args.kernels.split(","):
-        cfg["train"]["kernel"], cfg["train"]["latent_dim"] = spec, args.latent_dim
+        cfg["train"].update(kernel=spec, latent_dim=args.latent_dim, model=args.model, prior=args.prior)
         t0 = time.perf_counter()
         model, hist = train_model(strands, ds.roots, ds.scalp_center, r, names, cfg)
         train_err = reconstruction(model, strands).mean() / r

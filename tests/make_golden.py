@@ -1,6 +1,6 @@
 """The golden regression of predicted strands: recipe, comparison, and the command that regenerates it.
 
-    python tests/make_golden.py          # rewrites tests/golden/decoder.npz ON PURPOSE
+    python tests/make_golden.py          # rewrites tests/golden/decoder.npz and decoder_bayesian.npz ON PURPOSE
 
 A model is trained deterministically on a small fixed synthetic library (no
 ../shared needed); its torch predictions at fixed latent points are the
@@ -25,9 +25,11 @@ from artcg.dataset import synthetic_dataset  # noqa: E402
 from artcg.files import atomic_savez  # noqa: E402
 from artcg.model import train_model  # noqa: E402
 
-GOLDEN = os.path.join(ROOT, "tests", "golden", "decoder.npz")
+GOLDEN = {"gplvm": os.path.join(ROOT, "tests", "golden", "decoder.npz"),
+          "bayesian": os.path.join(ROOT, "tests", "golden", "decoder_bayesian.npz")}
 RECIPE = {"count": 6, "seed": 11, "config": "configs/small.toml",
           "train": {"kernel": "rbf", "adam_iters": 50, "lbfgs_iters": 300, "restarts": 1, "seed": 0}}
+MODELS = ("gplvm", "bayesian")
 # fixed latent points: around the PCA-scaled training points and well beyond them
 LATENT = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 1.5], [-1.5, -1.0],
                    [2.0, -2.0], [3.0, 3.0], [-6.0, 4.0]])
@@ -35,17 +37,17 @@ LATENT = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 1.5], [-1.5, -1.0]
 TOLERANCE = {"strands_radii": 1e-4, "likelihood": 1e-4, "variance_rel": 1e-3}
 
 
-def golden_model(cache_dir):
-    """Train the recipe's model (deterministic for a given machine and library versions)."""
+def golden_model(cache_dir, kind="gplvm"):
+    """Train the recipe's model of ``kind`` (deterministic for a given machine and library versions)."""
     cfg = load_config(os.path.join(ROOT, RECIPE["config"]))
-    cfg["train"].update(RECIPE["train"])
+    cfg["train"].update(RECIPE["train"], model=kind, inducing=5)
     ds, _ = synthetic_dataset(cache_dir, RECIPE["count"], RECIPE["seed"], cfg)
     model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
     return model
 
 
-def load_golden(path=GOLDEN):
-    with np.load(path, allow_pickle=False) as z:
+def load_golden(kind="gplvm"):
+    with np.load(GOLDEN[kind], allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
 
@@ -61,15 +63,15 @@ def compare(strands, variance, likelihood, golden):
 
 
 def main():
-    with tempfile.TemporaryDirectory() as tmp:
-        model = golden_model(tmp)
-    strands, variance, likelihood = model.predict(LATENT)
-    os.makedirs(os.path.dirname(GOLDEN), exist_ok=True)
-    atomic_savez(GOLDEN, latent=LATENT, strands=strands, variance=variance, likelihood=likelihood,
-             scalp_radius=np.float64(model.scalp_radius), recipe=np.array(json.dumps(RECIPE)),
-             artcg_version=np.array(__version__))
-    print(f"wrote {GOLDEN}: {len(LATENT)} latent points x {strands.shape[1]} roots x {strands.shape[2]} points; "
-          f"nll {model.gplvm.nll().item():.6f}")
+    for kind in MODELS:
+        with tempfile.TemporaryDirectory() as tmp:
+            model = golden_model(tmp, kind)
+        strands, variance, likelihood = model.predict(LATENT)
+        atomic_savez(GOLDEN[kind], latent=LATENT, strands=strands, variance=variance, likelihood=likelihood,
+                     scalp_radius=np.float64(model.scalp_radius), recipe=np.array(json.dumps({**RECIPE, "model": kind})),
+                     artcg_version=np.array(__version__))
+        print(f"wrote {GOLDEN[kind]}: {len(LATENT)} latent points x {strands.shape[1]} roots x {strands.shape[2]} "
+              f"points; objective {model.gplvm.nll().item():.6f}")
 
 
 if __name__ == "__main__":

@@ -7,19 +7,24 @@ import numpy as np
 import pytest
 import torch
 
-from make_golden import LATENT, TOLERANCE, compare, golden_model, load_golden
+from make_golden import LATENT, MODELS, TOLERANCE, compare, golden_model, load_golden
 from artcg.decoder import export
 from artcg.runtime import Runtime
 
 
-@pytest.fixture(scope="module")
-def retrained(tmp_path_factory):
-    return golden_model(tmp_path_factory.mktemp("golden-data"))
+@pytest.fixture(scope="module", params=MODELS)
+def kind(request):
+    return request.param
 
 
 @pytest.fixture(scope="module")
-def golden():
-    return load_golden()
+def retrained(tmp_path_factory, kind):
+    return golden_model(tmp_path_factory.mktemp("golden-data"), kind)
+
+
+@pytest.fixture(scope="module")
+def golden(kind):
+    return load_golden(kind)
 
 
 def test_golden_file_matches_its_recipe(golden):
@@ -29,7 +34,7 @@ def test_golden_file_matches_its_recipe(golden):
 
 def test_torch_predictions_match_golden(retrained, golden):
     err, ok = compare(*retrained.predict(golden["latent"]), golden)
-    assert ok, f"torch predictions drifted from tests/golden/decoder.npz: {err} > {TOLERANCE}"
+    assert ok, f"torch predictions drifted from the golden: {err} > {TOLERANCE}"
 
 
 def test_onnx_predictions_match_golden(retrained, golden, tmp_path):
@@ -37,7 +42,7 @@ def test_onnx_predictions_match_golden(retrained, golden, tmp_path):
     export(retrained, path, "float32", manifold_png=False)
     strands, variance, likelihood = Runtime(path).decode(golden["latent"])
     err, ok = compare(strands, variance, likelihood, golden)
-    assert ok, f"ONNX predictions drifted from tests/golden/decoder.npz: {err} > {TOLERANCE}"
+    assert ok, f"ONNX predictions drifted from the golden: {err} > {TOLERANCE}"
 
 
 def test_comparison_fails_when_the_model_changes(retrained, golden):
