@@ -10,9 +10,9 @@ carries ``k - 4`` diagonals. We treat each interior edge as a variable
 (diagonal or real), each triangle as "exactly one diagonal", each interior
 vertex as "``k - 4`` diagonals", and solve by unit propagation. A pole
 (interior valence 3 or 5) breaks its count; the contradiction it causes is
-traced back along the chain of implications, the counts at its ends are
-dropped and the mesh solved again. What stays open (a few triangles around
-poles) is solved as a maximum-cardinality matching weighted by shape.
+traced back along the chain of implications to the count that started it,
+which is dropped, and that connected piece is solved again. What stays open
+is solved as a maximum-cardinality matching weighted by shape.
 """
 
 from __future__ import annotations
@@ -174,13 +174,19 @@ class _Solver:
                     self.set_real(f, -1, e, tris, verts)
 
     def _blame(self, e, v=-1):
-        """Record the vertex counts on the chain of assignments ending at e."""
-        chain = [v] if v >= 0 else []
+        """Blame the count that started the chain of assignments ending at e.
+
+        A pole's wrong count forces a run of assignments that stays consistent
+        until it meets the grid somewhere else; the contradiction shows where
+        the run ends, the start of the chain where it came from.
+        """
+        origin = v
         while e >= 0:
             if self.cause[e] >= 0:
-                chain.append(self.cause[e])
+                origin = self.cause[e]
             e = self.parent[e]
-        self.suspects.extend(chain[:1] + chain[-1:])
+        if origin >= 0:
+            self.suspects.append(origin)
 
     def propagate(self, tris, verts):
         """Apply forced moves until none is left; count contradictions met.
@@ -220,7 +226,16 @@ class _Solver:
                     self.conflicts += 1
                     self._blame(trigger)
 
-_POLE_PASSES = 16
+_POLE_PASSES = 32
+
+
+def _pieces(cand_tris, cand_ok, n_tri):
+    """(T,) connected piece of each triangle, joined across candidate (pairable) edges."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    ab = cand_tris[cand_ok]
+    graph = coo_matrix((np.ones(len(ab)), (ab[:, 0], ab[:, 1])), shape=(n_tri, n_tri))
+    return connected_components(graph, directed=False)[1]
 
 
 def recover_quads(vertices, triangles) -> QuadRecovery:
@@ -257,23 +272,40 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
     boundary = np.zeros(n_vert, bool)
     boundary[edges[edge_tris != 2].ravel()] = True
     # an interior vertex of quad valence 4 carries tri_deg - 4 diagonals.
-    # Poles (valence 3 or 5) make that count wrong and the error would run
-    # along the whole row, so where propagation meets a contradiction, the
-    # counts at both ends of the chain of implications that led to it are
-    # dropped and the mesh solved again.
+    # Poles (valence 3 or 5) make that count wrong and the error runs along
+    # the row until it meets the grid elsewhere, so where propagation meets a
+    # contradiction, the count that started the chain of implications is
+    # dropped and that piece of the mesh is solved again.
     need = np.where(boundary, -1, tri_deg - 4)
-    for _ in range(_POLE_PASSES):
-        solver = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need)
-        solver.propagate([(tri, -1) for tri in range(n_tri)],
-                         [(v, -1) for v in np.flatnonzero(need >= 0).tolist()])
-        if not solver.suspects:
-            break
-        need = need.copy()
-        need[solver.suspects] = -1
-    # what propagation left open (around poles) is a small graph: solve it
-    # as a maximum-cardinality, best-shape matching
-    match = np.asarray(solver.match, np.int64)
-    open_c = [edge_cand[e] for e in range(n_edge) if solver.state[e] == UNKNOWN]
+    # one pass over the whole mesh; then only the connected pieces that met a
+    # contradiction are solved again, each with its blamed counts dropped
+    solver = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need)
+    solver.propagate([(tri, -1) for tri in range(n_tri)], [(v, -1) for v in np.flatnonzero(need >= 0).tolist()])
+    final_state = np.asarray(solver.state, np.int8)
+    final_match = np.asarray(solver.match, np.int64)
+    if solver.suspects:
+        piece = _pieces(cand_tris, cand_ok, n_tri)
+        vert_piece = np.full(n_vert, -1, np.int64)
+        vert_piece[t.ravel()] = np.repeat(piece, 3)
+        for p in np.unique(vert_piece[solver.suspects]).tolist():
+            tris_p = np.flatnonzero(piece == p)
+            verts_p = np.unique(t[tris_p])
+            edges_p = np.unique(tri_edges[tris_p])
+            need_p = need.copy()
+            need_p[solver.suspects] = -1
+            for _ in range(_POLE_PASSES):
+                sub = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need_p)
+                sub.propagate([(tri, -1) for tri in tris_p.tolist()],
+                              [(v, -1) for v in verts_p[need_p[verts_p] >= 0].tolist()])
+                if not sub.suspects:
+                    break
+                need_p[sub.suspects] = -1
+            final_state[edges_p] = np.asarray(sub.state, np.int8)[edges_p]
+            final_match[tris_p] = np.asarray(sub.match, np.int64)[tris_p]
+    # what propagation left open (around poles) is solved as a
+    # maximum-cardinality, best-shape matching
+    match = final_match
+    open_c = edge_cand[final_state == UNKNOWN].tolist()
     graph = nx.Graph()
     for c in open_c:
         ta, tb = cand_tris[c]
