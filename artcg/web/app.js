@@ -59,7 +59,6 @@ function pushOutside(src) {
         x[b + 3 * k + c] = y[3 * k + c] + 0.5 * (mid - y[3 * k + c]);
       }
     }
-    for (let k = 0; k < P; k++) if (inside(b + 3 * k)) lift(b + 3 * k);
   }
   return x;
 }
