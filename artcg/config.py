@@ -14,7 +14,7 @@ DEFAULTS = {
               "azimuth_range": [-180.0, 180.0], "azimuth_count": 19},
     "strands": {"points": 10, "sampling": "arclength", "curvature_weight": 4.0},
     "repair": {"root_vicinity": 0.35, "attach_vicinity": 0.12, "min_length": 0.08},
-    "selection": {"operator": "nearest", "vicinity": 0.3},
+    "selection": {"operator": "nearest", "vicinity": 0.3, "pass_over": False},
     "augment": {"mirror": False},
     # the GP-LVM (train.py); command-line options override these
     "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
@@ -54,6 +54,8 @@ def _check(cfg, source):
         fail(f"strands.sampling must be 'arclength' or 'curvature', got {s['sampling']!r}")
     if cfg["selection"]["operator"] not in ("nearest", "average", "unique"):
         fail(f"selection.operator must be 'nearest', 'average' or 'unique', got {cfg['selection']['operator']!r}")
+    if not isinstance(cfg["selection"]["pass_over"], bool):
+        fail(f"selection.pass_over must be true or false, got {cfg['selection']['pass_over']!r}")
     if cfg["mesh"]["up"] not in ("y", "z"):
         fail(f"mesh.up must be 'y' or 'z', got {cfg['mesh']['up']!r}")
     for table, key in (("repair", "root_vicinity"), ("repair", "attach_vicinity"), ("repair", "min_length"),

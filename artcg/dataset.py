@@ -37,7 +37,7 @@ from .files import atomic_savez
 from .loops import LoopReport, pivotal_strands
 from .mesh import HairMesh, MeshError, load_mesh, to_y_up
 from .scalp import Scalp, fit_head_sphere, root_grid
-from .selection import mirror_strands, select_strands
+from .selection import mirror_strands, pass_over, select_strands
 from .strands import RepairReport, repair, resample
 
 MESH_EXTENSIONS = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
@@ -130,7 +130,14 @@ def _generative_input(strands, cfg, scalp, roots):
                               for s in strands])
     else:
         resampled = np.zeros((0, s_cfg["points"], 3))
-    return select_strands(resampled, roots, scalp, sel["operator"], sel["vicinity"] * r)
+    out, real = select_strands(resampled, roots, scalp, sel["operator"], sel["vicinity"] * r)
+    if sel["pass_over"]:
+        rep = cfg["repair"]
+        for g, rest in pass_over(strands, roots, real, scalp, sel["vicinity"] * r, rep["root_vicinity"] * r,
+                                 rep["min_length"] * r).items():
+            out[g] = resample(rest, s_cfg["points"], s_cfg["sampling"], s_cfg["curvature_weight"])
+            real[g] = True
+    return out, real
 
 
 def extract_mesh(path, cfg, scalp, roots, mirror=False):

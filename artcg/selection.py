@@ -12,6 +12,11 @@ the scalp sphere, since cards hover above the skin):
 
 A root with no strand in its vicinity gets a *collapsed strand*: all P points
 at the root. That is the documented "no hair here" value.
+
+Optionally (``pass_over``) such a root first looks for a strand that passes
+over it, lying on the scalp within the vicinity, and takes that strand's
+remainder from the nearest point on: cap-like sheets that start at one
+hairline and run across the crown then cover the crown too.
 """
 
 from __future__ import annotations
@@ -71,6 +76,44 @@ def select_strands(resampled, roots, scalp, operator="nearest", vicinity=0.3):
         real[g] = True
         taken.append(out[g].reshape(-1))
     return out, real
+
+
+def pass_over(polylines, roots, real, scalp, vicinity, on_scalp, min_length):
+    """Remainders of strands passing over roots that have no strand (see the module docstring).
+
+    Parameters
+    ----------
+    polylines : list of (k_i, 3) arrays, root first (repaired strands)
+    roots : (S, 3); real : (S,) bool, roots that already have a strand
+    vicinity : float, mesh units: how close (on the sphere) a strand point must pass
+    on_scalp : float, mesh units: the point must lie this close to the scalp (not hang below it)
+    min_length : float, mesh units: shorter remainders are not taken
+
+    Returns
+    -------
+    dict {root index: (m, 3) remainder polyline}
+    """
+    if not polylines or real.all():
+        return {}
+    pts = np.concatenate(polylines)
+    owner = np.repeat(np.arange(len(polylines)), [len(p) for p in polylines])
+    start = np.concatenate([[0], np.cumsum([len(p) for p in polylines])[:-1]])
+    index = np.arange(len(pts)) - start[owner]
+    keep = (scalp.distance(pts) <= on_scalp) & (index < np.array([len(p) for p in polylines])[owner] - 1)
+    if not keep.any():
+        return {}
+    pts, owner, index = pts[keep], owner[keep], index[keep]
+    tree = cKDTree(scalp.project(pts))
+    missing = np.flatnonzero(~real)
+    dist, hit = tree.query(roots[missing], distance_upper_bound=vicinity)
+    out = {}
+    for g, d, h in zip(missing.tolist(), dist.tolist(), hit.tolist()):
+        if not np.isfinite(d):
+            continue
+        rest = polylines[owner[h]][index[h]:]
+        if np.linalg.norm(np.diff(rest, axis=0), axis=1).sum() >= min_length:
+            out[g] = rest
+    return out
 
 
 def mirror_strands(strands, center):

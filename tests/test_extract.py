@@ -136,3 +136,44 @@ def test_makehuman_retriangulated_gives_the_same_strands(makehuman, makehuman_ds
     both = tri.real & makehuman_ds.real
     d = np.linalg.norm(tri.strands - makehuman_ds.strands, axis=-1)[both].mean()
     assert d / makehuman_ds.scalp_radius <= 0.01
+
+
+# --- pass-over selection: roots under a cap-like sheet ---------------------------------
+
+def test_pass_over_fills_roots_under_a_sheet():
+    """A strip rooted at the front hairline and lying over the crown gives the crown roots its remainder."""
+    from artcg.config import load_config
+    from artcg.dataset import _generative_input
+    from artcg.scalp import Scalp, root_grid
+
+    cfg = load_config(os.path.join(ROOT, "configs", "small.toml"))
+    scalp = Scalp([0.0, 0.0, 0.0], 1.0)
+    roots = root_grid(scalp, cfg["roots"])
+    # polar angle from +Y: from the forehead (+z side) over the crown to the back (-z side), on the y-z meridian
+    polar = np.radians(np.linspace(100, -100, 60))   # signed: + toward the front
+    strand = 1.02 * np.stack([np.zeros_like(polar), np.cos(polar), np.sin(polar)], 1)
+    off = dict(cfg)
+    off["selection"] = {**cfg["selection"], "pass_over": False}
+    on = dict(cfg)
+    on["selection"] = {**cfg["selection"], "pass_over": True}
+    out_off, real_off = _generative_input([strand], off, scalp, roots)
+    out_on, real_on = _generative_input([strand], on, scalp, roots)
+    assert real_on.sum() > real_off.sum() + 10  # the roots under the strip, not only those near its root
+    # every remainder is a piece of the strand, running toward its tip
+    dense = np.concatenate([np.linspace(a, b, 20) for a, b in zip(strand[:-1], strand[1:])])
+    assert cKDTree(dense).query(out_on[real_on].reshape(-1, 3))[0].max() < 1e-2
+    angle = np.arctan2(out_on[real_on][..., 2], out_on[real_on][..., 1])  # signed polar angle along the strip
+    assert (angle[:, -1] < angle[:, 0]).all()  # remainders run on toward the tip (the back)
+
+
+def test_makehuman_pass_over_covers_the_caps(makehuman_ds, makehuman):
+    files, head = makehuman
+    from artcg.config import load_config
+    cfg = load_config(overrides={"selection": {"pass_over": True}})
+    ds = artcg.extract(files, cfg, head=head)
+    assert not np.isnan(ds.strands).any()
+    assert (ds.coverage >= makehuman_ds.coverage).all() and ds.coverage.mean() > 0.9
+    # every strand, taken whole or as the rest of a strand passing over its root, starts on the head
+    scalp = artcg.dataset.make_scalp(ds.config, head)
+    first = scalp.distance(ds.strands[ds.real][:, 0]) / scalp.radius
+    assert first.max() <= ds.config["repair"]["root_vicinity"] + 1e-6
