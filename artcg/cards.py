@@ -51,9 +51,15 @@ class Cards:
                                visual=TextureVisuals(uv=self.uv), process=False)
 
 
-def strand_lengths(strands):
-    """(S,) polyline lengths of strands (S, P, 3)."""
-    return np.linalg.norm(np.diff(strands, axis=1), axis=-1).sum(-1)
+def arclength_fraction(strands, seg=None):
+    """(S, K) arc length from the root over total length: 0 at the root, 1 at the tip.
+
+    ``seg`` (S, K-1): segment lengths, when the caller has them already.
+    """
+    if seg is None:
+        seg = _norm(np.diff(strands, axis=1))[..., 0]
+    v = np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, axis=1)], axis=1)
+    return v / np.maximum(v[:, -1:], 1e-12)
 
 
 def resample_arclength(strands, k):
@@ -166,9 +172,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     if n == 0:
         return empty
     _, side, normal = ribbon_frames(s, scalp_center)
-    seg = seg_all[real] if segments is None else _norm(np.diff(s, axis=1))[..., 0]
-    v = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
-    v = v / np.maximum(v[:, -1:], 1e-12)                                          # (n, k) 0 at root, 1 at tip
+    v = arclength_fraction(s, seg_all[real] if segments is None else None)        # (n, k) 0 at root, 1 at tip
     w = width * scalp_radius * taper(v, profile, tip)                             # (n, k)
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
     verts, norms, uvs, quads, owner = [], [], [], [], []

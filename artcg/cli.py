@@ -93,9 +93,8 @@ def preview_points(source, info, k, at, grid=128):
 def cmd_preview(args):
     from PIL import Image, ImageDraw
 
-    from .cards import hair_cards
     from .files import save_png
-    from .generate import Source
+    from .generate import Source, configured_cards
     from .plots import _font
     from .render import fit_extent, render
     from .scalp import Scalp, push_outside
@@ -108,9 +107,7 @@ def cmd_preview(args):
     scalp = Scalp(source.scalp_center, source.scalp_radius, _head(args.head))
     strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
     c, r = source.scalp_center, source.scalp_radius
-    cards = [hair_cards(s, c, r, cfg["cards"]["width"], cfg["cards"]["tip"], cfg["cards"]["profile"],
-                        cfg["cards"]["segments"] or None, cfg["cards"]["crossed"], cfg["repair"]["min_length"])
-             for s in strands]
+    cards = [configured_cards(s, source, cfg) for s in strands]
     extent = max(fit_extent(c, r, cards=k) for k in cards)  # one scale for every thumbnail
     thumb = args.thumb
     k = args.grid

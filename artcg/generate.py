@@ -143,6 +143,13 @@ class Hair:
     seconds: dict
 
 
+def configured_cards(strands, source, cfg):
+    """Hair cards for strands (S, P, 3) with the ``cards`` table of a resolved config."""
+    c = cfg["cards"]
+    return hair_cards(strands, source.scalp_center, source.scalp_radius, c["width"], c["tip"], c["profile"],
+                      c["segments"] or None, c["crossed"], cfg["repair"]["min_length"])
+
+
 def generate(source, latent, head=None, min_likelihood=None, config=None):
     """Decode one latent point into strands and hair cards.
 
@@ -163,7 +170,7 @@ def generate(source, latent, head=None, min_likelihood=None, config=None):
     LikelihoodError when the likelihood is below ``min_likelihood``.
     """
     cfg = config or source.config
-    g, c = cfg["generate"], cfg["cards"]
+    g = cfg["generate"]
     threshold = g["min_likelihood"] if min_likelihood is None else min_likelihood
     z = np.asarray(latent, np.float64).reshape(-1)
     if len(z) != source.latent_dim:
@@ -177,8 +184,7 @@ def generate(source, latent, head=None, min_likelihood=None, config=None):
     scalp = Scalp(source.scalp_center, source.scalp_radius, head)
     repaired, report = push_outside(strands[0], scalp, g["margin"], g["smooth"])
     t2 = time.perf_counter()
-    cards = hair_cards(repaired, source.scalp_center, source.scalp_radius, c["width"], c["tip"], c["profile"],
-                       c["segments"] or None, c["crossed"], cfg["repair"]["min_length"])
+    cards = configured_cards(repaired, source, cfg)
     t3 = time.perf_counter()
     return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, cards,
                 {"decode": t1 - t0, "repair": t2 - t1, "cards": t3 - t2})

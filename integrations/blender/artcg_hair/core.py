@@ -261,9 +261,7 @@ class Session:
                                    min_length=self.min_length)
         strand_obj, card_obj = hair_objects(self.scene)
         if self.build in ("CURVES", "BOTH"):
-            seg = np.linalg.norm(np.diff(repaired, axis=1), axis=-1)
-            vv = np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, 1)], 1)
-            vv = vv / np.maximum(vv[:, -1:], 1e-12)
+            vv = cardlib.arclength_fraction(repaired)
             set_strands(strand_obj, repaired, 0.5 * self.width * r * cardlib.taper(vv, self.profile, self.tip))
         if self.build in ("CARDS", "BOTH"):
             set_cards(card_obj, cards.vertices, cards.quads, cards.uv)
