@@ -18,8 +18,8 @@ DEFAULTS = {
     "augment": {"mirror": False},
     # the GP-LVM (train.py); command-line options override these
     "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
-              "prior": False, "noise": 0.1, "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
-              "lbfgs_iters": 500, "restarts": 1, "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
+              "prior": False, "noise": "pca", "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
+              "lbfgs_iters": 500, "restarts": 0, "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)
     "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
@@ -67,10 +67,12 @@ def _check(cfg, source):
     for key in ("latent_dim", "adam_iters", "lbfgs_iters", "restarts", "seed", "manifold_size"):
         if not isinstance(t[key], int) or isinstance(t[key], bool) or t[key] < (1 if key in ("latent_dim", "manifold_size") else 0):
             fail(f"train.{key} must be a {'positive' if key in ('latent_dim', 'manifold_size') else 'non-negative'} integer, got {t[key]!r}")
-    for key in ("noise", "noise_floor", "adam_lr", "scalp_lift", "manifold_margin"):
+    if t["noise"] != "pca" and (not isinstance(t["noise"], (int, float)) or isinstance(t["noise"], bool)):
+        fail(f"train.noise must be a number or \"pca\", got {t['noise']!r}")
+    for key in ("noise_floor", "adam_lr", "scalp_lift", "manifold_margin"):
         if not isinstance(t[key], (int, float)) or isinstance(t[key], bool) or t[key] < 0:
             fail(f"train.{key} must be a non-negative number, got {t[key]!r}")
-    if not t["noise"] > t["noise_floor"]:
+    if t["noise"] != "pca" and not t["noise"] > t["noise_floor"]:
         fail(f"train.noise ({t['noise']}) must exceed train.noise_floor ({t['noise_floor']})")
     if t["model"] not in ("gplvm", "bayesian"):
         fail(f"train.model must be 'gplvm' or 'bayesian', got {t['model']!r}")

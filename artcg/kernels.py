@@ -264,6 +264,20 @@ class Sum(Kernel):
         return [{"kernel": k.name, **k.describe()} for k in self.parts]
 
 
+def scale_variances(kernel, factor):
+    """Multiply every variance hyperparameter of ``kernel`` (and of a sum's parts) by ``factor``.
+
+    Every kernel here is linear in its variances, so this scales k(x, x') by
+    ``factor``: how a fit starts its kernel at the signal variance of the data.
+    """
+    with torch.no_grad():
+        for module in kernel.modules():
+            if isinstance(getattr(module, "raw_variance", None), nn.Parameter):
+                value = module.positive(module.raw_variance) * factor
+                module.raw_variance.copy_(module.positive.inverse(value).reshape(module.raw_variance.shape))
+    return kernel
+
+
 KERNELS = {k.name: k for k in (RBF, Exponential, Linear, Matern32, Matern52, Bias, White)}
 
 

@@ -7,15 +7,12 @@ mirrored, 10,260 values; skipped with a message when ../shared is absent) and
 synthetic sets of n = 10, 20, 30 hairstyles at 2,700 / 10,260 / 38,850 values
 (the grid of the dissertation's table 4.7). Both fit an RBF-ARD GP-LVM to the
 same normalised Y from the same PCA latent points and the same initial
-hyperparameters (the config's train table); GPy runs its default L-BFGS-B to
-convergence (max_iters=1000); artcg runs exactly what train.py runs (the
-config's starts: Adam then L-BFGS, and L-BFGS straight from PCA; best kept),
-timed end to end including normalisation and PCA. Times are medians
+hyperparameters (artcg.model.initial_state: noise and kernel variance from
+PCA); GPy runs its default L-BFGS-B to convergence (max_iters=1000); artcg
+runs exactly what train.py runs with the config's defaults, timed end to end
+including normalisation and PCA (GPy gets those for free). Times are medians
 over --repeats runs, after a warm-up fit of each. GPy is a benchmark-only
 dependency: pip install -e ".[bench]".
-
-The right-hand columns time a single start (L-BFGS straight from PCA, GPy's
-own path) for reference; the verdict uses the default training.
 
 Last line: ``fit_vs_gpy: min_speedup=<x> max_loglik_gap_pct=<y>`` where the gap
 is how much lower our log-likelihood is than GPy's, in percent of |GPy's|
@@ -36,8 +33,7 @@ sys.path.insert(0, ROOT)
 
 from artcg.config import load_config  # noqa: E402
 from artcg.dataset import extract, synthetic_dataset  # noqa: E402
-from artcg.gplvm import pca_latent  # noqa: E402
-from artcg.model import normalised_data, train_model  # noqa: E402
+from artcg.model import initial_state, normalised_data, train_model  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 CONFIGS = {2700: "configs/small.toml", 10260: "configs/default.toml", 38850: "configs/large.toml"}
@@ -64,23 +60,17 @@ def cases(quick):
 
 
 def ours(strands, ds, cfg):
-    """The fit train.py does (config defaults: Adam then L-BFGS, plus a straight L-BFGS start)."""
+    """The fit train.py does (the config's defaults)."""
     model, h = train_model(strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
-    return -h["final_loss"], sum(1 for _ in h["restart_losses"])
+    return -h["final_loss"], h["lbfgs_evals"]
 
 
-def ours_single(strands, ds, cfg):
-    """One start only: L-BFGS straight from PCA, the same optimiser path GPy takes."""
-    single = {**cfg, "train": {**cfg["train"], "adam_iters": 0, "restarts": 0}}
-    model, h = train_model(strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, single)
-    return -h["final_loss"], 1
-
-
-def gpy(Y, X0, t):
+def gpy(Y, t):
     import GPy
-    k = GPy.kern.RBF(X0.shape[1], variance=1.0, lengthscale=1.0, ARD=True)
+    X0, noise, signal = initial_state(Y, t)
+    k = GPy.kern.RBF(X0.shape[1], variance=1.0 if signal is None else signal, lengthscale=1.0, ARD=True)
     m = GPy.models.GPLVM(Y, X0.shape[1], X=X0.copy(), kernel=k)
-    m.likelihood.variance = t["noise"]
+    m.likelihood.variance = noise
     m.optimize(max_iters=1000)
     return float(m.log_likelihood()), m.optimization_runs[-1].funct_eval
 
@@ -109,29 +99,24 @@ def main():
                           "names": [str(i) for i in range(6)]})
     ours(rng.standard_normal((6, 5, 2, 3)), warm, cfg)
     Yw = rng.standard_normal((6, 30))
-    gpy(Yw, pca_latent(Yw, 2), cfg["train"])
+    gpy(Yw, cfg["train"])
 
     print(f"{'case':<22} {'n':>3} {'d':>6} {'gpy s':>8} {'artcg s':>8} {'speedup':>8} "
-          f"{'gpy loglik':>14} {'artcg loglik':>14} {'gap %':>7} {'gpy evals':>9} | "
-          f"{'1-start s':>9} {'speedup':>8} {'gap %':>7}")
+          f"{'gpy loglik':>14} {'artcg loglik':>14} {'gap %':>7} {'gpy evals':>9} {'artcg evals':>11}")
     speedups, gaps = [], []
     for name, strands, ds, cfg in cases(args.quick):
         t = cfg["train"]
         Y, _, _ = normalised_data(strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
-        X0 = pca_latent(Y, t["latent_dim"])
-        runs_g = [timed(gpy, Y, X0, t) for _ in range(args.repeats)]
+        runs_g = [timed(gpy, Y, t) for _ in range(args.repeats)]
         runs_o = [timed(ours, strands, ds, cfg) for _ in range(args.repeats)]
-        runs_1 = [timed(ours_single, strands, ds, cfg) for _ in range(args.repeats)]
-        t1 = statistics.median(r[0] for r in runs_1)
         tg = statistics.median(r[0] for r in runs_g)
         to = statistics.median(r[0] for r in runs_o)
-        (llg, evg), (llo, _) = runs_g[-1][1], runs_o[-1][1]
+        (llg, evg), (llo, evo) = runs_g[-1][1], runs_o[-1][1]
         gap = max(0.0, (llg - llo) / abs(llg) * 100)
         speedups.append(tg / to)
         gaps.append(gap)
         print(f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.3f} {to:>8.3f} {tg / to:>7.1f}x "
-              f"{llg:>14.2f} {llo:>14.2f} {gap:>7.3f} {evg:>9} | "
-              f"{t1:>9.3f} {tg / t1:>7.1f}x {max(0.0, (llg - runs_1[-1][1][0]) / abs(llg) * 100):>7.3f}", flush=True)
+              f"{llg:>14.2f} {llo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>11}", flush=True)
     print(f"fit_vs_gpy: min_speedup={min(speedups):.2f} max_loglik_gap_pct={max(gaps):.4f}")
 
 

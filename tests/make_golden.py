@@ -28,7 +28,7 @@ from artcg.model import train_model  # noqa: E402
 GOLDEN = {"gplvm": os.path.join(ROOT, "tests", "golden", "decoder.npz"),
           "bayesian": os.path.join(ROOT, "tests", "golden", "decoder_bayesian.npz")}
 RECIPE = {"count": 6, "seed": 11, "config": "configs/small.toml",
-          "train": {"kernel": "rbf", "adam_iters": 50, "lbfgs_iters": 300, "restarts": 1, "seed": 0}}
+          "train": {"kernel": "rbf", "lbfgs_iters": 300, "seed": 0}}
 MODELS = ("gplvm", "bayesian")
 # fixed latent points: around the PCA-scaled training points and well beyond them
 LATENT = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 1.5], [-1.5, -1.0],

@@ -27,6 +27,8 @@ def test_default_toml_equals_builtin_defaults():
     ("[strands]\npoints = 1\n", "strands.points"),
     ("[scalp]\ncenter = [0, 0, 0]\n", "go together"),
     ("not = [toml", "not valid TOML"),
+    ("[train]\nnoise = 'auto'\n", "train.noise must be a number or \"pca\""),
+    ("[train]\nnoise = 1e-7\n", "must exceed train.noise_floor"),
 ])
 def test_bad_config(tmp_path, text, message):
     path = tmp_path / "c.toml"

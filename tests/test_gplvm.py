@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from artcg.gplvm import GPLVM, GPLVMError, Posterior, fit, jitchol, pca_latent, project
-from artcg.kernels import KERNELS, Positive, Sum, make_kernel, sq_dist
+from artcg.gplvm import GPLVM, GPLVMError, Posterior, fit, jitchol, pca_init, pca_latent, project
+from artcg.kernels import KERNELS, Positive, Sum, make_kernel, scale_variances, sq_dist
 
 ALL_KERNELS = list(KERNELS) + ["rbf+linear", "matern52+bias+white"]
 
@@ -106,6 +106,26 @@ def test_pca_latent_is_deterministic_unit_variance():
     Y = toy_data()
     X = pca_latent(Y, 2)
     assert np.allclose(X.std(0), 1.0) and np.allclose(X, pca_latent(Y.copy(), 2))
+
+
+def test_pca_init_matches_the_svd_and_splits_the_variance():
+    Y = toy_data(n=15, d=60, q=3) + 0.3  # an offset: the mean square is more than the centred variance
+    X, residual, signal = pca_init(Y, 2)
+    U, S, _ = np.linalg.svd(Y - Y.mean(0), full_matrices=False)
+    scores = U[:, :2] * S[:2]
+    ref = scores / scores.std(0)
+    assert np.allclose(np.abs(X), np.abs(ref), atol=1e-8)  # same components, up to sign
+    assert np.isclose(residual, (S[2:] ** 2).sum() / Y.size)
+    assert np.isclose(residual + signal, (Y ** 2).mean())
+
+
+@pytest.mark.parametrize("spec", ALL_KERNELS)
+def test_scale_variances_scales_the_covariance(spec):
+    x = torch.as_tensor(np.random.default_rng(1).standard_normal((6, 2)))
+    k = make_kernel(spec, 2)
+    before = k(x, x).detach()
+    scale_variances(k, 2.5)
+    assert torch.allclose(k(x, x).detach(), 2.5 * before)
 
 
 def test_posterior_interpolates_and_projection_finds_training_points():

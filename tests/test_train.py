@@ -11,7 +11,9 @@ import train
 from artcg.config import load_config
 from artcg.dataset import Dataset, load_dataset, save_dataset, synthetic_dataset
 from artcg.evaluate import loo_groups
-from artcg.model import load_model, save_model, train_model
+from artcg.gplvm import pca_init
+from artcg.kernels import make_kernel
+from artcg.model import build_gplvm, initial_state, load_model, normalised_data, save_model, train_model
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "configs", "small.toml")
@@ -28,6 +30,28 @@ def fast_config(**train):
     cfg = load_config(SMALL)
     cfg["train"].update(adam_iters=30, lbfgs_iters=150, **train)
     return cfg
+
+
+def test_pca_start_sets_noise_and_signal_from_the_data(small_set):
+    ds, _ = small_set
+    t = load_config(SMALL)["train"]
+    Y, _, _ = normalised_data(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
+    X0, noise, signal = initial_state(Y, t)
+    _, residual, _ = pca_init(Y, t["latent_dim"])
+    assert np.isclose(noise, residual) and np.isclose(noise + signal, 1.0)  # Y has unit mean square
+    gp = build_gplvm(t, Y, X0, make_kernel("rbf+linear", 2), noise, signal)
+    assert np.isclose(gp.noise.item(), noise)
+    assert np.isclose(gp.kernel.diag(gp.X).mean().item(), signal)
+    X0, fixed, none = initial_state(Y, {**t, "noise": 0.2})
+    assert fixed == 0.2 and none is None
+
+
+def test_restarts_keep_the_best_start(small_set):
+    ds, _ = small_set
+    cfg = fast_config(restarts=2)
+    _, h = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    assert len(h["restart_losses"]) == 3 and h["final_loss"] == min(h["restart_losses"])
+    assert h["adam_iters"] == (0 if h["start"] == 0 else 30)
 
 
 def test_train_writes_a_complete_run(small_set, tmp_path):
