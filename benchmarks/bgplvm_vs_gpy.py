@@ -29,27 +29,26 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 from artcg.bgplvm import inducing_init  # noqa: E402
-from artcg.gplvm import pca_latent  # noqa: E402
-from artcg.model import normalised_data, train_model  # noqa: E402
+from artcg.model import initial_state, normalised_data, train_model  # noqa: E402
 from fit_vs_gpy import cases, timed  # noqa: E402
 
 
 def ours(strands, ds, cfg):
     model, h = train_model(strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
-    return -h["final_loss"]
+    return -h["final_loss"], h["lbfgs_evals"]
 
 
 def gpy(Y, t):
     import GPy
     q = t["latent_dim"]
-    X0 = pca_latent(Y, q)
+    X0, noise, signal = initial_state(Y, t)
     Z0 = inducing_init(X0, t["inducing"], t["seed"])
-    k = GPy.kern.RBF(q, variance=1.0, lengthscale=1.0, ARD=True)
+    k = GPy.kern.RBF(q, variance=1.0 if signal is None else signal, lengthscale=1.0, ARD=True)
     m = GPy.models.BayesianGPLVM(Y, q, X=X0.copy(), X_variance=np.full(X0.shape, t["x_variance"]), Z=Z0.copy(),
                                  kernel=k, num_inducing=len(Z0))
-    m.likelihood.variance = t["noise"]
+    m.likelihood.variance = noise
     m.optimize(max_iters=1000)
-    return float(np.asarray(m.log_likelihood()).ravel()[0])
+    return float(np.asarray(m.log_likelihood()).ravel()[0]), m.optimization_runs[-1].funct_eval
 
 
 def main():
@@ -64,7 +63,7 @@ def main():
     except ImportError:
         sys.exit("GPy is not installed: pip install -e '.[bench]' (benchmark-only dependency)")
     print(f"{'case':<22} {'n':>3} {'d':>6} {'gpy s':>8} {'artcg s':>8} {'speedup':>8} {'gpy bound':>14} "
-          f"{'artcg bound':>14} {'gap %':>7}", flush=True)
+          f"{'artcg bound':>14} {'gap %':>7} {'gpy evals':>9} {'artcg evals':>11}", flush=True)
     speedups, gaps = [], []
     warmed = False
     for name, strands, ds, cfg in cases(args.quick):
@@ -77,12 +76,12 @@ def main():
         runs_g = [timed(gpy, Y, t) for _ in range(args.gpy_repeats)]
         runs_o = [timed(ours, strands, ds, cfg) for _ in range(args.repeats)]
         tg, to = statistics.median(r[0] for r in runs_g), statistics.median(r[0] for r in runs_o)
-        bg, bo = runs_g[-1][1], runs_o[-1][1]
+        (bg, evg), (bo, evo) = runs_g[-1][1], runs_o[-1][1]
         gap = max(0.0, (bg - bo) / abs(bg) * 100)
         speedups.append(tg / to)
         gaps.append(gap)
         print(f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.2f} {to:>8.3f} {tg / to:>7.1f}x {bg:>14.2f} "
-              f"{bo:>14.2f} {gap:>7.3f}", flush=True)
+              f"{bo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>11}", flush=True)
     print(f"bgplvm_vs_gpy: min_speedup={min(speedups):.2f} max_bound_gap_pct={max(gaps):.4f}")
 
 

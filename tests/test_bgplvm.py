@@ -69,7 +69,8 @@ def test_fit_raises_the_bound_and_predicts():
     mean, var = post.predict(model.X.detach())
     assert ((mean.numpy() - Y) ** 2).mean() < 0.1 * (Y ** 2).mean()
     assert (model.X_variance > 0).all() and var.min() >= 0
-    far = post.predict(torch.full((1, 2), 50.0, dtype=torch.float64))
+    far_away = 10 * model.kernel.lengthscale.max().item() + model.X.abs().max().item()  # many lengthscales off
+    far = post.predict(torch.full((1, 2), far_away, dtype=torch.float64))
     assert far[1].item() == pytest.approx(model.kernel.variance.item(), rel=1e-4)
     assert far[0].abs().max().item() < 1e-3 * np.abs(Y).max()  # back to the prior mean far from the data
 
