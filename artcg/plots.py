@@ -55,10 +55,12 @@ def manifold_image(model, size=None, margin=None):
     draw = ImageDraw.Draw(img)
     font = _font(max(9, info["size"] // 40))
     radius = max(2, info["size"] // 120)
-    for (cx, cy), name in zip(latent_to_pixel(model.X, info), model.names):
-        draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], fill=(220, 30, 30), outline=(0, 0, 0))
+    points = latent_to_pixel(model.X, info)
+    for (cx, cy), name in zip(points, model.names):
         draw.text((cx + radius + 2, cy - radius - 2), name, fill=(200, 0, 0), font=font,
                   stroke_width=1, stroke_fill=(255, 255, 255))
+    for cx, cy in points:  # markers last: a neighbour's label never hides a training point
+        draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], fill=(220, 30, 30), outline=(0, 0, 0))
     return img, info
 
 

@@ -54,6 +54,22 @@ def test_restarts_keep_the_best_start(small_set):
     assert h["adam_iters"] == (0 if h["start"] == 0 else 30)
 
 
+def test_manifold_markers_are_drawn_over_neighbouring_labels(small_set):
+    import torch
+    from artcg.plots import latent_to_pixel, manifold_image
+    ds, _ = small_set
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, fast_config())
+    _, info = manifold_image(model, size=256)
+    # put style 0 just right of style 1's marker, where style 1's name (drawn after it) is written
+    with torch.no_grad():
+        model.gplvm.X[0] = model.gplvm.X[1] + torch.tensor([12 * info["step"], 0.0], dtype=torch.float64)
+    img, info = manifold_image(model, size=256)
+    u, v = latent_to_pixel(model.X[:1], info)[0]
+    disc = np.asarray(img.convert("RGB"), float)[round(v) - 1:round(v) + 2, round(u) - 1:round(u) + 2]
+    r, g, b = disc.reshape(-1, 3).T
+    assert ((r > g + 60) & (r > b + 60)).all(), disc  # the red marker, not the label's white outline
+
+
 def test_train_writes_a_complete_run(small_set, tmp_path):
     ds, path = small_set
     out = tmp_path / "run"
