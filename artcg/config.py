@@ -19,7 +19,7 @@ DEFAULTS = {
     # the GP-LVM (train.py); command-line options override these
     "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
               "prior": False, "noise": "pca", "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
-              "lbfgs_iters": 500, "restarts": 0, "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
+              "lbfgs_iters": 500, "restarts": "auto", "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)
     "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
@@ -64,7 +64,10 @@ def _check(cfg, source):
         if not isinstance(v, (int, float)) or v < 0:
             fail(f"{table}.{key} must be a non-negative number, got {v!r}")
     t = cfg["train"]
-    for key in ("latent_dim", "adam_iters", "lbfgs_iters", "restarts", "seed", "manifold_size"):
+    r = t["restarts"]
+    if r != "auto" and (not isinstance(r, int) or isinstance(r, bool) or r < 0):
+        fail(f"train.restarts must be a non-negative integer or \"auto\", got {t['restarts']!r}")
+    for key in ("latent_dim", "adam_iters", "lbfgs_iters", "seed", "manifold_size"):
         if not isinstance(t[key], int) or isinstance(t[key], bool) or t[key] < (1 if key in ("latent_dim", "manifold_size") else 0):
             fail(f"train.{key} must be a {'positive' if key in ('latent_dim', 'manifold_size') else 'non-negative'} integer, got {t[key]!r}")
     if t["noise"] != "pca" and (not isinstance(t["noise"], (int, float)) or isinstance(t["noise"], bool)):

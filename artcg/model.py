@@ -257,6 +257,19 @@ def build_gplvm(train, Y, X, kernel, noise=None, signal=None):
     return GPLVM(Y, X, kernel, noise=noise, noise_floor=train["noise_floor"], prior=train["prior"])
 
 
+def starts_after_the_first(train):
+    """``train.restarts``, with ``"auto"`` resolved per model.
+
+    Measured on the 11 benchmark sets from the PCA start: the GP-LVM's Adam start
+    never found a better optimum than plain L-BFGS (and a worse one on 4), so
+    "auto" is 0 there; the Bayesian GP-LVM's Adam start found a better bound on 9
+    (by up to 0.8 %) and a worse one on 2, so "auto" runs both and keeps the best.
+    """
+    if train["restarts"] != "auto":
+        return train["restarts"]
+    return 1 if train["model"] == "bayesian" else 0
+
+
 def train_model(strands, roots, scalp_center, scalp_radius, names, config, progress=False, desc="fit"):
     """Normalise, initialise by PCA and fit a GP-LVM (with restarts).
 
@@ -277,21 +290,21 @@ def train_model(strands, roots, scalp_center, scalp_radius, names, config, progr
     make_kernel(t["kernel"], q, t["ard"])  # fail on a bad kernel name before any work
     Y, mean, scale = normalised_data(strands, roots, scalp_center, scalp_radius, t)
     X0, noise, signal = initial_state(Y, t)
-    # start 0: L-BFGS straight from PCA (GPy's path). Restarts: Adam then L-BFGS
-    # from perturbed PCA points, to look for other optima of this multi-modal
-    # objective. Adam first from PCA itself was measured to land in a worse
-    # optimum in 4 of the 11 benchmark sets, so the default start skips it.
+    # start 0: L-BFGS straight from PCA (GPy's path); start 1: Adam then L-BFGS
+    # from PCA; later starts: Adam then L-BFGS from perturbed PCA points. The
+    # objective is multi-modal and the best optimum is kept.
+    restarts = starts_after_the_first(t)
     rng = np.random.default_rng(t["seed"])
     best = None
     restart_losses, failures = [], []
-    for r in range(t["restarts"] + 1):
+    for r in range(restarts + 1):
         torch.manual_seed(t["seed"] + r)
-        X = X0 if r == 0 else X0 + 0.3 * rng.standard_normal(X0.shape)
+        X = X0 if r < 2 else X0 + 0.3 * rng.standard_normal(X0.shape)
         adam_iters = 0 if r == 0 else t["adam_iters"]
         gp = build_gplvm(t, Y, X, make_kernel(t["kernel"], q, t["ard"]), noise, signal)
         try:
             hist = fit(gp, adam_iters, t["adam_lr"], t["lbfgs_iters"], progress=progress,
-                       desc=desc if not t["restarts"] else f"{desc} {r + 1}/{t['restarts'] + 1}")
+                       desc=desc if not restarts else f"{desc} {r + 1}/{restarts + 1}")
         except GPLVMError as exc:  # this start wandered somewhere singular: the others may not
             failures.append(f"start {r}: {exc}")
             restart_losses.append(math.inf)

@@ -52,6 +52,11 @@ def test_restarts_keep_the_best_start(small_set):
     _, h = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
     assert len(h["restart_losses"]) == 3 and h["final_loss"] == min(h["restart_losses"])
     assert h["adam_iters"] == (0 if h["start"] == 0 else 30)
+    # "auto": one start for the GP-LVM, two (plain L-BFGS, Adam then L-BFGS) for the Bayesian model
+    for model, starts in (("gplvm", 1), ("bayesian", 2)):
+        cfg = fast_config(restarts="auto", model=model, inducing=4)
+        _, h = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+        assert len(h["restart_losses"]) == starts
 
 
 def test_manifold_markers_are_drawn_over_neighbouring_labels(small_set):
