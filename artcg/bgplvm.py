@@ -83,55 +83,6 @@ def psi_statistics(kernel, mu, S, Z):
     return psi_quadrature(kernel, mu, S, Z)
 
 
-class _CollapsedBound(torch.autograd.Function):
-    """The bound without its KL term, from (psi0, Psi1, Psi2, K(Z, Z), noise), with the
-    closed-form gradient (as GPy's VarDTC). With ``beta = 1 / noise`` and
-    ``M = Kmm + beta Psi2``, ``E = Psi1^T YY^T Psi1``::
-
-        F = -nd/2 log(2 pi / beta) - beta/2 tr(YY^T) + beta^2/2 tr(M^-1 E)
-            - d/2 (log|M| - log|Kmm|) - d beta/2 (psi0 - tr(Kmm^-1 Psi2))
-
-    Autograd through the triangular solves of this expression cost six times its
-    forward pass; these few m x m products replace it (an eval about twice as fast).
-    """
-
-    @staticmethod
-    def forward(ctx, psi0, psi1, psi2, Kmm, s2, YYt, trYY, d):
-        n, m = psi1.shape
-        beta = 1.0 / s2
-        eye = torch.eye(m, dtype=psi1.dtype)
-        L, _ = jitchol(Kmm, "the inducing covariance K(Z, Z)")
-        Li = torch.linalg.solve_triangular(L, eye, upper=False)
-        LB, _ = jitchol(eye + beta * (Li @ psi2 @ Li.T), "B = I + L^-1 Psi2 L^-T / noise")
-        Kinv = Li.T @ Li
-        Minv = Li.T @ torch.cholesky_inverse(LB) @ Li                    # (Kmm + beta Psi2)^-1
-        YP = YYt @ psi1                                                  # (n, m)
-        MinvE = Minv @ (psi1.T @ YP)
-        trKP = (Kinv * psi2).sum()
-        F = (-0.5 * n * d * (math.log(2 * math.pi) + torch.log(s2)) - 0.5 * beta * trYY
-             + 0.5 * beta ** 2 * MinvE.diagonal().sum() - d * torch.log(LB.diagonal()).sum()
-             - 0.5 * d * beta * (psi0 - trKP))
-        ctx.save_for_backward(psi0, psi2, s2, Kinv, Minv, YP, MinvE, trKP)
-        ctx.sizes = (n, d, trYY)
-        return F
-
-    @staticmethod
-    def backward(ctx, grad):
-        psi0, psi2, s2, Kinv, Minv, YP, MinvE, trKP = ctx.saved_tensors
-        n, d, trYY = ctx.sizes
-        beta = 1.0 / s2
-        MEM = MinvE @ Minv                                               # M^-1 E M^-1
-        KPK = Kinv @ psi2 @ Kinv
-        g_psi0 = -0.5 * d * beta
-        g_psi1 = beta ** 2 * (YP @ Minv)
-        g_psi2 = 0.5 * d * beta * (Kinv - Minv) - 0.5 * beta ** 3 * MEM
-        g_Kmm = 0.5 * d * (Kinv - Minv - beta * KPK) - 0.5 * beta ** 2 * MEM
-        g_beta = (0.5 * n * d / beta - 0.5 * trYY + beta * MinvE.diagonal().sum()
-                  - 0.5 * beta ** 2 * (MEM * psi2).sum() - 0.5 * d * (Minv * psi2).sum() - 0.5 * d * (psi0 - trKP))
-        g_s2 = -g_beta * beta ** 2
-        return grad * g_psi0, grad * g_psi1, grad * g_psi2, grad * g_Kmm, grad * g_s2, None, None, None
-
-
 class BayesianGPLVM(nn.Module):
     """Bayesian GP-LVM on normalised data.
 
@@ -175,18 +126,30 @@ class BayesianGPLVM(nn.Module):
     def noise(self):
         return self.noise_positive(self.raw_noise)
 
-    def inducing_covariance(self):
-        """K(Z, Z) with a constant jitter (like GPy's VarDTC), which keeps L^-1 sane when inducing inputs crowd together."""
+    def _pieces(self):
+        S = self.X_variance
+        psi0, psi1, psi2 = psi_statistics(self.kernel, self.X, S, self.Z)
+        eye = torch.eye(self.m, dtype=torch.float64)
         Kmm = self.kernel(self.Z, self.Z)
-        return Kmm + KMM_JITTER * Kmm.diagonal().mean() * torch.eye(self.m, dtype=torch.float64)
+        # a constant jitter (like GPy's VarDTC) keeps L^-1 sane when inducing inputs crowd together
+        Kmm = Kmm + KMM_JITTER * Kmm.diagonal().mean() * eye
+        L, _ = jitchol(Kmm, "the inducing covariance K(Z, Z)")
+        Li_psi2 = torch.linalg.solve_triangular(L, psi2, upper=False)
+        C = torch.linalg.solve_triangular(L, Li_psi2.T, upper=False)     # L^-1 Psi2 L^-T (symmetric)
+        s2 = self.noise
+        LB, _ = jitchol(eye + C / s2, "B = I + L^-1 Psi2 L^-T / noise")
+        c = torch.linalg.solve_triangular(LB, torch.linalg.solve_triangular(L, psi1.T, upper=False), upper=False)
+        return S, psi0, psi1, C, L, LB, c, s2
 
     def bound(self):
         """The variational lower bound F on log p(Y) (a scalar; larger is better)."""
-        S = self.X_variance
-        psi0, psi1, psi2 = psi_statistics(self.kernel, self.X, S, self.Z)
+        S, psi0, _, C, _, LB, c, s2 = self._pieces()
+        n, d = self.n, self.d
+        data = 0.5 * ((c @ self.YYt) * c).sum() / s2 ** 2
+        logdetB = 2.0 * torch.log(LB.diagonal()).sum()
         kl = 0.5 * (self.X ** 2 + S - torch.log(S) - 1.0).sum()
-        return _CollapsedBound.apply(psi0, psi1, psi2, self.inducing_covariance(), self.noise,
-                                     self.YYt, self.trYY, self.d) - kl
+        return (-0.5 * n * d * (math.log(2 * math.pi) + torch.log(s2)) - 0.5 * self.trYY / s2 + data
+                - 0.5 * d * logdetB - 0.5 * d * (psi0 - torch.trace(C)) / s2 - kl)
 
     def nll(self):
         """Negative bound (the objective; an upper bound on -log p(Y))."""
@@ -208,13 +171,8 @@ class BayesianGPLVM(nn.Module):
         with ``F = L^-T chol(I - B^-1)``.
         """
         with torch.no_grad():
-            _, psi1, psi2 = psi_statistics(self.kernel, self.X, self.X_variance, self.Z)
+            _, _, _, _, L, LB, c, s2 = self._pieces()
             eye = torch.eye(self.m, dtype=torch.float64)
-            L, _ = jitchol(self.inducing_covariance(), "the inducing covariance K(Z, Z)")
-            s2 = self.noise
-            C = torch.linalg.solve_triangular(L, torch.linalg.solve_triangular(L, psi2, upper=False).T, upper=False)
-            LB, _ = jitchol(eye + C / s2, "B = I + L^-1 Psi2 L^-T / noise")
-            c = torch.linalg.solve_triangular(LB, torch.linalg.solve_triangular(L, psi1.T, upper=False), upper=False)
             LBi_cY = torch.linalg.solve_triangular(LB.T, c @ self.Y, upper=True)
             alpha = torch.linalg.solve_triangular(L.T, LBi_cY, upper=True) / s2
             Binv = torch.cholesky_solve(eye, LB)
