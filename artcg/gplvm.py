@@ -77,7 +77,7 @@ def pca_init(Y, q):
 
     The principal components come from the eigenvectors of the n x n Gram matrix
     of the centred data, which costs O(n^2 d) instead of an SVD's O(n d min(n, d))
-    with its larger constant (a 30 x 38,850 set: 1 ms against 90 ms).
+    with its larger constant (a 30 x 38,850 set: 9 ms against 70 ms, centring included).
 
     Returns
     -------
