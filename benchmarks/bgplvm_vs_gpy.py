@@ -18,7 +18,6 @@ how much lower our bound is than GPy's, in percent of |GPy's| (0 when higher).
 
 import argparse
 import os
-import statistics
 import sys
 import warnings
 
@@ -29,13 +28,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 from artcg.bgplvm import inducing_init  # noqa: E402
-from artcg.model import initial_state, normalised_data, train_model  # noqa: E402
-from fit_vs_gpy import cases, timed  # noqa: E402
-
-
-def ours(strands, ds, cfg):
-    model, h = train_model(strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
-    return -h["final_loss"], h["lbfgs_evals"]
+from artcg.model import initial_state, normalised_data  # noqa: E402
+from fit_vs_gpy import cases, compare, ours, timed  # noqa: E402
 
 
 def gpy(Y, t):
@@ -75,13 +69,10 @@ def main():
             warmed = True
         runs_g = [timed(gpy, Y, t) for _ in range(args.gpy_repeats)]
         runs_o = [timed(ours, strands, ds, cfg) for _ in range(args.repeats)]
-        tg, to = statistics.median(r[0] for r in runs_g), statistics.median(r[0] for r in runs_o)
-        (bg, evg), (bo, evo) = runs_g[-1][1], runs_o[-1][1]
-        gap = max(0.0, (bg - bo) / abs(bg) * 100)
-        speedups.append(tg / to)
+        row, speedup, gap = compare(name, Y, runs_g, runs_o)
+        speedups.append(speedup)
         gaps.append(gap)
-        print(f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.2f} {to:>8.3f} {tg / to:>7.1f}x {bg:>14.2f} "
-              f"{bo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>11}", flush=True)
+        print(row, flush=True)
     print(f"bgplvm_vs_gpy: min_speedup={min(speedups):.2f} max_bound_gap_pct={max(gaps):.4f}")
 
 

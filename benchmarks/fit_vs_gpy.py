@@ -75,6 +75,19 @@ def gpy(Y, t):
     return float(m.log_likelihood()), m.optimization_runs[-1].funct_eval
 
 
+def compare(name, Y, runs_g, runs_o):
+    """One table row from GPy's and our timed runs [(seconds, (objective, evaluations))].
+
+    Returns (row text, speedup, gap in % of |GPy's objective|, 0 when ours is higher).
+    """
+    tg, to = statistics.median(r[0] for r in runs_g), statistics.median(r[0] for r in runs_o)
+    (vg, evg), (vo, evo) = runs_g[-1][1], runs_o[-1][1]
+    gap = max(0.0, (vg - vo) / abs(vg) * 100)
+    row = (f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.3f} {to:>8.3f} {tg / to:>7.1f}x "
+           f"{vg:>14.2f} {vo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>11}")
+    return row, tg / to, gap
+
+
 def timed(f, *args):
     t0 = time.perf_counter()
     out = f(*args)
@@ -109,14 +122,10 @@ def main():
         Y, _, _ = normalised_data(strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
         runs_g = [timed(gpy, Y, t) for _ in range(args.repeats)]
         runs_o = [timed(ours, strands, ds, cfg) for _ in range(args.repeats)]
-        tg = statistics.median(r[0] for r in runs_g)
-        to = statistics.median(r[0] for r in runs_o)
-        (llg, evg), (llo, evo) = runs_g[-1][1], runs_o[-1][1]
-        gap = max(0.0, (llg - llo) / abs(llg) * 100)
-        speedups.append(tg / to)
+        row, speedup, gap = compare(name, Y, runs_g, runs_o)
+        speedups.append(speedup)
         gaps.append(gap)
-        print(f"{name:<22} {Y.shape[0]:>3} {Y.shape[1]:>6} {tg:>8.3f} {to:>8.3f} {tg / to:>7.1f}x "
-              f"{llg:>14.2f} {llo:>14.2f} {gap:>7.3f} {evg:>9} {evo:>11}", flush=True)
+        print(row, flush=True)
     print(f"fit_vs_gpy: min_speedup={min(speedups):.2f} max_loglik_gap_pct={max(gaps):.4f}")
 
 
