@@ -91,12 +91,13 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
     """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever()."""
     from .runtime import Runtime
 
+    # the model first: a missing decoder is the user's error whatever the install
+    onnx, run_dir = resolve_model(model)
     missing = [f for f in ("ort.wasm.min.mjs", "ort-wasm-simd-threaded.wasm", "three.module.js")
                if not os.path.isfile(os.path.join(VENDOR, f))]
     if missing:
         raise ServeError(f"front-end files missing in {VENDOR} ({', '.join(missing)}): "
                          "npm ci --prefix web && npm run --prefix web vendor")
-    onnx, run_dir = resolve_model(model)
     rt = Runtime(onnx)
     png = rt.manifold_image_path()
     if not png or not os.path.isfile(png):

@@ -13,7 +13,8 @@ MAKEHUMAN_HEAD = os.path.join(SHARED, "makehuman-head.obj")
 def makehuman():
     """Paths of the 8 MakeHuman meshes and the head; skips when ../shared is absent."""
     if not os.path.isdir(MAKEHUMAN) or not os.path.isfile(MAKEHUMAN_HEAD):
-        pytest.skip(f"MakeHuman data not found at {MAKEHUMAN} (a checkout without ../shared); CI has it")
+        pytest.skip(f"MakeHuman data not found at {MAKEHUMAN}: these tests need the project's shared/ folder "
+                    "beside the checkout (CI has it)")
     files = sorted(os.path.join(MAKEHUMAN, f) for f in os.listdir(MAKEHUMAN) if f.endswith(".obj"))
     return files, MAKEHUMAN_HEAD
 

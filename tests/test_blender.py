@@ -24,7 +24,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def blender_python():
     exe = os.environ.get("ARTCG_BLENDER_PYTHON") or os.path.join(ROOT, ".venv-blender", "bin", "python")
     if not os.path.isfile(exe):
-        return None, f"no Blender Python at {exe} (pip install bpy==5.0.1 onnxruntime into .venv-blender)"
+        return None, f"no Blender Python at {exe} (bash .ci/extras installs bpy==5.0.1 and onnxruntime there)"
     probe = subprocess.run([exe, "-c", "import bpy, onnxruntime"], capture_output=True, text=True)
     if probe.returncode:
         return None, f"{exe} cannot import bpy and onnxruntime: {probe.stderr.strip()[-200:]}"

@@ -31,7 +31,8 @@ def run_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def server(run_dir):
     if not os.path.isfile(os.path.join(VENDOR, "ort-wasm-simd-threaded.wasm")):
-        pytest.skip(f"front-end files not vendored in {VENDOR}: npm ci --prefix web && npm run --prefix web vendor")
+        pytest.skip(f"front-end files not vendored in {VENDOR}: bash .ci/extras "
+                    "(or npm ci --prefix web && npm run --prefix web vendor)")
     srv = make_server(run_dir, "127.0.0.1", 0)
     thread = threading.Thread(target=srv.serve_forever, daemon=True)
     thread.start()
@@ -110,7 +111,7 @@ def browser_prereqs():
 def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     missing = browser_prereqs()
     if missing:
-        pytest.skip("browser test needs " + ", ".join(missing))
+        pytest.skip("browser test needs " + ", ".join(missing) + "; bash .ci/extras installs them")
     url = f"http://127.0.0.1:{server.server_address[1]}/"
     before = len(log_lines(server))
     res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "e2e.mjs"), url, str(tmp_path), "60"],
