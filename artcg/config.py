@@ -14,7 +14,8 @@ DEFAULTS = {
               "azimuth_range": [-180.0, 180.0], "azimuth_count": 19},
     "strands": {"points": 10, "sampling": "arclength", "curvature_weight": 4.0},
     "repair": {"root_vicinity": 0.35, "attach_vicinity": 0.12, "min_length": 0.08},
-    "selection": {"operator": "nearest", "vicinity": 0.3, "pass_over": False},
+    "selection": {"operator": "nearest", "vicinity": 0.3, "pass_over": True, "over_height": 2.0,
+                  "interpolate": True},
     "augment": {"mirror": False},
     # the GP-LVM (train.py); command-line options override these
     "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
@@ -54,12 +55,13 @@ def _check(cfg, source):
         fail(f"strands.sampling must be 'arclength' or 'curvature', got {s['sampling']!r}")
     if cfg["selection"]["operator"] not in ("nearest", "average", "unique"):
         fail(f"selection.operator must be 'nearest', 'average' or 'unique', got {cfg['selection']['operator']!r}")
-    if not isinstance(cfg["selection"]["pass_over"], bool):
-        fail(f"selection.pass_over must be true or false, got {cfg['selection']['pass_over']!r}")
+    for key in ("pass_over", "interpolate"):
+        if not isinstance(cfg["selection"][key], bool):
+            fail(f"selection.{key} must be true or false, got {cfg['selection'][key]!r}")
     if cfg["mesh"]["up"] not in ("y", "z"):
         fail(f"mesh.up must be 'y' or 'z', got {cfg['mesh']['up']!r}")
     for table, key in (("repair", "root_vicinity"), ("repair", "attach_vicinity"), ("repair", "min_length"),
-                       ("selection", "vicinity"), ("strands", "curvature_weight")):
+                       ("selection", "vicinity"), ("selection", "over_height"), ("strands", "curvature_weight")):
         v = cfg[table][key]
         if not isinstance(v, (int, float)) or v < 0:
             fail(f"{table}.{key} must be a non-negative number, got {v!r}")

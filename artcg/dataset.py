@@ -34,10 +34,11 @@ import trimesh
 
 from .config import config_json, load_config
 from .files import atomic_savez
-from .loops import LoopReport, pivotal_strands
+from .loops import HairFlow, LoopReport
 from .mesh import HairMesh, MeshError, load_mesh, to_y_up
 from .scalp import Scalp, fit_head_sphere, root_grid
-from .selection import mirror_strands, pass_over, select_strands
+from .selection import (continue_lines, hair_over, interpolate_guides, mirror_strands, pass_over, select_strands,
+                        streamlines_over)
 from .strands import RepairReport, repair, resample
 
 MESH_EXTENSIONS = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
@@ -121,23 +122,53 @@ def mesh_name(path):
     return os.path.splitext(os.path.basename(path))[0]
 
 
-def _generative_input(strands, cfg, scalp, roots):
-    """Repaired strands -> ((S, P, 3) float, (S,) real) for one mesh."""
+def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, surface=None):
+    """Repaired strands -> ((S, P, 3) float, (S,) real, counts) for one mesh.
+
+    Each root takes, in this order: the streamline of the sheet over it (``flow``, a
+    :class:`artcg.loops.HairFlow`; traced on the source and reflected when
+    ``mirrored``); a strand rooted within the selection vicinity (the selection
+    operator); the rest of a strand passing over it; or, when the source
+    ``surface`` ((N, 3) points) lies over it, a strand interpolated from its
+    neighbours. Roots with no hair over them stay collapsed.
+    """
     r = scalp.radius
     s_cfg, sel = cfg["strands"], cfg["selection"]
+
+    def resampled(polyline):
+        return resample(polyline, s_cfg["points"], s_cfg["sampling"], s_cfg["curvature_weight"])
+
     if strands:
-        resampled = np.stack([resample(s, s_cfg["points"], s_cfg["sampling"], s_cfg["curvature_weight"])
-                              for s in strands])
+        flat = np.stack([resampled(s) for s in strands])
     else:
-        resampled = np.zeros((0, s_cfg["points"], 3))
-    out, real = select_strands(resampled, roots, scalp, sel["operator"], sel["vicinity"] * r)
+        flat = np.zeros((0, s_cfg["points"], 3))
+    out = np.repeat(roots[:, None, :], s_cfg["points"], axis=1)
+    real = np.zeros(len(roots), bool)
+    counts = {"streamlines": 0, "selected": 0, "passed_over": 0, "interpolated": 0}
+    vicinity, height, min_length = sel["vicinity"] * r, sel["over_height"] * r, cfg["repair"]["min_length"] * r
+
+    def take(found, what):
+        for g, polyline in found.items():
+            out[g], real[g] = resampled(polyline), True
+        counts[what] += len(found)
+
+    # the hair right over a root first: the streamline of the sheet there starts over
+    # the root, wherever the sheet's own roots are; then strands rooted nearby
+    if sel["pass_over"] and flow is not None:
+        found = streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mirrored)
+        take(continue_lines(found, strands, cfg["repair"]["attach_vicinity"] * r, min_length,
+                            scalp.flow_potential, flow.turn), "streamlines")
+    near, near_real = select_strands(flat, roots, scalp, sel["operator"], vicinity)
+    fill = near_real & ~real
+    out[fill], real[fill] = near[fill], True
+    counts["selected"] = int(fill.sum())
     if sel["pass_over"]:
-        rep = cfg["repair"]
-        for g, rest in pass_over(strands, roots, real, scalp, sel["vicinity"] * r, rep["root_vicinity"] * r,
-                                 rep["min_length"] * r).items():
-            out[g] = resample(rest, s_cfg["points"], s_cfg["sampling"], s_cfg["curvature_weight"])
-            real[g] = True
-    return out, real
+        take(pass_over(strands, roots, real, scalp, vicinity, height, min_length), "passed_over")
+    if sel["interpolate"] and surface is not None:
+        want = hair_over(roots, scalp, surface, sel["vicinity"] * r, height)
+        out, real, filled = interpolate_guides(out, real, roots, scalp, want, 2 * sel["vicinity"] * r)
+        counts["interpolated"] = int(len(filled))
+    return out, real, counts
 
 
 def extract_mesh(path, cfg, scalp, roots, mirror=False):
@@ -157,7 +188,8 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False):
     r = scalp.radius
     rp = cfg["repair"]
     loops = LoopReport()
-    strands = pivotal_strands(mesh.vertices, mesh.quads, scalp.distance, loops, rp["root_vicinity"] * r)
+    flow = HairFlow(mesh.vertices, mesh.quads, scalp)
+    strands = flow.pivotal_strands(loops)
     fix = RepairReport()
     strands = repair(strands, scalp.distance, rp["root_vicinity"] * r, rp["attach_vicinity"] * r,
                      rp["min_length"] * r, fix)
@@ -166,17 +198,19 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False):
                         f"({rp['root_vicinity']} scalp radii) of the scalp; check --head, the scalp "
                         f"sphere and mesh.up ({cfg['mesh']['up']!r}).")
     root_dist = scalp.distance(np.array([s[0] for s in strands])) / r
-    versions = [(mesh_name(path), strands)]
+    surface = np.concatenate([mesh.vertices[np.unique(mesh.quads)], mesh.vertices[mesh.quads].mean(axis=1)])
+    versions = [(mesh_name(path), strands, False, surface)]
     if mirror:
-        versions.append((mesh_name(path) + "_mirror", mirror_strands(strands, scalp.center)))
+        versions.append((mesh_name(path) + "_mirror", mirror_strands(strands, scalp.center), True,
+                         mirror_strands([surface], scalp.center)[0]))
     out = []
-    for name, ss in versions:
-        gen, real = _generative_input(ss, cfg, scalp, roots)
+    for name, ss, mirrored, surf in versions:
+        gen, real, counts = _generative_input(ss, cfg, scalp, roots, flow, mirrored, surf)
         report = {
             "name": name, "path": os.fspath(path),
             "quads": int(len(mesh.quads)), "quads_recovered": int(mesh.recovered),
             "triangles_skipped": int(len(mesh.triangles)), "ngons_skipped": int(mesh.ngons),
-            **asdict(loops), **asdict(fix), "strands": len(ss),
+            **asdict(loops), **asdict(fix), "strands": len(ss), **counts,
             "coverage": float(real.mean()),
             "root_distance_radii": {"median": float(np.median(root_dist)),
                                     "p90": float(np.quantile(root_dist, 0.9)),

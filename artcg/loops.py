@@ -1,26 +1,42 @@
-"""Loops stage: sub-meshes, boundary edge loops, root loops and pivotal strands.
+"""Loops stage: edge loops that follow the hair flow, grown into pivotal strands.
 
-Dissertation sections 3.3.1-3.3.3 (algorithms 3.2 and 3.3), on a quad mesh:
+Dissertation sections 3.3.1-3.3.3 grow pivotal strands from a *root loop*
+(the boundary loop nearest the scalp). That works for cards, but real hair
+meshes also hold helmet shells (the crown is a pole, the only boundary is the
+hairline), caps and sheets that start at a parting, cards draped over the
+head and closed tubes. So the edge-loop family is chosen by the hair itself:
 
-* sub-meshes are the connected components of the quads;
-* the boundary of each is cut into *boundary edge loops* at its corner
-  vertices (valence 2; a boundary vertex of valence 3 is a border vertex, any
-  other valence is treated like a corner, since the grid breaks there);
-* the *root loop* is the boundary loop nearest the scalp (mean distance);
-* from every root-loop vertex a *pivotal strand* grows along an edge loop:
-  through a valence-4 interior vertex it leaves by the edge sharing no face
-  with the edge it came in by, along the boundary it follows the boundary,
-  and it stops at a pole, a corner, or where it meets the boundary.
+* every quad has two edge-loop families (sides 0/2 and sides 1/3); the one
+  along which the scalp's *flow potential* (``Scalp.flow_potential``: arc
+  length down from the crown plus height above the head) changes faster is
+  the hair's direction there;
+* neighbouring quads vote so that each grid patch takes one family (an
+  Ising-style smoothing; the parity is only broken around odd poles);
+* *flow lines* are the maximal edge loops of flow edges (through valence-4
+  vertices, stopping at poles and where the labelling changes);
+* each flow line is rooted at its lowest potential and runs from there to its
+  tip, so a line crossing a parting or the crown becomes two strands rooted
+  there, and a card draped over the head is rooted where it crosses the scalp;
+* a *closed tube* (a ring cross-section repeated along a length, as in braids
+  and ponytails) becomes one strand along its centre line.
 """
 
 from __future__ import annotations
 
-from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+# neighbour agreement against a quad's own preference (preferences are in [-1, 1]);
+# 4 neighbours at 0.75 outvote any single quad, a clear local preference survives one dissenter
+_COUPLING = 0.75
+_SWEEPS = 40
+# hair does not flow back up: a line whose potential falls back by more than this (scalp
+# radii) from a peak has turned (a sheet folded under at its hem); smaller wiggles are curls
+TURN = 0.25
 
 
 @dataclass
@@ -29,8 +45,11 @@ class LoopReport:
 
     submeshes: int = 0
     strands: int = 0
-    no_boundary: int = 0  # closed sub-meshes: no boundary, so no root loop
-    poles_hit: int = 0  # strands stopped early at an interior pole
+    flow_lines: int = 0  # maximal edge loops of flow edges
+    split_at_root: int = 0  # flow lines cut where they turn (a parting, the crown, a draped card, a folded hem)
+    tubes: int = 0  # closed tubes collapsed to their centre line
+    closed_lines: int = 0  # closed flow loops with no root (skipped)
+    poles_hit: int = 0  # flow lines stopped at an interior pole
 
 
 def quad_edges(quads):
@@ -66,180 +85,553 @@ def submeshes(quads, n_vertices):
     return labels.reshape(-1), len(used)
 
 
-class _Topology:
-    """Adjacency of one quad sub-mesh, for walking edge loops."""
+class QuadGrid:
+    """Edges, incidences and edge-loop continuations of a quad mesh (all sub-meshes at once).
 
-    def __init__(self, quads):
-        self.neighbours = defaultdict(set)
-        self.edge_quads = defaultdict(list)
-        for qi, quad in enumerate(quads.tolist()):
-            for k in range(4):
-                a, b = quad[k], quad[(k + 1) % 4]
-                self.neighbours[a].add(b)
-                self.neighbours[b].add(a)
-                self.edge_quads[(min(a, b), max(a, b))].append(qi)
-        self.quads = quads.tolist()
-        self.boundary_edges = {e for e, qs in self.edge_quads.items() if len(qs) == 1}
-        self.boundary_nbrs = defaultdict(list)
-        for a, b in self.boundary_edges:
-            self.boundary_nbrs[a].append(b)
-            self.boundary_nbrs[b].append(a)
+    Attributes
+    ----------
+    quads : (Q, 4) int
+    edges : (E, 2) int, sorted vertex pairs
+    side_edge : (Q, 4) int, edge id of side k (corner k -> corner k+1) of each quad
+    edge_quads : (E, 2) int, the quads on each edge (-1 where fewer; edges on more than two
+        quads keep two and are treated as breaks of the grid)
+    edge_side : (E, 2) int, the side index of the edge in each of those quads
+    boundary : (E,) bool, edges on one quad
+    valence : (V,) int, edges at each vertex
+    """
 
-    def valence(self, v):
-        return len(self.neighbours[v])
+    def __init__(self, quads, n_vertices):
+        q = np.asarray(quads, np.int64).reshape(-1, 4)
+        self.quads = q
+        sides = np.stack([q, np.roll(q, -1, axis=1)], axis=-1)  # (Q, 4, 2)
+        flat = np.sort(sides.reshape(-1, 2), axis=1)
+        self.edges, inverse, counts = np.unique(flat, axis=0, return_inverse=True, return_counts=True)
+        inverse = inverse.reshape(-1)
+        self.side_edge = inverse.reshape(-1, 4)
+        n_e = len(self.edges)
+        order = np.argsort(inverse, kind="stable")
+        first = np.searchsorted(inverse[order], np.arange(n_e))
+        rank = np.arange(len(order)) - first[inverse[order]]
+        keep = rank < 2
+        self.edge_quads = np.full((n_e, 2), -1, np.int64)
+        self.edge_side = np.full((n_e, 2), -1, np.int64)
+        self.edge_quads[inverse[order][keep], rank[keep]] = order[keep] // 4
+        self.edge_side[inverse[order][keep], rank[keep]] = order[keep] % 4
+        self.counts = counts
+        self.boundary = counts == 1
+        self.valence = np.bincount(self.edges.ravel(), minlength=n_vertices)
+        self.on_boundary = np.zeros(n_vertices, bool)
+        self.on_boundary[self.edges[self.boundary].ravel()] = True
+        self._continuation = self._continuations(n_vertices)
 
-    def is_boundary(self, v):
-        return v in self.boundary_nbrs
+    def _continuations(self, n_vertices):
+        """dict (edge, vertex) -> the next edge of the edge loop leaving ``vertex``, for every
+        edge end where the loop goes on (a regular interior vertex, or along a smooth boundary)."""
+        # pairs of edges meeting at a corner of a quad: they are neighbours, not opposite
+        q = self.quads
+        adjacent = set()
+        prev_side = self.side_edge[:, [3, 0, 1, 2]]  # side ending at corner k
+        for a, b, v in zip(prev_side.ravel().tolist(), self.side_edge.ravel().tolist(), q.ravel().tolist()):
+            adjacent.add((a, b, v))
+            adjacent.add((b, a, v))
+        at = [[] for _ in range(n_vertices)]
+        for e, (u, w) in enumerate(self.edges.tolist()):
+            at[u].append(e)
+            at[w].append(e)
+        bad = self.counts > 2  # non-manifold edges break the grid
+        cont = {}
+        for v, es in enumerate(at):
+            if not es or any(bad[e] for e in es):
+                continue
+            if len(es) == 4 and not self.on_boundary[v]:
+                for e in es:
+                    opp = [f for f in es if f != e and (e, f, v) not in adjacent]
+                    if len(opp) == 1:
+                        cont[(e, v)] = opp[0]
+            elif len(es) == 3 and self.on_boundary[v]:
+                along = [e for e in es if self.boundary[e]]
+                if len(along) == 2:
+                    cont[(along[0], v)] = along[1]
+                    cont[(along[1], v)] = along[0]
+        return cont
 
-    def is_boundary_edge(self, a, b):
-        return (min(a, b), max(a, b)) in self.boundary_edges
-
-    def next_along_loop(self, u, v):
-        """The vertex after v on the edge loop through u -> v, or None at a stop."""
-        if not self.is_boundary(v):
-            if self.valence(v) != 4:
-                return None  # a pole ends the edge loop
-            beside = set()
-            for qi in self.edge_quads[(min(u, v), max(u, v))]:
-                beside.update(self.quads[qi])
-            ahead = self.neighbours[v] - beside
-            return ahead.pop() if len(ahead) == 1 else None
-        if self.valence(v) == 3 and self.is_boundary_edge(u, v):
-            ahead = [w for w in self.boundary_nbrs[v] if w != u]
-            return ahead[0] if len(ahead) == 1 else None
-        return None  # reached the boundary, a corner, or a broken boundary
-
-    def boundary_loops(self):
-        """Boundary edge loops: boundary cycles cut at every non-border vertex.
-
-        Returns a list of vertex-index lists (a closed cycle with no cut comes
-        back as one loop, its first vertex not repeated).
-        """
-        loops = []
-        seen = set()
-        cuts = {v for v in self.boundary_nbrs if self.valence(v) != 3 or len(self.boundary_nbrs[v]) != 2}
-        # start at cut vertices first, so each loop runs corner to corner
-        starts = sorted(cuts) + sorted(set(self.boundary_nbrs) - cuts)
-        for s in starts:
-            for first in sorted(self.boundary_nbrs[s]):
-                edge = (min(s, first), max(s, first))
-                if edge in seen:
-                    continue
-                loop, prev, cur = [s], s, first
-                seen.add(edge)
-                while True:
-                    loop.append(cur)
-                    if cur in cuts or cur == s:
-                        break
-                    nxt = [w for w in self.boundary_nbrs[cur] if w != prev]
-                    if len(nxt) != 1:
-                        break
-                    edge = (min(cur, nxt[0]), max(cur, nxt[0]))
-                    if edge in seen:
-                        break
-                    seen.add(edge)
-                    prev, cur = cur, nxt[0]
-                if loop[-1] == loop[0] and len(loop) > 2:
-                    loop.pop()  # closed cycle without corners
-                loops.append(loop)
-        return loops
+    def next_edge(self, e, v):
+        """The edge after ``e`` on its edge loop, leaving vertex ``v``; None where the loop stops."""
+        return self._continuation.get((e, v))
 
 
-def _length(polyline):
-    return float(np.linalg.norm(np.diff(polyline, axis=0), axis=1).sum())
+def flow_family(grid, potential_values):
+    """Per quad, the edge-loop family that runs with the hair.
 
-
-def _grow(topo, vertices, root_loop):
-    """Pivotal strands grown from every vertex of a root loop, and how many
-    of them stopped at an interior pole."""
-    in_root = set(root_loop)
-    strands, poles = [], 0
-    for r in root_loop:
-        for first in sorted(topo.neighbours[r] - in_root):
-            path, prev, cur = [r], r, first
-            visited = {r}
-            while cur is not None and cur not in visited:
-                path.append(cur)
-                visited.add(cur)
-                prev, cur = cur, topo.next_along_loop(prev, cur)
-            last = path[-1]
-            if not topo.is_boundary(last) and topo.valence(last) != 4:
-                poles += 1
-            strands.append(vertices[path])
-    return strands, poles
-
-
-def _cut_at_scalp(strands, scalp_distance, root_vicinity):
-    """Split each strand at its point nearest the scalp into two rooted strands;
-    strands that never come within root_vicinity are dropped."""
-    out = []
-    for s in strands:
-        d = scalp_distance(s)
-        k = int(np.argmin(d))
-        if d[k] > root_vicinity:
-            continue
-        for part in (s[k::-1], s[k:]):
-            if len(part) >= 2:
-                out.append(part)
-    return out
-
-
-def pivotal_strands(vertices, quads, scalp_distance, report=None, root_vicinity=None):
-    """Pivotal strand polylines of a quad mesh, root first (algorithm 3.3).
+    Each edge loop of the mesh (maximal, through regular vertices) is scored by
+    the range of the flow potential along it: hair runs from a root down to a tip,
+    across the most potential, while loops across the hair (hoops round the head,
+    the line of a parting, a card's width) stay at nearly one potential. A range is
+    independent of a loop's length, so long hoops do not win over short hair, and
+    a loop crossing a parting is judged whole, not by its flat middle. Quads then
+    vote with their neighbours so each grid patch takes one family.
 
     Parameters
     ----------
-    vertices : (V, 3) float
+    grid : QuadGrid
+    potential_values : (V,) float, the flow potential at each vertex (mesh units)
+
+    Returns
+    -------
+    (Q,) bool: True where sides 0 and 2 (corner 0 -> 1, corner 3 -> 2) run with the
+    hair, False where sides 1 and 3 do.
+    """
+    q, h = grid.quads, potential_values
+    spread = np.zeros(len(grid.edges))
+    for verts, _, ids in _trace(grid, np.ones(len(grid.edges), bool)):
+        spread[ids] = np.ptp(h[verts])
+    ra = spread[grid.side_edge[:, 0]] + spread[grid.side_edge[:, 2]]
+    rb = spread[grid.side_edge[:, 1]] + spread[grid.side_edge[:, 3]]
+    pref = (ra - rb) / np.maximum(ra + rb, 1e-300)
+    # couplings across shared edges: side k of one quad and side k' of the other are the same
+    # edge, which is a flow edge in both or in neither: x' = x * (-1)^(k + k')
+    two = (grid.edge_quads >= 0).all(axis=1) & (grid.counts == 2)
+    qa, qb = grid.edge_quads[two, 0], grid.edge_quads[two, 1]
+    sign = np.where((grid.edge_side[two, 0] + grid.edge_side[two, 1]) % 2 == 0, 1.0, -1.0)
+    n_q = len(q)
+    coupling = sp.coo_matrix((np.concatenate([sign, sign]) * _COUPLING,
+                              (np.concatenate([qa, qb]), np.concatenate([qb, qa]))), shape=(n_q, n_q)).tocsr()
+    x = np.where(pref >= 0, 1.0, -1.0)
+    rng = np.random.default_rng(0)
+    for _ in range(_SWEEPS):
+        field = pref + coupling @ x
+        new = np.where(field >= 0, 1.0, -1.0)
+        change = new != x
+        if not change.any():
+            break
+        # update a random half of the quads that want to change: synchronous updates of
+        # neighbours that disagree would oscillate
+        x = np.where(change & (rng.random(n_q) < 0.5), new, x)
+    return x > 0
+
+
+def _trace(grid, is_line_edge):
+    """Maximal edge loops made of edges with ``is_line_edge``.
+
+    Returns
+    -------
+    list of (vertex list, closed bool, edge id list)
+    """
+    edges = grid.edges
+    todo = np.asarray(is_line_edge, bool).copy()
+    lines = []
+    for e0 in np.flatnonzero(todo).tolist():
+        if not todo[e0]:
+            continue
+        todo[e0] = False
+        a, b = edges[e0].tolist()
+        # forward from b, then backward from a
+        halves, used, closed = [], [[], []], False
+        for side, start in enumerate((b, a)):
+            path, e, v = [], e0, start
+            while True:
+                f = grid.next_edge(e, v)
+                if f is None or not is_line_edge[f]:
+                    break
+                if f == e0:
+                    closed = True
+                    break
+                if not todo[f]:
+                    break
+                todo[f] = False
+                u, w = edges[f].tolist()
+                v = w if u == v else u
+                path.append(v)
+                used[side].append(f)
+                e = f
+            halves.append(path)
+            if closed:
+                break
+        if closed:  # the forward walk came back to a
+            lines.append(([a, b] + halves[0][:-1], True, [e0] + used[0]))
+        else:
+            lines.append((halves[1][::-1] + [a, b] + halves[0], False, used[1][::-1] + [e0] + used[0]))
+    return lines
+
+
+def _tubes(vertices, grid, rings_family_lines, center, along_edge):
+    """Closed tubes: their quads and centre lines.
+
+    A tube ring is a closed edge loop whose centroid lies outside it by more
+    than twice its radius from the head centre (a hoop around the head has the
+    head centre nearly at its own centroid).
+
+    Returns
+    -------
+    tube_vertices : set of vertex ids on tube rings
+    centre_lines : list of (k, 3) centroid polylines, in order along the tube
+    """
+    rings = []
+    for verts, closed, _ in rings_family_lines:
+        if not closed or len(verts) < 3:
+            continue
+        p = vertices[verts]
+        m = p.mean(axis=0)
+        rho = np.linalg.norm(p - m, axis=1).mean()
+        if np.linalg.norm(m - center) > 2.0 * rho:
+            rings.append(verts)
+    if not rings:
+        return set(), []
+    ring_of = {}
+    for k, verts in enumerate(rings):
+        for v in verts:
+            ring_of.setdefault(v, k)
+    # rings are joined along the tube by the other family's edges
+    a, b = grid.edges[along_edge, 0], grid.edges[along_edge, 1]
+    pairs = {(ring_of[u], ring_of[w]) for u, w in zip(a.tolist(), b.tolist())
+             if u in ring_of and w in ring_of and ring_of[u] != ring_of[w]}
+    n = len(rings)
+    if pairs:
+        ij = np.array(sorted(pairs))
+        graph = sp.coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(n, n))
+        graph = ((graph + graph.T) > 0).tocsr()
+    else:
+        graph = sp.csr_matrix((n, n))
+    count, label = connected_components(graph, directed=False)
+    centroids = np.array([vertices[r].mean(axis=0) for r in rings])
+    lines, used = [], set()
+    degree = np.asarray(graph.sum(axis=1)).ravel()
+    for c in range(count):
+        members = np.flatnonzero(label == c)
+        if len(members) < 2 or degree[members].max() > 2:
+            continue  # a single ring, or rings that branch: not a simple tube
+        ends = members[degree[members] == 1]
+        if len(ends) != 2:
+            continue  # a closed torus
+        order, prev, cur = [int(ends[0])], -1, int(ends[0])
+        while True:
+            nxt = [int(j) for j in graph.indices[graph.indptr[cur]:graph.indptr[cur + 1]] if j != prev]
+            if not nxt:
+                break
+            prev, cur = cur, nxt[0]
+            order.append(cur)
+        lines.append(centroids[order])
+        for k in members.tolist():
+            used.update(rings[k])
+    return used, lines
+
+
+def turning_points(h, tolerance):
+    """Indices where a sequence turns: its ends plus every local extremum that the sequence
+    moves away from by more than ``tolerance`` (a zigzag filter, so small wiggles of a curl
+    are not turns).
+
+    Parameters
+    ----------
+    h : (k,) float
+    tolerance : float, same units
+
+    Returns
+    -------
+    sorted int list starting with 0 and ending with k - 1
+    """
+    h = np.asarray(h, np.float64)
+    turns = [0]
+    lo = hi = 0  # index of the running minimum and maximum since the last turn
+    trend = 0  # +1 rising, -1 falling, 0 not known yet
+    for i in range(1, len(h)):
+        if h[i] > h[hi]:
+            hi = i
+        if h[i] < h[lo]:
+            lo = i
+        if trend >= 0 and h[hi] - h[i] > tolerance:  # fell back from a peak
+            if trend > 0 or hi > 0:
+                turns.append(hi)
+            trend, lo = -1, i
+        elif trend <= 0 and h[i] - h[lo] > tolerance:  # rose from a trough
+            if trend < 0 or lo > 0:
+                turns.append(lo)
+            trend, hi = 1, i
+    turns.append(len(h) - 1)
+    return sorted(set(turns))
+
+
+def root_and_split(line, h, tolerance):
+    """Cut a line into runs along which the potential ``h`` rises; each is rooted at its low end.
+
+    A line crossing a parting or the crown (a low point inside) gives two strands
+    rooted there; a sheet folded back at its hem (a high point inside, as a bob's
+    inner layer) gives two strands with their tips there.
+
+    Returns
+    -------
+    list of pieces of ``line`` (at least 2 points each), root first
+    """
+    h = np.asarray(h, np.float64)
+    pieces = []
+    turns = turning_points(h, tolerance)
+    for a, b in zip(turns[:-1], turns[1:]):
+        part = line[a:b + 1] if h[b] >= h[a] else line[a:b + 1][::-1]
+        if len(part) >= 2:
+            pieces.append(part)
+    return pieces
+
+
+def rising_part(line, h, tolerance):
+    """The start of ``line`` up to its peak before the potential ``h`` first falls back by more
+    than ``tolerance`` (where it turns, its tip); at least two points."""
+    h = np.asarray(h, np.float64)
+    fallen = np.flatnonzero(np.maximum.accumulate(h) - h > tolerance)
+    if len(fallen) == 0:
+        return line
+    return line[:max(int(np.argmax(h[:fallen[0]])) + 1, 2)]
+
+
+def _ray_quads(origin, directions, corners, candidates):
+    """Nearest hit along each ray from ``origin`` among candidate quads (two triangles each).
+
+    Parameters
+    ----------
+    origin : (3,); directions : (R, 3) unit
+    corners : (Q, 4, 3) quad corners
+    candidates : list of R int arrays, quads to test per ray
+
+    Returns
+    -------
+    quad (R,) int (-1: no hit), s (R,), t (R,) bilinear parameters of the hit, distance (R,)
+    """
+    n = len(directions)
+    quad, s_out, t_out, dist = np.full(n, -1), np.zeros(n), np.zeros(n), np.full(n, np.inf)
+    if n == 0:
+        return quad, s_out, t_out, dist
+    ray = np.repeat(np.arange(n), [len(c) for c in candidates])
+    cand = np.concatenate([np.asarray(c, np.int64) for c in candidates]) if len(ray) else np.zeros(0, np.int64)
+    if len(cand) == 0:
+        return quad, s_out, t_out, dist
+    d = directions[ray]
+    c = corners[cand]
+    best = np.full(len(cand), np.inf)
+    st = np.zeros((len(cand), 2))
+    # triangles (0, 1, 2) and (0, 2, 3); Moller-Trumbore
+    for a, b, e, to_st in ((0, 1, 2, lambda u, v: (u + v, v)), (0, 2, 3, lambda u, v: (u, u + v))):
+        e1, e2 = c[:, b] - c[:, a], c[:, e] - c[:, a]
+        pv = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        ok = np.abs(det) > 1e-14 * np.einsum("ij,ij->i", e1, e1)
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tv = origin - c[:, a]
+        u = np.einsum("ij,ij->i", tv, pv) * inv
+        qv = np.cross(tv, e1)
+        v = np.einsum("ij,ij->i", d, qv) * inv
+        lam = np.einsum("ij,ij->i", e2, qv) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (lam > 0) & (lam < best)
+        s_, t_ = to_st(u, v)
+        best = np.where(hit, lam, best)
+        st[hit] = np.stack([s_, t_], axis=1)[hit]
+    order = np.lexsort((best, ray))
+    first = np.ones(len(order), bool)
+    first[1:] = ray[order][1:] != ray[order][:-1]
+    pick = order[first]
+    found = np.isfinite(best[pick])
+    r = ray[pick][found]
+    quad[r] = cand[pick][found]
+    # refine on the bilinear patch itself (Newton on P(s, t) = origin + lam d), so the hit
+    # does not depend on which diagonal split the quad: a re-triangulated copy agrees
+    cq, dq = corners[quad[r]], directions[r]
+    s_, t_, lam = st[pick][found, 0], st[pick][found, 1], best[pick][found]
+    for _ in range(4):
+        w = np.stack([(1 - s_) * (1 - t_), s_ * (1 - t_), s_ * t_, (1 - s_) * t_], axis=1)
+        f = np.einsum("rk,rkj->rj", w, cq) - origin - lam[:, None] * dq
+        ds = (1 - t_)[:, None] * (cq[:, 1] - cq[:, 0]) + t_[:, None] * (cq[:, 2] - cq[:, 3])
+        dt = (1 - s_)[:, None] * (cq[:, 3] - cq[:, 0]) + s_[:, None] * (cq[:, 2] - cq[:, 1])
+        jac = np.stack([ds, dt, -dq], axis=2)
+        ok = np.abs(np.linalg.det(jac)) > 1e-300
+        step = np.zeros_like(f)
+        step[ok] = np.linalg.solve(jac[ok], f[ok][..., None])[..., 0]
+        s_, t_, lam = s_ - step[:, 0], t_ - step[:, 1], lam - step[:, 2]
+    s_out[r], t_out[r] = np.clip(s_, 0.0, 1.0), np.clip(t_, 0.0, 1.0)
+    dist[r] = lam
+    return quad, s_out, t_out, dist
+
+
+class HairFlow:
+    """The hair flow over a quad mesh: per-quad edge-loop family, flow lines, streamlines.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float, mesh units
     quads : (Q, 4) int
-    scalp_distance : callable
-        (N, 3) points -> (N,) distance to the scalp (or head) surface; picks
-        each sub-mesh's root loop.
+    scalp : artcg.scalp.Scalp
+        Gives the flow potential (``flow_potential``) that picks each patch's
+        edge-loop family and each line's root, and the head centre (tubes).
+    """
+
+    def __init__(self, vertices, quads, scalp):
+        vertices = np.asarray(vertices, np.float64).reshape(-1, 3)
+        quads = np.asarray(quads, np.int64).reshape(-1, 4)
+        # coincident vertices are one vertex of the grid: a card cut into pieces that share
+        # their cut row (or a seam split for UVs) keeps flowing across the cut
+        if len(vertices):
+            scale = max(float(np.abs(vertices).max()), 1e-300)
+            _, first, weld = np.unique(np.round(vertices / (1e-9 * scale)), axis=0, return_index=True,
+                                       return_inverse=True)
+            vertices, quads = vertices[first], weld.reshape(-1)[quads]
+        self.vertices, self.quads = vertices, quads
+        self.scalp = scalp
+        self.turn = TURN * scalp.radius
+        n_v = len(self.vertices)
+        self.potential = np.zeros(n_v)
+        if len(self.quads) == 0:
+            return
+        self.grid = QuadGrid(self.quads, n_v)
+        used = np.unique(self.quads)
+        self.potential[used] = scalp.flow_potential(self.vertices[used])
+        self.a_flows = flow_family(self.grid, self.potential)
+        # an edge is a flow edge when every quad on it says so (side k flows where k's
+        # parity matches the quad's family), a cross edge when every quad says it is not
+        side_flow = np.where(np.arange(4)[None, :] % 2 == 0, self.a_flows[:, None], ~self.a_flows[:, None])
+        votes = np.zeros(len(self.grid.edges))
+        np.add.at(votes, self.grid.side_edge.ravel(), np.where(side_flow.ravel(), 1.0, -1.0))
+        self.flow_edge = votes == self.grid.counts
+        self.cross_edge = votes == -self.grid.counts
+
+    def pivotal_strands(self, report=None):
+        """Flow lines rooted at their lowest potential, tubes as centre lines; root first.
+
+        Returns
+        -------
+        list of (k_i, 3) float arrays, k_i >= 2, ordered root -> tip.
+        """
+        report = report if report is not None else LoopReport()
+        if len(self.quads) == 0:
+            return []
+        vertices, grid, h = self.vertices, self.grid, self.potential
+        report.submeshes += submeshes(self.quads, len(vertices))[1]
+        flow_lines = _trace(grid, self.flow_edge)
+        cross_lines = _trace(grid, self.cross_edge)
+        # closed tubes, whichever family their rings fell in
+        tube_verts, centre_lines = set(), []
+        for rings, along in ((cross_lines, self.flow_edge), (flow_lines, self.cross_edge)):
+            tv, cl = _tubes(vertices, grid, rings, self.scalp.center, along)
+            tube_verts |= tv
+            centre_lines += cl
+        report.tubes += len(centre_lines)
+        strands = []
+        for verts, closed, _ in flow_lines:
+            if tube_verts and tube_verts.intersection(verts):
+                continue  # replaced by the tube's centre line
+            if closed:
+                report.closed_lines += 1
+                continue
+            report.flow_lines += 1
+            for v in (verts[0], verts[-1]):
+                if not grid.on_boundary[v] and grid.valence[v] != 4:
+                    report.poles_hit += 1
+            line = np.asarray(verts)
+            pieces = root_and_split(line, h[line], self.turn)
+            report.split_at_root += len(pieces) > 1
+            strands.extend(vertices[part] for part in pieces)
+        for cl in centre_lines:
+            strands.extend(root_and_split(cl, self.scalp.flow_potential(cl), self.turn))
+        report.strands += len(strands)
+        return strands
+
+    def over(self, points, vicinity, height):
+        """Where the hair lies over (R, 3) points: the innermost sheet hit by the ray from the
+        scalp centre through each point, among quads whose centres lie within ``vicinity``
+        (mesh units on the sphere) and at most ``height`` above the sphere.
+
+        Returns quad (R,) int (-1: none), s (R,), t (R,).
+        """
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        none = np.full(len(points), -1), np.zeros(len(points)), np.zeros(len(points))
+        if len(self.quads) == 0 or len(points) == 0:
+            return none
+        corners = self.vertices[self.quads]
+        centre = corners.mean(axis=1)
+        c, r = self.scalp.center, self.scalp.radius
+        ok = np.linalg.norm(centre - c, axis=1) <= r + height
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return none
+        # quads are up to a few quad sizes across: widen the search by the largest one
+        size = np.linalg.norm(corners[idx, 2] - corners[idx, 0], axis=1).max()
+        tree = cKDTree(self.scalp.project(centre[idx]))
+        cand = [idx[np.asarray(k, np.int64)] for k in tree.query_ball_point(self.scalp.project(points),
+                                                                               vicinity + size)]
+        dirs = points - c
+        dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-300)
+        quad, s, t, dist = _ray_quads(c, dirs, corners, cand)
+        quad[dist > r + height] = -1
+        return quad, s, t
+
+    def streamline(self, quad, s, t, max_steps=None):
+        """The flow line through (s, t) of ``quad``, from there downstream to its tip.
+
+        An iso-parameter line of the sheet's (u, v) domain: across each quad it keeps
+        its fraction between the two flow edges, so it runs between the mesh's own edge
+        loops. (k, 3) points: the start, then one point per quad edge crossed.
+        """
+        q, v, grid, h = self.quads, self.vertices, self.grid, self.potential
+        max_steps = max_steps or len(q) + 1
+
+        def point(qi, s_, t_):
+            c = v[q[qi]]
+            return ((1 - s_) * (1 - t_)) * c[0] + (s_ * (1 - t_)) * c[1] + (s_ * t_) * c[2] + ((1 - s_) * t_) * c[3]
+
+        along_s = bool(self.a_flows[quad])
+        # downstream: the exit with the higher potential
+        if along_s:
+            lo, hi = point(quad, 0.0, t), point(quad, 1.0, t)
+        else:
+            lo, hi = point(quad, s, 0.0), point(quad, s, 1.0)
+        forward = self.scalp.flow_potential(np.stack([lo, hi]))
+        direction = 1 if forward[1] >= forward[0] else -1
+        out = [point(quad, s, t)]
+        seen = {quad}
+        qi = quad
+        for _ in range(max_steps):
+            # exit side and the fraction along it (side k runs corner k -> corner k+1)
+            if along_s:
+                side, f = (1, t) if direction > 0 else (3, 1.0 - t)
+            else:
+                side, f = (2, 1.0 - s) if direction > 0 else (0, s)
+            a, b = q[qi, side], q[qi, (side + 1) % 4]
+            out.append((1 - f) * v[a] + f * v[b])
+            e = grid.side_edge[qi, side]
+            if grid.counts[e] != 2 or not self.cross_edge[e]:
+                break  # the boundary (the tip), or the grid's labelling breaks
+            nq, ns = grid.edge_quads[e], grid.edge_side[e]
+            k = 1 if nq[1] == qi and ns[1] == side else 0  # which of the two is this quad
+            nxt, nside = int(nq[1 - k]), int(ns[1 - k])
+            if nxt in seen:
+                break
+            seen.add(nxt)
+            g = 1.0 - f if q[nxt, nside] == b else f  # fraction along the entered side
+            along_s = bool(self.a_flows[nxt])
+            if nside == 0:
+                s, t, direction = g, 0.0, 1
+            elif nside == 1:
+                s, t, direction = 1.0, g, -1
+            elif nside == 2:
+                s, t, direction = 1.0 - g, 1.0, -1
+            else:
+                s, t, direction = 0.0, 1.0 - g, 1
+            if along_s != (nside % 2 == 1):
+                break  # entered through a flow edge: labelling conflict
+            qi = nxt
+        out = np.array(out)
+        return rising_part(out, self.scalp.flow_potential(out), self.turn)
+
+
+def pivotal_strands(vertices, quads, scalp, report=None):
+    """Pivotal strand polylines of a quad mesh, root first, along the hair flow.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float, mesh units
+    quads : (Q, 4) int
+    scalp : artcg.scalp.Scalp
     report : LoopReport, optional
         Filled with counts of what was found and skipped.
-    root_vicinity : float, optional
-        Mesh units. When no boundary loop of a sub-mesh lies this close to the
-        scalp on average, its strands are rooted where they cross the scalp
-        instead (cards draped over the head, as in MakeHuman's long01).
 
     Returns
     -------
     list of (k_i, 3) float arrays, k_i >= 2, ordered root -> tip.
     """
-    vertices = np.asarray(vertices, np.float64)
-    quads = np.asarray(quads, np.int64).reshape(-1, 4)
-    report = report if report is not None else LoopReport()
-    labels, count = submeshes(quads, len(vertices))
-    report.submeshes += count
-    order = np.argsort(labels, kind="stable")
-    bounds = np.searchsorted(labels[order], np.arange(count + 1))
-    strands = []
-    for c in range(count):
-        topo = _Topology(quads[order[bounds[c]:bounds[c + 1]]])
-        loops = topo.boundary_loops()
-        if not loops:
-            report.no_boundary += 1
-            continue
-        mean_dist = np.array([float(scalp_distance(vertices[loop]).mean()) for loop in loops])
-        best = int(np.argmin(mean_dist))
-        grown = {}
-        if root_vicinity is not None:
-            # cards hanging close to the head put a long side about as near
-            # the scalp as the true root end: among the loops nearly as near
-            # as the nearest, take the nearest whose strands run the long way
-            near = np.flatnonzero(mean_dist <= mean_dist[best] + 0.5 * root_vicinity)
-            if len(near) > 1:
-                grown = {i: _grow(topo, vertices, loops[i]) for i in near}
-                reach = {i: np.mean([_length(s) for s in ss]) if ss else 0.0 for i, (ss, _) in grown.items()}
-                longest = max(reach.values())
-                best = min((i for i in near if reach[i] >= 0.8 * longest), key=lambda i: mean_dist[i])
-        found, poles = grown[best] if best in grown else _grow(topo, vertices, loops[best])
-        report.poles_hit += poles
-        if root_vicinity is not None and mean_dist[best] > root_vicinity:
-            # no boundary loop lies on the scalp: a card draped over the head
-            # (both ends hanging) is rooted where it crosses the scalp, so
-            # try every loop, cut its strands there, keep the best rooted
-            found = max((_cut_at_scalp(_grow(topo, vertices, loop)[0], scalp_distance, root_vicinity)
-                         for loop in loops), key=lambda ss: sum(_length(s) for s in ss))
-        strands.extend(found)
-    report.strands += len(strands)
-    return strands
+    return HairFlow(vertices, quads, scalp).pivotal_strands(report)

@@ -81,6 +81,19 @@ class Scalp:
         _, i = self._tree.query(p)
         return self._samples[i] + margin * self._normals[i]
 
+    def flow_potential(self, points):
+        """(N,) how far "downstream" (N, 3) points lie: arc length from the crown plus height above the head.
+
+        ``radius * polar angle`` (from +Y about the centre) grows from the crown down the
+        head and on down hanging hair; the distance to the head (or sphere) grows along
+        hair standing off it. Hair runs from low to high potential, so each edge loop's
+        lowest point is its root (a parting or the crown roots lines on both sides). Mesh units.
+        """
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        d = p - self.center
+        n = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+        return self.radius * np.arccos(np.clip(d[:, 1] / n, -1.0, 1.0)) + self.distance(p)
+
     def project(self, points):
         """(N, 3) points moved radially onto the sphere."""
         d = np.asarray(points, np.float64).reshape(-1, 3) - self.center
@@ -138,6 +151,22 @@ def root_directions(polar_range, polar_count, azimuth_range, azimuth_count):
     t, p = np.meshgrid(theta, phi, indexing="ij")
     d = np.stack([np.sin(t) * np.sin(p), np.cos(t), np.sin(t) * np.cos(p)], axis=-1)
     return d.reshape(-1, 3)
+
+
+def root_frames(directions):
+    """Local scalp frames at (N, 3) directions from the scalp centre.
+
+    Returns (N, 3, 3): rows are the tangent (down the head, away from the crown),
+    the bitangent (around the head, toward increasing azimuth) and the normal
+    (outward). At the crown itself the azimuth is undefined; +X is used.
+    """
+    n = np.asarray(directions, np.float64).reshape(-1, 3)
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    b = np.cross(np.array([0.0, 1.0, 0.0]), n)
+    bn = np.linalg.norm(b, axis=1, keepdims=True)
+    b = np.where(bn > 1e-9, b / np.maximum(bn, 1e-300), np.array([1.0, 0.0, 0.0]))
+    t = np.cross(b, n)
+    return np.stack([t, b, n], axis=1)
 
 
 def root_grid(scalp, roots_config):

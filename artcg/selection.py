@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .loops import rising_part
+
 OPERATORS = ("nearest", "average", "unique")
 
 
@@ -78,15 +80,22 @@ def select_strands(resampled, roots, scalp, operator="nearest", vicinity=0.3):
     return out, real
 
 
-def pass_over(polylines, roots, real, scalp, vicinity, on_scalp, min_length):
-    """Remainders of strands passing over roots that have no strand (see the module docstring).
+def pass_over(polylines, roots, real, scalp, vicinity, height, min_length):
+    """Remainders of the flow lines passing over roots that have no strand (see the module docstring).
+
+    For each such root, the strand points whose direction from the scalp centre
+    lies within ``vicinity`` of the root's (measured on the sphere) and that lie
+    at most ``height`` above the sphere are candidates; the one nearest the root
+    (in space, so the innermost layer of hair wins) gives the rest of its strand,
+    from that point to the tip.
 
     Parameters
     ----------
     polylines : list of (k_i, 3) arrays, root first (repaired strands)
     roots : (S, 3); real : (S,) bool, roots that already have a strand
-    vicinity : float, mesh units: how close (on the sphere) a strand point must pass
-    on_scalp : float, mesh units: the point must lie this close to the scalp (not hang below it)
+    scalp : artcg.scalp.Scalp
+    vicinity : float, mesh units (chord on the sphere)
+    height : float, mesh units: hair further above the sphere is not "over" the root
     min_length : float, mesh units: shorter remainders are not taken
 
     Returns
@@ -95,25 +104,169 @@ def pass_over(polylines, roots, real, scalp, vicinity, on_scalp, min_length):
     """
     if not polylines or real.all():
         return {}
+    sizes = np.array([len(p) for p in polylines])
     pts = np.concatenate(polylines)
-    owner = np.repeat(np.arange(len(polylines)), [len(p) for p in polylines])
-    start = np.concatenate([[0], np.cumsum([len(p) for p in polylines])[:-1]])
-    index = np.arange(len(pts)) - start[owner]
-    keep = (scalp.distance(pts) <= on_scalp) & (index < np.array([len(p) for p in polylines])[owner] - 1)
+    owner = np.repeat(np.arange(len(polylines)), sizes)
+    index = np.arange(len(pts)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    radial = np.linalg.norm(pts - scalp.center, axis=1)
+    keep = (radial <= scalp.radius + height) & (index < sizes[owner] - 1)
     if not keep.any():
         return {}
     pts, owner, index = pts[keep], owner[keep], index[keep]
     tree = cKDTree(scalp.project(pts))
     missing = np.flatnonzero(~real)
-    dist, hit = tree.query(roots[missing], distance_upper_bound=vicinity)
     out = {}
-    for g, d, h in zip(missing.tolist(), dist.tolist(), hit.tolist()):
-        if not np.isfinite(d):
+    for g, cand in zip(missing.tolist(), tree.query_ball_point(roots[missing], vicinity)):
+        if not cand:
             continue
-        rest = polylines[owner[h]][index[h]:]
-        if np.linalg.norm(np.diff(rest, axis=0), axis=1).sum() >= min_length:
-            out[g] = rest
+        cand = np.asarray(cand)
+        for h in cand[np.argsort(np.linalg.norm(pts[cand] - roots[g], axis=1), kind="stable")][:8].tolist():
+            rest = polylines[owner[h]][index[h]:]
+            if np.linalg.norm(np.diff(rest, axis=0), axis=1).sum() >= min_length:
+                out[g] = rest
+                break
     return out
+
+
+def continue_lines(lines, strands, reach, min_length, potential, turn):
+    """Lines that end where a strand goes on continue along it (a cap into its ponytail, a
+    card's cut piece).
+
+    A line's end takes the nearest point of any strand within ``reach`` from which
+    the strand runs on the same way (its next segment does not turn back against
+    the line's last one) for at least ``min_length`` to a tip further downstream, and
+    appends the strand's rest.
+
+    Parameters
+    ----------
+    lines : dict {key: (k, 3) polyline}
+    strands : list of (k_i, 3) polylines, root first
+    reach, min_length : float, mesh units
+    potential : callable, (N, 3) -> (N,) flow potential (``Scalp.flow_potential``)
+    turn : float, mesh units: the continued line is cut where its potential turns back
+        down by more than this (:func:`artcg.loops.rising_part`)
+
+    Returns
+    -------
+    dict {key: polyline}
+    """
+    if not lines or not strands:
+        return lines
+    sizes = np.array([len(p) for p in strands])
+    pts = np.concatenate(strands)
+    owner = np.repeat(np.arange(len(strands)), sizes)
+    index = np.arange(len(pts)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    inner = index < sizes[owner] - 1
+    pts, owner, index = pts[inner], owner[inner], index[inner]
+    step = np.concatenate(strands)[np.flatnonzero(inner) + 1] - pts  # each point's next segment
+    rest_length = np.concatenate([np.cumsum(np.linalg.norm(np.diff(s, axis=0), axis=1)[::-1])[::-1]
+                                  for s in strands])
+    rest_length = rest_length[np.flatnonzero(inner) - owner]  # strand lengths from each inner point on
+    tip_potential = potential(np.array([s_[-1] for s_ in strands]))
+    tree = cKDTree(pts)
+    out = dict(lines)
+    for key, line in lines.items():
+        cand = tree.query_ball_point(line[-1], reach)
+        if not cand:
+            continue
+        cand = np.asarray(cand)
+        last = line[-1] - line[-2]
+        # the strand must go on the same way, far enough, and end further downstream
+        ok = ((np.einsum("ij,j->i", step[cand], last) > 0) & (rest_length[cand] >= min_length)
+              & (tip_potential[owner[cand]] > potential(line[-1:])[0]))
+        if not ok.any():
+            continue
+        cand = cand[ok]
+        j = cand[np.argmin(np.linalg.norm(pts[cand] - line[-1], axis=1))]
+        rest = strands[owner[j]][index[j]:]
+        if np.linalg.norm(rest[0] - line[-1]) <= 1e-12 * max(1.0, np.abs(line).max()):
+            rest = rest[1:]
+        joined = np.concatenate([line, rest])
+        out[key] = rising_part(joined, potential(joined), turn)
+    return out
+
+
+def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mirrored=False):
+    """Streamlines of the sheet over roots that have no strand yet.
+
+    Parameters
+    ----------
+    flow : artcg.loops.HairFlow of the source mesh
+    roots : (S, 3); real : (S,) bool, roots that already have a strand
+    vicinity, height, min_length : float, mesh units (see :meth:`artcg.loops.HairFlow.over`)
+    mirrored : bool
+        The strands are for the mirror image of the source: look up each root's
+        reflection and reflect the streamline back.
+
+    Returns
+    -------
+    dict {root index: (m, 3) polyline from over the root to the tip}
+    """
+    missing = np.flatnonzero(~np.asarray(real, bool))
+    at = roots[missing]
+    if mirrored:
+        at = mirror_strands([at], scalp.center)[0]
+    quad, s, t = flow.over(at, vicinity, height)
+    out = {}
+    for g, qi, s_, t_ in zip(missing.tolist(), quad.tolist(), s.tolist(), t.tolist()):
+        if qi < 0:
+            continue
+        line = flow.streamline(qi, s_, t_)
+        if np.linalg.norm(np.diff(line, axis=0), axis=1).sum() >= min_length:
+            out[g] = mirror_strands([line], scalp.center)[0] if mirrored else line
+    return out
+
+
+def hair_over(roots, scalp, surface_points, vicinity, height):
+    """(S,) bool: roots with some source hair over them (within ``vicinity`` on the sphere,
+    at most ``height`` above it), from (N, 3) points of the source surface."""
+    p = np.asarray(surface_points, np.float64).reshape(-1, 3)
+    p = p[np.linalg.norm(p - scalp.center, axis=1) <= scalp.radius + height]
+    if len(p) == 0:
+        return np.zeros(len(roots), bool)
+    dist, _ = cKDTree(scalp.project(p)).query(roots, distance_upper_bound=vicinity)
+    return np.isfinite(dist)
+
+
+def interpolate_guides(strands, real, roots, scalp, want, radius, k=4):
+    """Fill roots in ``want`` that have no strand from their neighbours' strands, groom-style.
+
+    Each neighbour's strand is taken relative to its own root in its root's
+    scalp frame (:func:`artcg.scalp.root_frames`), the local shapes are averaged
+    with inverse-square distance weights, and the average is placed at the
+    empty root in that root's frame: a child strand follows its guides around
+    the head instead of cutting through it, as an average of world positions would.
+
+    Parameters
+    ----------
+    strands : (S, P, 3) float, mesh units; real : (S,) bool
+    roots : (S, 3); want : (S,) bool, roots that should have hair
+    radius : float, mesh units: guides further away are not used
+
+    Returns
+    -------
+    strands (S, P, 3), real (S,), and the (m,) indices of the interpolated roots
+    """
+    from .scalp import root_frames
+
+    strands, real = np.array(strands, np.float64), np.array(real, bool)
+    todo = np.flatnonzero(want & ~real)
+    guides = np.flatnonzero(real)
+    if len(todo) == 0 or len(guides) == 0:
+        return strands, real, np.zeros(0, np.int64)
+    frames = root_frames(roots - scalp.center)  # (S, 3, 3), rows tangent, bitangent, normal
+    local = np.einsum("gpj,gij->gpi", strands[guides] - roots[guides, None], frames[guides])
+    dist, near = cKDTree(roots[guides]).query(roots[todo], k=min(k, len(guides)), distance_upper_bound=radius)
+    dist, near = dist.reshape(len(todo), -1), near.reshape(len(todo), -1)
+    ok = np.isfinite(dist)
+    filled = ok.any(axis=1)
+    w = np.where(ok, 1.0 / np.maximum(dist, 1e-9 * radius) ** 2, 0.0)[filled]
+    shape = np.einsum("mk,mkpi->mpi", w / w.sum(axis=1, keepdims=True),
+                      local[np.where(ok, near, 0)[filled]])
+    g = todo[filled]
+    strands[g] = roots[g, None] + np.einsum("mpi,mij->mpj", shape, frames[g])
+    real[g] = True
+    return strands, real, g
 
 
 def mirror_strands(strands, center):

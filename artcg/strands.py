@@ -49,15 +49,12 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
     report = report if report is not None else RepairReport()
     if not strands:
         return []
-    # orient each strand nearer end first (a sub-mesh's root loop can be the
-    # wrong end on curled cards)
+    # strands come root first from the loops stage (rooted at their lowest flow
+    # potential), so their order is kept: a sheet lying on the scalp has both ends
+    # about as near the scalp, and only the flow says which is the root
     ends = np.array([[s[0], s[-1]] for s in strands])
-    d = scalp_distance(ends.reshape(-1, 3)).reshape(-1, 2)
-    flip = d[:, 1] < d[:, 0]
-    strands = [s[::-1] if f else s for s, f in zip(strands, flip)]
-    starts = np.where(flip[:, None], ends[:, 1], ends[:, 0])
-    tips = np.where(flip[:, None], ends[:, 0], ends[:, 1])
-    d_start = d.min(axis=1)
+    starts, tips = ends[:, 0], ends[:, 1]
+    d_start = scalp_distance(starts)
     # a piece that touches another strand's tip continues that strand (a cut
     # card) even when hair hangs close enough to the head to look rooted
     # itself; touching is a tenth of the attach vicinity, so dense clumps of

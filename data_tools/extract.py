@@ -26,17 +26,19 @@ def summary(report):
         skipped.append(f"{report['triangles_skipped']} triangles")
     if report["ngons_skipped"]:
         skipped.append(f"{report['ngons_skipped']} n-gons")
-    if report["no_boundary"]:
-        skipped.append(f"{report['no_boundary']} closed sub-meshes")
+    if report["closed_lines"]:
+        skipped.append(f"{report['closed_lines']} closed flow loops")
     if report["discarded_floating"]:
         skipped.append(f"{report['discarded_floating']} floating strands")
     if report["dropped_short"]:
         skipped.append(f"{report['dropped_short']} short strands")
     rec = f" ({report['quads_recovered']} recovered from triangles)" if report["quads_recovered"] else ""
-    return (f"{report['name']}: {report['strands']} strands from {report['submeshes']} sub-meshes, "
-            f"{report['quads']} quads{rec}, coverage {report['coverage']:.1%}, "
-            f"{report['attached']} segments attached, skipped: {', '.join(skipped) or 'nothing'}, "
-            f"{report['seconds']:.2f} s")
+    tubes = f", {report['tubes']} tubes" if report["tubes"] else ""
+    return (f"{report['name']}: {report['strands']} strands from {report['submeshes']} sub-meshes{tubes}, "
+            f"{report['quads']} quads{rec}, coverage {report['coverage']:.1%} (roots: {report['streamlines']} "
+            f"streamlines, {report['selected']} rooted strands, {report['passed_over']} passing over, "
+            f"{report['interpolated']} interpolated), {report['attached']} segments attached, "
+            f"skipped: {', '.join(skipped) or 'nothing'}, {report['seconds']:.2f} s")
 
 
 def main(argv=None):

@@ -54,3 +54,47 @@ def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
     run = tmp_path_factory.mktemp("run")
     export(model, run / "decoder.onnx")
     return run, model, ds
+
+
+def flow_truth_error(strands, real, truth, vertices, faces, radius):
+    """How well extracted strands follow a synthetic mesh's ground-truth flow.
+
+    Parameters
+    ----------
+    strands : (S, P, 3); real : (S,) bool
+    truth : list of (k, 3) truth flow lines, root first
+    vertices, faces : the source mesh (quads or triangles): the truth flow surface
+    radius : scalp radius
+
+    Returns
+    -------
+    distance : mean distance of real strand points to the truth flow surface, scalp radii
+        (lines between two truth lines of a sheet are flow lines too, so the surface,
+        not the sampled lines, is the reference)
+    along : fraction of real strand segments that run the truth's way (cosine > 0.7 with
+        the truth tangent nearest to the segment's midpoint)
+    """
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    f = np.asarray(faces)
+    tris = np.concatenate([f[:, [0, 1, 2]], f[:, [0, 2, 3]]]) if f.shape[1] == 4 else f
+    surface = trimesh.Trimesh(vertices, tris, process=False)
+    pts = np.asarray(strands)[np.asarray(real)]
+    dense, _ = trimesh.sample.sample_surface_even(surface, 200000, seed=0)
+    dense = np.concatenate([dense, np.asarray(vertices)])
+    distance = cKDTree(dense).query(pts.reshape(-1, 3))[0].mean() / radius
+    tp, tt = [], []
+    for t in truth:
+        seg = np.diff(t, axis=0)
+        keep = np.linalg.norm(seg, axis=1) > 0
+        for a in np.linspace(0, 1, 8, endpoint=False):
+            tp.append((t[:-1] + a * seg)[keep])
+            tt.append(seg[keep] / np.linalg.norm(seg[keep], axis=1, keepdims=True))
+    tp, tt = np.concatenate(tp), np.concatenate(tt)
+    seg = np.diff(pts, axis=1).reshape(-1, 3)
+    mid = (pts[:, :-1] + 0.5 * np.diff(pts, axis=1)).reshape(-1, 3)
+    ok = np.linalg.norm(seg, axis=1) > 1e-9 * radius
+    cos = np.einsum("ij,ij->i", seg[ok] / np.linalg.norm(seg[ok], axis=1, keepdims=True),
+                    tt[cKDTree(tp).query(mid[ok])[1]])
+    return distance, float((cos > 0.7).mean())

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from conftest import flow_truth_error
+
 import artcg
 from artcg.dataset import load_dataset, save_dataset
 from artcg.synth import load_truth, write_set
@@ -24,27 +26,28 @@ def synth_sets(tmp_path_factory):
 
 
 def truth_error(ds, folder):
-    """Mean distance (scalp radii) of real strand points to the ground-truth polylines, per mesh."""
-    errs = []
+    """Per mesh: (mean distance of real strand points to the truth flow surface in scalp radii,
+    fraction of segments running the truth's way)."""
+    from artcg.mesh import load_mesh
+    out = []
     for i, name in enumerate(ds.names):
-        truth = load_truth(folder / f"{name}.truth.npz")
-        dense = np.concatenate([np.concatenate([np.linspace(a, b, 25) for a, b in zip(t[:-1], t[1:])]) for t in truth])
-        pts = ds.strands[i][ds.real[i]].reshape(-1, 3)
-        errs.append(cKDTree(dense).query(pts)[0].mean() / ds.scalp_radius)
-    return np.array(errs)
+        mesh = load_mesh(folder / f"{name}.obj")
+        faces = mesh.quads if len(mesh.quads) else mesh.triangles
+        out.append(flow_truth_error(ds.strands[i], ds.real[i], load_truth(folder / f"{name}.truth.npz"),
+                                    mesh.vertices, faces, ds.scalp_radius))
+    return np.array(out)
 
 
 @pytest.mark.parametrize("kind", ["plain", "tri", "split"])
-def test_synthetic_strands_lie_on_ground_truth(synth_sets, kind):
+def test_synthetic_strands_follow_the_ground_truth(synth_sets, kind):
     folder = synth_sets[kind]
     ds = artcg.extract([folder], head=folder / "head.obj")
     assert len(ds) == 4  # head.obj inside the input folder is not a hairstyle
-    assert (truth_error(ds, folder) <= 0.01).all()
+    err = truth_error(ds, folder)
+    assert (err[:, 0] <= 0.01).all() and (err[:, 1] >= 0.99).all(), err
     assert (ds.coverage > 0.5).all()
     if kind == "tri":
         assert all(r["quads_recovered"] == r["quads"] for r in ds.reports)
-    if kind == "split":
-        assert sum(r["attached"] for r in ds.reports) > 0
 
 
 def test_split_and_triangulated_sets_match_the_plain_one(synth_sets):
@@ -52,11 +55,10 @@ def test_split_and_triangulated_sets_match_the_plain_one(synth_sets):
     tri = artcg.extract([synth_sets["tri"]], head=synth_sets["tri"] / "head.obj")
     assert np.array_equal(tri.real, plain.real)
     assert np.abs(tri.strands - plain.strands).max() < 1e-5
-    # repair rejoins most cut cards exactly; where a floating piece hangs
-    # nearer another card's root, selection can pick differently
+    # cut cards share their cut row, so the grid flows on across the cut as if whole
     split = artcg.extract([synth_sets["split"]], head=synth_sets["split"] / "head.obj")
-    same = np.abs(split.strands - plain.strands).max(axis=(2, 3)) < 1e-5
-    assert same.mean() >= 0.9
+    assert np.array_equal(split.real, plain.real)
+    assert np.abs(split.strands - plain.strands).max() < 1e-5
 
 
 def test_dataset_file_round_trip(synth_sets, tmp_path):
@@ -121,8 +123,9 @@ def test_makehuman_extracts_root_to_tip(makehuman_ds, makehuman):
     _, head = makehuman
     scalp = artcg.dataset.make_scalp(ds.config, head)
     real = ds.strands[ds.real]
-    first, last = scalp.distance(real[:, 0]), scalp.distance(real[:, -1])
-    assert (first < last).mean() >= 0.95
+    # root -> tip along the flow: down from the crown, or out from the head
+    first, last = scalp.flow_potential(real[:, 0]), scalp.flow_potential(real[:, -1])
+    assert (first < last).mean() >= 0.97
     assert (ds.coverage > 0).all()
 
 
@@ -152,13 +155,11 @@ def test_pass_over_fills_roots_under_a_sheet():
     # polar angle from +Y: from the forehead (+z side) over the crown to the back (-z side), on the y-z meridian
     polar = np.radians(np.linspace(100, -100, 60))   # signed: + toward the front
     strand = 1.02 * np.stack([np.zeros_like(polar), np.cos(polar), np.sin(polar)], 1)
-    off = dict(cfg)
-    off["selection"] = {**cfg["selection"], "pass_over": False}
-    on = dict(cfg)
-    on["selection"] = {**cfg["selection"], "pass_over": True}
-    out_off, real_off = _generative_input([strand], off, scalp, roots)
-    out_on, real_on = _generative_input([strand], on, scalp, roots)
+    off = load_config(os.path.join(ROOT, "configs", "small.toml"), {"selection": {"pass_over": False}})
+    out_off, real_off, _ = _generative_input([strand], off, scalp, roots)
+    out_on, real_on, counts = _generative_input([strand], cfg, scalp, roots)
     assert real_on.sum() > real_off.sum() + 10  # the roots under the strip, not only those near its root
+    assert counts["passed_over"] == real_on.sum() - real_off.sum()
     # every remainder is a piece of the strand, running toward its tip
     dense = np.concatenate([np.linspace(a, b, 20) for a, b in zip(strand[:-1], strand[1:])])
     assert cKDTree(dense).query(out_on[real_on].reshape(-1, 3))[0].max() < 1e-2
@@ -166,14 +167,43 @@ def test_pass_over_fills_roots_under_a_sheet():
     assert (angle[:, -1] < angle[:, 0]).all()  # remainders run on toward the tip (the back)
 
 
-def test_makehuman_pass_over_covers_the_caps(makehuman_ds, makehuman):
+def test_guide_interpolation_follows_the_head():
+    """A gap between guides gets a child strand built in its root's frame: it lies off the head
+    like its guides, where averaging world positions would cut through the sphere."""
+    from artcg.scalp import Scalp, root_frames
+    from artcg.selection import interpolate_guides
+
+    scalp = Scalp([0.0, 0.0, 0.0], 1.0)
+    az = np.radians([-40.0, 0.0, 40.0])
+    roots = np.stack([np.sin(az) * np.sin(1.2), np.full(3, np.cos(1.2)), np.cos(az) * np.sin(1.2)], 1)
+    frames = root_frames(roots)
+    # guides: each runs 0.8 down its own tangent, lifted 0.05 off the scalp
+    local = np.stack([np.linspace(0, 0.8, 10), np.zeros(10), np.full(10, 0.05)], 1)
+    strands = roots[:, None] + np.einsum("pi,gij->gpj", local, frames)
+    real = np.array([True, False, True])
+    out, real_out, filled = interpolate_guides(strands, real, roots, scalp, np.ones(3, bool), radius=2.0)
+    assert list(filled) == [1] and real_out.all()
+    assert np.allclose(out[1], strands[1], atol=1e-9)  # the child is its guides' shape in its own frame
+    world_mean = strands[[0, 2]].mean(axis=0)
+    assert (np.linalg.norm(world_mean, axis=1) < 1.0).any()  # what a world-space average does
+    # no guide within the radius: nothing is invented
+    _, _, none = interpolate_guides(strands, real, roots, scalp, np.ones(3, bool), radius=0.01)
+    assert len(none) == 0
+
+
+def test_makehuman_roots_under_hair_get_hair(makehuman_ds, makehuman):
+    """Every root with source hair over it gets a real strand; roots with none stay collapsed."""
+    from artcg.mesh import load_mesh
+    from artcg.selection import hair_over
     files, head = makehuman
-    from artcg.config import load_config
-    cfg = load_config(overrides={"selection": {"pass_over": True}})
-    ds = artcg.extract(files, cfg, head=head)
-    assert not np.isnan(ds.strands).any()
-    assert (ds.coverage >= makehuman_ds.coverage).all() and ds.coverage.mean() > 0.9
-    # every strand, taken whole or as the rest of a strand passing over its root, starts on the head
+    ds = makehuman_ds
     scalp = artcg.dataset.make_scalp(ds.config, head)
-    first = scalp.distance(ds.strands[ds.real][:, 0]) / scalp.radius
-    assert first.max() <= ds.config["repair"]["root_vicinity"] + 1e-6
+    r, sel = scalp.radius, ds.config["selection"]
+    for i, path in enumerate(files):
+        mesh = load_mesh(path)
+        surface = np.concatenate([mesh.vertices[np.unique(mesh.quads)], mesh.vertices[mesh.quads].mean(axis=1)])
+        over = hair_over(ds.roots, scalp, surface, sel["vicinity"] * r, sel["over_height"] * r)
+        assert ds.real[i][over].mean() >= 0.95, ds.names[i]
+        assert not ds.real[i][~over].any(), ds.names[i]  # no hair invented over bald scalp
+        rep = ds.reports[i]
+        assert rep["interpolated"] + rep["streamlines"] + rep["selected"] + rep["passed_over"] == ds.real[i].sum()

@@ -1,93 +1,154 @@
+"""The loops stage on small constructions with known flow: strips, sheets, shells, partings, tubes."""
+
 import numpy as np
 
-from artcg.loops import LoopReport, _Topology, pivotal_strands
-from conftest import grid_quads, strip_vertices
+from artcg.loops import HairFlow, LoopReport, QuadGrid, pivotal_strands
+from artcg.scalp import Scalp
+from conftest import grid_quads
+
+SCALP = Scalp([0.0, 0.0, 0.0], 1.0)
 
 
-def scalp_above(top=1.0):
-    # the "scalp" is the plane y = top: distance is how far below it a point hangs
-    return lambda p: np.abs(top - np.asarray(p)[:, 1])
+def sphere_point(theta, phi, radius=1.05):
+    """Points at polar angle theta (from +Y) and azimuth phi (from +Z toward +X), degrees."""
+    t, p = np.broadcast_arrays(np.radians(theta), np.radians(phi))
+    return radius * np.stack([np.sin(t) * np.sin(p), np.cos(t), np.sin(t) * np.cos(p)], axis=-1)
 
 
-def test_single_strip_gives_every_lengthwise_loop_root_first():
-    v = strip_vertices(6, 2)
+def sheet(theta, phi, radius=1.05):
+    """(rows x cols) vertex grid over polar angles ``theta`` (rows) and azimuths ``phi`` (cols)."""
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    return sphere_point(t, p, radius).reshape(-1, 3), grid_quads(len(theta) - 1, len(phi) - 1)
+
+
+def polar(points):
+    return np.degrees(np.arccos(np.clip(points[:, 1] / np.linalg.norm(points, axis=1), -1, 1)))
+
+
+def test_wide_sheet_flows_down_the_head_not_around_it():
+    # a sheet over the back of the head, 30 quads around and 8 down: the "around" loops are
+    # longer, but the hair runs down them (bob01's hoops)
+    v, q = sheet(np.linspace(40, 110, 9), np.linspace(120, 240, 31))
     report = LoopReport()
-    strands = pivotal_strands(v, grid_quads(6, 2), scalp_above(), report)
-    assert len(strands) == 3 and report.submeshes == 1
-    for j, s in enumerate(sorted(strands, key=lambda s: s[0, 0])):
-        assert len(s) == 7
-        assert np.allclose(s[:, 0], j * 0.1)  # one column each
-        assert np.all(np.diff(s[:, 1]) < 0)  # root at the top, running down
+    strands = pivotal_strands(v, q, SCALP, report)
+    assert len(strands) == 31 and report.submeshes == 1
+    for s in strands:
+        assert len(s) == 9
+        assert np.all(np.diff(polar(s)) > 0)  # root at the top, running down
+        assert np.ptp(np.degrees(np.arctan2(s[:, 0], s[:, 2])) % 360) < 1e-6  # one meridian each
 
 
-def test_boundary_loops_of_a_strip_are_its_four_sides():
-    loops = _Topology(grid_quads(4, 2)).boundary_loops()
-    assert sorted(len(loop) for loop in loops) == [3, 3, 5, 5]
+def test_same_sheet_with_its_grid_transposed_gives_the_same_strands():
+    v, q = sheet(np.linspace(40, 110, 9), np.linspace(120, 240, 31))
+    a = pivotal_strands(v, q, SCALP)
+    b = pivotal_strands(v, q[:, [1, 2, 3, 0]], SCALP)  # sides 0/2 and 1/3 swapped
+    key = lambda ss: sorted(tuple(np.round(s[0], 6)) for s in ss)
+    assert key(a) == key(b)
 
 
-def test_strip_ending_at_a_pole_stops_there():
-    # a 1-wide strip whose middle column meets a valence-5 interior vertex
-    v = strip_vertices(4, 2)
-    q = grid_quads(4, 2)
-    # add a quad hanging off the interior vertex (row 2, col 1) -> valence 5 there
-    centre = 2 * 3 + 1
-    extra = np.array([[0.1, 0.8, 0.1], [0.15, 0.75, 0.1], [0.1, 0.7, 0.1]])
-    v = np.concatenate([v, extra])
-    q = np.concatenate([q, [[centre, 15, 16, 17]]])
+def test_helmet_shell_roots_at_the_crown_pole():
+    # polar grid: a fan of quads around a crown vertex, then rings down to a hairline,
+    # closed in azimuth; its only boundary is the hairline ring
+    n_sec, thetas = 16, np.linspace(10, 100, 10)
+    ring = lambda i: 1 + i * n_sec + np.arange(n_sec)
+    v = [sphere_point(0.0, 0.0)[None]] + [sphere_point(th, np.linspace(0, 360, n_sec, endpoint=False))
+                                           for th in thetas]
+    v = np.concatenate(v)
+    quads = [[0, ring(0)[2 * k], ring(0)[2 * k + 1], ring(0)[(2 * k + 2) % n_sec]] for k in range(n_sec // 2)]
+    for i in range(len(thetas) - 1):
+        a, b = ring(i), ring(i + 1)
+        quads += [[a[j], b[j], b[(j + 1) % n_sec], a[(j + 1) % n_sec]] for j in range(n_sec)]
+    q = np.array(quads)
+    grid = QuadGrid(q, len(v))
+    assert np.allclose(polar(v[np.unique(grid.edges[grid.boundary])]), 100)  # only the hairline is open
+    strands = pivotal_strands(v, q, SCALP)
+    assert len(strands) >= n_sec
+    for s in strands:
+        assert polar(s[:1])[0] <= 10 + 1e-6 and np.isclose(polar(s[-1:])[0], 100)  # crown -> hairline
+        assert np.all(np.diff(polar(s)) >= -1e-9)
+
+
+def test_sheet_across_a_parting_gives_strands_rooted_at_the_parting_on_both_sides():
+    # grid lines run over the top from the left ear to the right ear; the parting is the
+    # interior column of vertices on the mid-line (x = 0), not a boundary
+    theta = np.linspace(-80, 80, 17)  # signed polar angle across the top, in the x-y plane
+    z = np.linspace(-0.4, 0.4, 6)
+    t, zz = np.meshgrid(np.radians(theta), z, indexing="ij")
+    v = np.stack([1.05 * np.sin(t), 1.05 * np.cos(t), zz], axis=-1).reshape(-1, 3)
+    v[:, :2] *= (np.sqrt(1.05 ** 2 + v[:, 2:] ** 2) / 1.05)  # stay off the sphere
+    strands = pivotal_strands(v, grid_quads(16, 5), SCALP)
+    assert len(strands) == 12  # 6 lines, each split at the parting
+    for s in strands:
+        assert abs(s[0, 0]) < 1e-9  # rooted on the parting
+        assert abs(s[-1, 0]) > 0.9  # running down to the side
+        assert np.all(np.diff(np.abs(s[:, 0])) > 0)
+
+
+def test_draped_card_is_rooted_where_it_crosses_the_scalp():
+    # a 1-quad-wide card over the top, both ends hanging (MakeHuman long01)
+    v, q = sheet(np.linspace(-100, 100, 21), [0.0, 8.0])
+    v[:, 0] = np.where(np.arange(len(v)) % 2, 0.1, 0.0)
+    strands = pivotal_strands(v, q, SCALP)
+    assert len(strands) == 4
+    for s in strands:
+        assert polar(s[:1])[0] < 6 and polar(s[-1:])[0] > 95
+
+
+def test_closed_tube_becomes_one_strand_along_its_centre():
+    # a ponytail: a 6-vertex ring repeated down the back of the head
+    k, n = 6, 12
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    centre = np.stack([np.zeros(n), np.linspace(0.2, -2.0, n), np.full(n, -1.3)], axis=1)
+    v = (centre[:, None, :] + 0.1 * np.stack([np.cos(ang), np.zeros(k), np.sin(ang)], axis=-1)[None]).reshape(-1, 3)
+    idx = np.arange(n * k).reshape(n, k)
+    q = np.stack([idx[:-1], idx[1:], np.roll(idx[1:], -1, axis=1), np.roll(idx[:-1], -1, axis=1)], axis=-1).reshape(-1, 4)
     report = LoopReport()
-    strands = pivotal_strands(v, q, scalp_above(), report)
-    middle = [s for s in strands if np.isclose(s[0, 0], 0.1) and np.isclose(s[0, 1], 1.0)]
-    assert len(middle) == 1 and len(middle[0]) == 3  # root, row 1, stopped where the grid breaks
+    strands = pivotal_strands(v, q, SCALP, report)
+    assert report.tubes == 1 and len(strands) == 1
+    assert np.allclose(strands[0], centre, atol=1e-9)  # root (top) first
 
 
-def test_strand_into_an_interior_pole_is_reported():
-    # three quads around a valence-3 interior vertex
+def test_hoops_around_the_head_are_not_tubes():
+    # a closed band around the head (rings of it enclose the head): strands run down it
+    v, q = sheet(np.linspace(60, 100, 5), np.linspace(0, 360, 25)[:-1])
+    idx = np.arange(len(v)).reshape(5, 24)
+    q = np.stack([idx[:-1], idx[1:], np.roll(idx[1:], -1, axis=1), np.roll(idx[:-1], -1, axis=1)], axis=-1).reshape(-1, 4)
+    report = LoopReport()
+    strands = pivotal_strands(v, q, SCALP, report)
+    assert report.tubes == 0 and len(strands) == 24
+    assert all(np.all(np.diff(polar(s)) > 0) for s in strands)
+
+
+def test_flow_line_stops_at_an_interior_pole():
+    # three quads around a valence-3 vertex on the top of the head
     ang, mid = np.radians([90, 210, 330]), np.radians([150, 270, 30])
-    ring = [[0.0, 0.0, 0.0]]
+    ring = [[0.0, 1.1, 0.0]]
     for a, m in zip(ang, mid):
-        ring += [[np.cos(a), np.sin(a), 0.0], [1.2 * np.cos(m), 1.2 * np.sin(m), 0.0]]
+        ring += [[0.3 * np.cos(a), 1.05, 0.3 * np.sin(a)], [0.45 * np.cos(m), 1.0, 0.45 * np.sin(m)]]
     q = np.array([[0, 1, 2, 3], [0, 3, 4, 5], [0, 5, 6, 1]])
     report = LoopReport()
-    strands = pivotal_strands(np.array(ring), q, scalp_above(1.2), report)
-    assert report.poles_hit == 1
-    assert any(np.allclose(s[-1], 0.0) for s in strands)
+    strands = pivotal_strands(np.array(ring), q, SCALP, report)
+    assert report.poles_hit >= 1 and strands
+    assert all(np.allclose(s[0], ring[0]) for s in strands if len(s) and np.isclose(s[0, 1], 1.1))
 
 
-def test_two_touching_strips_are_one_submesh_with_their_strands():
-    v = strip_vertices(3, 2)
-    q = grid_quads(3, 2)
-    # second strip shares the first strip's right column
-    v2 = strip_vertices(3, 1, x0=0.2)
-    ids = np.arange(len(v), len(v) + len(v2)).reshape(4, 2)
-    ids[:, 0] = np.arange(4) * 3 + 2  # reuse the shared column
-    q2 = np.stack([ids[:-1, 0], ids[1:, 0], ids[1:, 1], ids[:-1, 1]], axis=1)
-    v = np.concatenate([v, v2])
-    report = LoopReport()
-    strands = pivotal_strands(v, np.concatenate([q, q2]), scalp_above(), report)
-    assert report.submeshes == 1
-    xs = sorted(round(float(s[0, 0]), 6) for s in strands)
-    assert xs == [0.0, 0.1, 0.2, 0.3]
-    assert all(len(s) == 4 for s in strands)
+def test_streamline_runs_between_edge_loops_downstream():
+    v, q = sheet(np.linspace(40, 110, 9), np.linspace(120, 240, 31))
+    flow = HairFlow(v, q, SCALP)
+    quad, s, t = flow.over(sphere_point(60.0, 183.0, 1.0)[None], 0.3, 2.0)
+    assert quad[0] >= 0
+    line = flow.streamline(quad[0], s[0], t[0])
+    phi = np.degrees(np.arctan2(line[:, 0], line[:, 2])) % 360
+    assert np.ptp(phi) < 1e-6 and abs(phi[0] - 183.0) < 0.1  # an iso-parameter line, between the 180 and 184 loops
+    assert np.isclose(polar(line[:1])[0], 60.0, atol=0.5) and np.isclose(polar(line[-1:])[0], 110.0, atol=0.1)
+    assert np.all(np.diff(polar(line)) > 0)
 
 
-def test_mesh_with_no_strips_closed_cube():
-    v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    q = np.array([[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]])
-    report = LoopReport()
-    assert pivotal_strands(v, q, scalp_above(), report) == []
-    assert report.no_boundary == 1
+def test_nothing_over_a_root_gives_no_hit():
+    v, q = sheet(np.linspace(40, 110, 9), np.linspace(120, 240, 31))
+    quad, _, _ = HairFlow(v, q, SCALP).over(sphere_point(60.0, 0.0, 1.0)[None], 0.3, 2.0)
+    assert quad[0] == -1
 
 
-def test_single_quad_gives_two_point_strands():
-    v = strip_vertices(1, 1)
-    strands = pivotal_strands(v, grid_quads(1, 1), scalp_above())
-    assert len(strands) == 2 and all(len(s) == 2 for s in strands)
-
-
-def test_draped_card_rooted_where_it_crosses_the_scalp():
-    # a strip over the "head": both ends hang, the middle touches y = 1
-    v = strip_vertices(8, 1)
-    v[:, 1] = 1.0 - np.abs(v[:, 1] - v[:, 1].mean()) * 2  # peak in the middle row
-    strands = pivotal_strands(v, grid_quads(8, 1), scalp_above(), root_vicinity=0.05)
-    assert len(strands) == 4
-    assert all(np.isclose(s[0, 1], 1.0) and s[-1, 1] < 0.5 for s in strands)
+def test_no_quads_no_strands():
+    assert pivotal_strands(np.zeros((3, 3)), np.zeros((0, 4), int), SCALP) == []
