@@ -129,8 +129,9 @@ def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, sur
     :class:`artcg.loops.HairFlow`; traced on the source and reflected when
     ``mirrored``); a strand rooted within the selection vicinity (the selection
     operator); the rest of a strand passing over it; or, when the source
-    ``surface`` ((N, 3) points) lies over it, a strand interpolated from its
-    neighbours. Roots with no hair over them stay collapsed.
+    ``surface`` ((N, 3) points) lies on the scalp over it (within
+    ``repair.root_vicinity``), a strand interpolated from its neighbours. Roots
+    with no hair over them stay collapsed.
     """
     r = scalp.radius
     s_cfg, sel = cfg["strands"], cfg["selection"]
@@ -165,7 +166,8 @@ def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, sur
     if sel["pass_over"]:
         take(pass_over(strands, roots, real, scalp, vicinity, height, min_length), "passed_over")
     if sel["interpolate"] and surface is not None:
-        want = hair_over(roots, scalp, surface, sel["vicinity"] * r, height)
+        # gaps in hair lying on the scalp only: under hanging hair a child would be invented
+        want = hair_over(roots, scalp, surface, sel["vicinity"] * r, cfg["repair"]["root_vicinity"] * r)
         out, real, filled = interpolate_guides(out, real, roots, scalp, want, 2 * sel["vicinity"] * r)
         counts["interpolated"] = int(len(filled))
     return out, real, counts

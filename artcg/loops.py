@@ -34,6 +34,8 @@ from scipy.spatial import cKDTree
 # 4 neighbours at 0.75 outvote any single quad, a clear local preference survives one dissenter
 _COUPLING = 0.75
 _SWEEPS = 40
+# how far (in quads, about 1 / sqrt of this) a quad's preference reaches when smoothed
+_LOCALITY = 1e-3
 # hair does not flow back up: a line whose potential falls back by more than this (scalp
 # radii) from a peak has turned (a sheet folded under at its hem); smaller wiggles are curls
 TURN = 0.25
@@ -196,7 +198,17 @@ def flow_family(grid, potential_values):
     n_q = len(q)
     coupling = sp.coo_matrix((np.concatenate([sign, sign]) * _COUPLING,
                               (np.concatenate([qa, qb]), np.concatenate([qb, qa]))), shape=(n_q, n_q)).tocsr()
-    x = np.where(pref >= 0, 1.0, -1.0)
+    # start from the preferences smoothed through the signed couplings: (D - J) x + eps x = pref
+    # (a signed graph Laplacian). On a grid patch without odd poles this is an ordinary
+    # diffusion in the patch's own gauge, so a whole sheet follows its overall preference,
+    # and a margin whose local preference disagrees (the front of a parting) is outvoted;
+    # around odd poles the seams fall where the preferences are weakest
+    from scipy.sparse.linalg import spsolve
+    signed = sp.coo_matrix((np.concatenate([sign, sign]), (np.concatenate([qa, qb]), np.concatenate([qb, qa]))),
+                           shape=(n_q, n_q)).tocsr()
+    degree = np.asarray(abs(signed).sum(axis=1)).ravel()
+    smooth = spsolve((sp.diags(degree + _LOCALITY) - signed).tocsc(), pref * _LOCALITY) if n_q > 1 else pref
+    x = np.where(np.atleast_1d(smooth) >= 0, 1.0, -1.0)
     rng = np.random.default_rng(0)
     for _ in range(_SWEEPS):
         field = pref + coupling @ x
@@ -257,14 +269,15 @@ def _trace(grid, is_line_edge):
 def _tubes(vertices, grid, rings_family_lines, center, along_edge):
     """Closed tubes: their quads and centre lines.
 
-    A tube ring is a closed edge loop whose centroid lies outside it by more
-    than twice its radius from the head centre (a hoop around the head has the
-    head centre nearly at its own centroid).
+    A tube ring is a closed edge loop that the line through the head centre along
+    the ring's normal does not pass through: a hoop round the head (or round the
+    crown of a helmet shell) has the head's axis through it, a ponytail's or a
+    braid's ring does not.
 
     Returns
     -------
-    tube_vertices : set of vertex ids on tube rings
-    centre_lines : list of (k, 3) centroid polylines, in order along the tube
+    list of tubes, each (rings: list of vertex lists in order along the tube,
+    centre: (k, 3) their centroids)
     """
     rings = []
     for verts, closed, _ in rings_family_lines:
@@ -273,10 +286,12 @@ def _tubes(vertices, grid, rings_family_lines, center, along_edge):
         p = vertices[verts]
         m = p.mean(axis=0)
         rho = np.linalg.norm(p - m, axis=1).mean()
-        if np.linalg.norm(m - center) > 2.0 * rho:
+        normal = np.linalg.svd(p - m, full_matrices=False)[2][-1]
+        off = (m - center) - ((m - center) @ normal) * normal
+        if np.linalg.norm(off) > rho:  # the head's axis along the ring's normal misses it
             rings.append(verts)
     if not rings:
-        return set(), []
+        return []
     ring_of = {}
     for k, verts in enumerate(rings):
         for v in verts:
@@ -294,7 +309,7 @@ def _tubes(vertices, grid, rings_family_lines, center, along_edge):
         graph = sp.csr_matrix((n, n))
     count, label = connected_components(graph, directed=False)
     centroids = np.array([vertices[r].mean(axis=0) for r in rings])
-    lines, used = [], set()
+    tubes = []
     degree = np.asarray(graph.sum(axis=1)).ravel()
     for c in range(count):
         members = np.flatnonzero(label == c)
@@ -310,10 +325,8 @@ def _tubes(vertices, grid, rings_family_lines, center, along_edge):
                 break
             prev, cur = cur, nxt[0]
             order.append(cur)
-        lines.append(centroids[order])
-        for k in members.tolist():
-            used.update(rings[k])
-    return used, lines
+        tubes.append(([rings[k] for k in order], centroids[order]))
+    return tubes
 
 
 def turning_points(h, tolerance):
@@ -383,7 +396,8 @@ def rising_part(line, h, tolerance):
 
 
 def _ray_quads(origin, directions, corners, candidates):
-    """Nearest hit along each ray from ``origin`` among candidate quads (two triangles each).
+    """Every hit of rays from ``origin`` on candidate quads (each split into two triangles,
+    then refined on the bilinear patch).
 
     Parameters
     ----------
@@ -393,16 +407,14 @@ def _ray_quads(origin, directions, corners, candidates):
 
     Returns
     -------
-    quad (R,) int (-1: no hit), s (R,), t (R,) bilinear parameters of the hit, distance (R,)
+    ray (H,), quad (H,), s (H,), t (H,) bilinear parameters and distance (H,) of each hit,
+    sorted by ray, then distance
     """
-    n = len(directions)
-    quad, s_out, t_out, dist = np.full(n, -1), np.zeros(n), np.zeros(n), np.full(n, np.inf)
-    if n == 0:
-        return quad, s_out, t_out, dist
-    ray = np.repeat(np.arange(n), [len(c) for c in candidates])
-    cand = np.concatenate([np.asarray(c, np.int64) for c in candidates]) if len(ray) else np.zeros(0, np.int64)
-    if len(cand) == 0:
-        return quad, s_out, t_out, dist
+    empty = (np.zeros(0, np.int64),) * 2 + (np.zeros(0),) * 3
+    ray = np.repeat(np.arange(len(directions)), [len(c) for c in candidates])
+    if len(ray) == 0:
+        return empty
+    cand = np.concatenate([np.asarray(c, np.int64) for c in candidates])
     d = directions[ray]
     c = corners[cand]
     best = np.full(len(cand), np.inf)
@@ -423,17 +435,12 @@ def _ray_quads(origin, directions, corners, candidates):
         s_, t_ = to_st(u, v)
         best = np.where(hit, lam, best)
         st[hit] = np.stack([s_, t_], axis=1)[hit]
-    order = np.lexsort((best, ray))
-    first = np.ones(len(order), bool)
-    first[1:] = ray[order][1:] != ray[order][:-1]
-    pick = order[first]
-    found = np.isfinite(best[pick])
-    r = ray[pick][found]
-    quad[r] = cand[pick][found]
+    found = np.isfinite(best)
+    ray, quad, lam = ray[found], cand[found], best[found]
+    s_, t_ = st[found, 0], st[found, 1]
     # refine on the bilinear patch itself (Newton on P(s, t) = origin + lam d), so the hit
     # does not depend on which diagonal split the quad: a re-triangulated copy agrees
-    cq, dq = corners[quad[r]], directions[r]
-    s_, t_, lam = st[pick][found, 0], st[pick][found, 1], best[pick][found]
+    cq, dq = corners[quad], directions[ray]
     for _ in range(4):
         w = np.stack([(1 - s_) * (1 - t_), s_ * (1 - t_), s_ * t_, (1 - s_) * t_], axis=1)
         f = np.einsum("rk,rkj->rj", w, cq) - origin - lam[:, None] * dq
@@ -444,9 +451,8 @@ def _ray_quads(origin, directions, corners, candidates):
         step = np.zeros_like(f)
         step[ok] = np.linalg.solve(jac[ok], f[ok][..., None])[..., 0]
         s_, t_, lam = s_ - step[:, 0], t_ - step[:, 1], lam - step[:, 2]
-    s_out[r], t_out[r] = np.clip(s_, 0.0, 1.0), np.clip(t_, 0.0, 1.0)
-    dist[r] = lam
-    return quad, s_out, t_out, dist
+    order = np.lexsort((lam, ray))
+    return ray[order], quad[order], np.clip(s_, 0, 1)[order], np.clip(t_, 0, 1)[order], lam[order]
 
 
 class HairFlow:
@@ -476,6 +482,7 @@ class HairFlow:
         self.turn = TURN * scalp.radius
         n_v = len(self.vertices)
         self.potential = np.zeros(n_v)
+        self.tubes, self.tube_of = [], np.zeros((0, 2), np.int64)
         if len(self.quads) == 0:
             return
         self.grid = QuadGrid(self.quads, n_v)
@@ -489,6 +496,23 @@ class HairFlow:
         np.add.at(votes, self.grid.side_edge.ravel(), np.where(side_flow.ravel(), 1.0, -1.0))
         self.flow_edge = votes == self.grid.counts
         self.cross_edge = votes == -self.grid.counts
+        self.flow_lines = _trace(self.grid, self.flow_edge)
+        cross_lines = _trace(self.grid, self.cross_edge)
+        # closed tubes, whichever family their rings fell in; each quad on a tube ring knows
+        # its tube and ring, so a streamline that lands on a tube follows the centre line
+        self.tubes = []
+        for rings, along in ((cross_lines, self.flow_edge), (self.flow_lines, self.cross_edge)):
+            self.tubes += _tubes(self.vertices, self.grid, rings, scalp.center, along)
+        self.tube_of = np.full((len(self.quads), 2), -1)  # (tube, ring) of each quad
+        ring_at = {}
+        for k, (rings, _) in enumerate(self.tubes):
+            for j, ring in enumerate(rings):
+                for v in ring:
+                    ring_at[v] = (k, j)
+        for qi, quad in enumerate(self.quads.tolist()):
+            hits = [ring_at[v] for v in quad if v in ring_at]
+            if len(hits) >= 2:
+                self.tube_of[qi] = min(hits)
 
     def pivotal_strands(self, report=None):
         """Flow lines rooted at their lowest potential, tubes as centre lines; root first.
@@ -502,17 +526,10 @@ class HairFlow:
             return []
         vertices, grid, h = self.vertices, self.grid, self.potential
         report.submeshes += submeshes(self.quads, len(vertices))[1]
-        flow_lines = _trace(grid, self.flow_edge)
-        cross_lines = _trace(grid, self.cross_edge)
-        # closed tubes, whichever family their rings fell in
-        tube_verts, centre_lines = set(), []
-        for rings, along in ((cross_lines, self.flow_edge), (flow_lines, self.cross_edge)):
-            tv, cl = _tubes(vertices, grid, rings, self.scalp.center, along)
-            tube_verts |= tv
-            centre_lines += cl
-        report.tubes += len(centre_lines)
+        tube_verts = {v for rings, _ in self.tubes for ring in rings for v in ring}
+        report.tubes += len(self.tubes)
         strands = []
-        for verts, closed, _ in flow_lines:
+        for verts, closed, _ in self.flow_lines:
             if tube_verts and tube_verts.intersection(verts):
                 continue  # replaced by the tube's centre line
             if closed:
@@ -526,39 +543,41 @@ class HairFlow:
             pieces = root_and_split(line, h[line], self.turn)
             report.split_at_root += len(pieces) > 1
             strands.extend(vertices[part] for part in pieces)
-        for cl in centre_lines:
-            strands.extend(root_and_split(cl, self.scalp.flow_potential(cl), self.turn))
+        for _, centre in self.tubes:
+            strands.extend(root_and_split(centre, self.scalp.flow_potential(centre), self.turn))
         report.strands += len(strands)
         return strands
 
     def over(self, points, vicinity, height):
-        """Where the hair lies over (R, 3) points: the innermost sheet hit by the ray from the
-        scalp centre through each point, among quads whose centres lie within ``vicinity``
-        (mesh units on the sphere) and at most ``height`` above the sphere.
+        """The layers of hair over (R, 3) points: every sheet hit by the ray from the scalp
+        centre through each point, among quads whose centres lie within ``vicinity`` (mesh
+        units on the sphere) and at most ``height`` above the sphere.
 
-        Returns quad (R,) int (-1: none), s (R,), t (R,).
+        Returns
+        -------
+        list of R lists of (quad, s, t), innermost layer first
         """
         points = np.asarray(points, np.float64).reshape(-1, 3)
-        none = np.full(len(points), -1), np.zeros(len(points)), np.zeros(len(points))
+        out = [[] for _ in range(len(points))]
         if len(self.quads) == 0 or len(points) == 0:
-            return none
+            return out
         corners = self.vertices[self.quads]
         centre = corners.mean(axis=1)
         c, r = self.scalp.center, self.scalp.radius
-        ok = np.linalg.norm(centre - c, axis=1) <= r + height
-        idx = np.flatnonzero(ok)
+        idx = np.flatnonzero(np.linalg.norm(centre - c, axis=1) <= r + height)
         if len(idx) == 0:
-            return none
-        # quads are up to a few quad sizes across: widen the search by the largest one
+            return out
+        # a quad's centre can lie up to its own size from the hit: widen the search by the largest
         size = np.linalg.norm(corners[idx, 2] - corners[idx, 0], axis=1).max()
         tree = cKDTree(self.scalp.project(centre[idx]))
         cand = [idx[np.asarray(k, np.int64)] for k in tree.query_ball_point(self.scalp.project(points),
                                                                                vicinity + size)]
         dirs = points - c
         dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-300)
-        quad, s, t, dist = _ray_quads(c, dirs, corners, cand)
-        quad[dist > r + height] = -1
-        return quad, s, t
+        for ray, quad, s, t, dist in zip(*_ray_quads(c, dirs, corners, cand)):
+            if dist <= r + height:
+                out[ray].append((int(quad), float(s), float(t)))
+        return out
 
     def streamline(self, quad, s, t, max_steps=None):
         """The flow line through (s, t) of ``quad``, from there downstream to its tip.
@@ -569,54 +588,57 @@ class HairFlow:
         """
         q, v, grid, h = self.quads, self.vertices, self.grid, self.potential
         max_steps = max_steps or len(q) + 1
+        if self.tube_of[quad, 0] >= 0:  # a tube's flow is its centre line, from this ring on
+            k, j = self.tube_of[quad]
+            centre = self.tubes[k][1]
+            hc = self.scalp.flow_potential(centre)
+            rest = centre[j:] if hc[-1] >= hc[0] else centre[:j + 1][::-1]
+            return rising_part(rest, self.scalp.flow_potential(rest), self.turn)
 
         def point(qi, s_, t_):
             c = v[q[qi]]
             return ((1 - s_) * (1 - t_)) * c[0] + (s_ * (1 - t_)) * c[1] + (s_ * t_) * c[2] + ((1 - s_) * t_) * c[3]
 
-        along_s = bool(self.a_flows[quad])
-        # downstream: the exit with the higher potential
-        if along_s:
-            lo, hi = point(quad, 0.0, t), point(quad, 1.0, t)
-        else:
-            lo, hi = point(quad, s, 0.0), point(quad, s, 1.0)
-        forward = self.scalp.flow_potential(np.stack([lo, hi]))
-        direction = 1 if forward[1] >= forward[0] else -1
-        out = [point(quad, s, t)]
-        seen = {quad}
-        qi = quad
-        for _ in range(max_steps):
-            # exit side and the fraction along it (side k runs corner k -> corner k+1)
-            if along_s:
-                side, f = (1, t) if direction > 0 else (3, 1.0 - t)
-            else:
-                side, f = (2, 1.0 - s) if direction > 0 else (0, s)
-            a, b = q[qi, side], q[qi, (side + 1) % 4]
-            out.append((1 - f) * v[a] + f * v[b])
-            e = grid.side_edge[qi, side]
-            if grid.counts[e] != 2 or not self.cross_edge[e]:
-                break  # the boundary (the tip), or the grid's labelling breaks
-            nq, ns = grid.edge_quads[e], grid.edge_side[e]
-            k = 1 if nq[1] == qi and ns[1] == side else 0  # which of the two is this quad
-            nxt, nside = int(nq[1 - k]), int(ns[1 - k])
-            if nxt in seen:
-                break
-            seen.add(nxt)
-            g = 1.0 - f if q[nxt, nside] == b else f  # fraction along the entered side
-            along_s = bool(self.a_flows[nxt])
-            if nside == 0:
-                s, t, direction = g, 0.0, 1
-            elif nside == 1:
-                s, t, direction = 1.0, g, -1
-            elif nside == 2:
-                s, t, direction = 1.0 - g, 1.0, -1
-            else:
-                s, t, direction = 0.0, 1.0 - g, 1
-            if along_s != (nside % 2 == 1):
-                break  # entered through a flow edge: labelling conflict
-            qi = nxt
-        out = np.array(out)
-        return rising_part(out, self.scalp.flow_potential(out), self.turn)
+        def walk(qi, s, t, direction):
+            """Points where the iso-line leaves each quad, from (s, t) of quad qi onward."""
+            along_s = bool(self.a_flows[qi])
+            out, seen = [], {qi}
+            for _ in range(max_steps):
+                # exit side and the fraction along it (side k runs corner k -> corner k+1)
+                if along_s:
+                    side, f = (1, t) if direction > 0 else (3, 1.0 - t)
+                else:
+                    side, f = (2, 1.0 - s) if direction > 0 else (0, s)
+                a, b = q[qi, side], q[qi, (side + 1) % 4]
+                out.append((1 - f) * v[a] + f * v[b])
+                e = grid.side_edge[qi, side]
+                if grid.counts[e] != 2 or not self.cross_edge[e]:
+                    break  # the boundary, or the grid's labelling breaks
+                nq, ns = grid.edge_quads[e], grid.edge_side[e]
+                k = 1 if nq[1] == qi and ns[1] == side else 0  # which of the two is this quad
+                nxt, nside = int(nq[1 - k]), int(ns[1 - k])
+                if nxt in seen:
+                    break
+                seen.add(nxt)
+                g = 1.0 - f if q[nxt, nside] == b else f  # fraction along the entered side
+                along_s = bool(self.a_flows[nxt])
+                s, t, direction = ((g, 0.0, 1), (1.0, g, -1), (1.0 - g, 1.0, -1), (0.0, 1.0 - g, 1))[nside]
+                if along_s != (nside % 2 == 1):
+                    break  # entered through a flow edge: labelling conflict
+                qi = nxt
+            return out
+
+        # the whole iso-line through the point, cut into runs like a pivotal strand; the run
+        # holding the point, from the point to that run's tip
+        ahead, behind = walk(quad, s, t, 1), walk(quad, s, t, -1)
+        line = np.array(behind[::-1] + [point(quad, s, t)] + ahead)
+        here = len(behind)
+        hl = self.scalp.flow_potential(line)
+        turns = turning_points(hl, self.turn)
+        j = max(k for k in range(len(turns) - 1) if turns[k] <= here) if len(turns) > 1 else 0
+        a, b = turns[j], turns[min(j + 1, len(turns) - 1)]
+        # (a single point when the hit is at the tip: too short, and dropped by the caller)
+        return line[here:b + 1] if hl[b] >= hl[a] else line[a:here + 1][::-1]
 
 
 def pivotal_strands(vertices, quads, scalp, report=None):

@@ -7,6 +7,14 @@ before it, hair in front after it, which is what reads at thumbnail size.
 
 Views: ``front`` looks at the face (from +Z: x to the right, y up); ``side``
 looks from the model's left (+X: z to the right, so the face points right).
+``back`` (from -Z), ``left`` (from +X, the face points left), ``right`` (from -X,
+the face points right) and ``top`` (from +Y, the face at the bottom) are true
+views (screen x, screen y, towards the viewer form a right-handed frame).
+
+Meshes (any triangles: hair, cards, the head) are drawn by :func:`render_meshes`:
+Lambert-shaded triangles in depth order (painter's algorithm) over a square
+window of view coordinates; :func:`mask_view` gives a view's silhouette (no
+depth, no shading), and :func:`view_window` a window around some points.
 """
 
 from __future__ import annotations
@@ -23,6 +31,10 @@ BACKGROUND = (250, 250, 250)
 VIEWS = {
     "front": (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0])),
     "side": (np.array([0, 0, 1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
+    "back": (np.array([-1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0])),
+    "left": (np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
+    "right": (np.array([0, 0, 1.0]), np.array([0, 1.0, 0]), np.array([-1.0, 0, 0])),
+    "top": (np.array([1.0, 0, 0]), np.array([0, 0, -1.0]), np.array([0, 1.0, 0])),
 }
 
 
@@ -111,3 +123,93 @@ def render(scalp_center, scalp_radius, cards=None, strands=None, head=None, size
     for k, view in enumerate(views):
         out.paste(render_view(view, scalp_center, scalp_radius, cards, strands, head, size, extent), (k * size, 0))
     return out
+
+
+def view_window(points, view, pad=1.1):
+    """Square window ``(u0, v0, side)`` in ``view`` coordinates around (N, 3) points.
+
+    The points' 2-D bounding box in the view, scaled by ``pad`` about its centre,
+    then widened along its shorter side to a square (pixels stay square).
+    """
+    ax, ay, _ = VIEWS[view]
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    u, v = p @ ax, p @ ay
+    cu, cv = (u.min() + u.max()) / 2, (v.min() + v.max()) / 2
+    side = pad * max(u.max() - u.min(), v.max() - v.min(), 1e-9)
+    return float(cu - side / 2), float(cv - side / 2), float(side)
+
+
+def to_pixels(points, view, window, size):
+    """(..., 2) float pixel coordinates (x right, y down) of (..., 3) points in a square window."""
+    ax, ay, _ = VIEWS[view]
+    u0, v0, side = window
+    p = np.asarray(points, np.float64)
+    scale = size / side
+    return np.stack([(p @ ax - u0) * scale, size - (p @ ay - v0) * scale], -1)
+
+
+def mask_view(view, vertices, faces, window, size=256):
+    """(size, size) bool silhouette of triangles (F, 3) in one view: no depth, no shading.
+
+    Each triangle is filled with its outline (so edge-on triangles still mark the pixels they cross).
+    """
+    img = Image.new("L", (size, size), 0)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    if len(faces):
+        draw = ImageDraw.Draw(img)
+        pts = to_pixels(np.asarray(vertices, np.float64)[faces], view, window, size)   # (F, 3, 2)
+        for tri in pts.reshape(len(faces), 6).tolist():
+            draw.polygon(tri, fill=255, outline=255)
+    return np.asarray(img) > 0
+
+
+def _face_normals(corners):
+    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def render_meshes(view, layers, window, size=256, background=BACKGROUND):
+    """Shaded triangles of several meshes in one view, far to near, as an RGB image.
+
+    Parameters
+    ----------
+    view : a key of VIEWS
+    layers : list of (vertices (V, 3), faces (F, 3), colour (3,) or (F, 3), closed) tuples
+        ``closed`` meshes (a head) are lit on their outward side only and their back
+        faces are skipped (outward = away from the mesh's centroid, whatever the winding);
+        open ones (hair cards) are lit on both sides.
+    window : (u0, v0, side) from :func:`view_window`, view coordinates
+    """
+    ax, ay, toward = VIEWS[view]
+    light = toward + 0.45 * ay - 0.3 * ax
+    light /= np.linalg.norm(light)
+    polys, depths, colours = [], [], []
+    for vertices, faces, colour, closed in layers:
+        v = np.asarray(vertices, np.float64)
+        f = np.asarray(faces, np.int64).reshape(-1, 3)
+        if not len(f):
+            continue
+        corners = v[f]
+        n = _face_normals(corners)
+        col = np.broadcast_to(np.asarray(colour, np.float64), (len(f), 3))
+        if closed:
+            centre = corners.mean(1)
+            if np.einsum("ij,ij->", centre - v.mean(0), n) < 0:
+                n = -n
+            keep = n @ toward > 0
+            corners, n, col = corners[keep], n[keep], col[keep]
+            lit = 0.35 + 0.65 * np.clip(n @ light, 0, 1)
+        else:
+            lit = 0.35 + 0.65 * np.abs(n @ light)
+        polys.append(to_pixels(corners, view, window, size).reshape(len(corners), 6))
+        depths.append(corners.mean(1) @ toward)
+        colours.append((col * lit[:, None]).clip(0, 255).astype(np.uint8))
+    img = Image.new("RGB", (size, size), background)
+    if not polys:
+        return img
+    polys, depths, colours = np.concatenate(polys), np.concatenate(depths), np.concatenate(colours)
+    order = np.argsort(depths, kind="stable")
+    draw = ImageDraw.Draw(img)
+    for tri, c in zip(polys[order].tolist(), map(tuple, colours[order].tolist())):
+        draw.polygon(tri, fill=c, outline=c)
+    return img

@@ -129,13 +129,12 @@ def pass_over(polylines, roots, real, scalp, vicinity, height, min_length):
 
 
 def continue_lines(lines, strands, reach, min_length, potential, turn):
-    """Lines that end where a strand goes on continue along it (a cap into its ponytail, a
-    card's cut piece).
+    """Lines that end where a strand begins go on along it (a cap into its ponytail).
 
-    A line's end takes the nearest point of any strand within ``reach`` from which
-    the strand runs on the same way (its next segment does not turn back against
-    the line's last one) for at least ``min_length`` to a tip further downstream, and
-    appends the strand's rest.
+    A line's end takes the nearest strand *starting* within ``reach`` that runs on
+    the same way (its first segment does not turn back against the line's last
+    one), is at least ``min_length`` long and ends further downstream. Only starts
+    count: hair does not jump onto the middle of a neighbouring card.
 
     Parameters
     ----------
@@ -150,35 +149,23 @@ def continue_lines(lines, strands, reach, min_length, potential, turn):
     -------
     dict {key: polyline}
     """
+    strands = [s_ for s_ in strands if len(s_) >= 2]
     if not lines or not strands:
         return lines
-    sizes = np.array([len(p) for p in strands])
-    pts = np.concatenate(strands)
-    owner = np.repeat(np.arange(len(strands)), sizes)
-    index = np.arange(len(pts)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
-    inner = index < sizes[owner] - 1
-    pts, owner, index = pts[inner], owner[inner], index[inner]
-    step = np.concatenate(strands)[np.flatnonzero(inner) + 1] - pts  # each point's next segment
-    rest_length = np.concatenate([np.cumsum(np.linalg.norm(np.diff(s, axis=0), axis=1)[::-1])[::-1]
-                                  for s in strands])
-    rest_length = rest_length[np.flatnonzero(inner) - owner]  # strand lengths from each inner point on
-    tip_potential = potential(np.array([s_[-1] for s_ in strands]))
-    tree = cKDTree(pts)
+    starts = np.array([s_[0] for s_ in strands])
+    first_step = np.array([s_[1] - s_[0] for s_ in strands])
+    length = np.array([np.linalg.norm(np.diff(s_, axis=0), axis=1).sum() for s_ in strands])
+    ok_strand = (length >= min_length) & (potential(np.array([s_[-1] for s_ in strands])) > potential(starts))
+    tree = cKDTree(starts)
     out = dict(lines)
     for key, line in lines.items():
-        cand = tree.query_ball_point(line[-1], reach)
-        if not cand:
+        cand = np.asarray(tree.query_ball_point(line[-1], reach), np.int64)
+        if len(cand) == 0:
             continue
-        cand = np.asarray(cand)
-        last = line[-1] - line[-2]
-        # the strand must go on the same way, far enough, and end further downstream
-        ok = ((np.einsum("ij,j->i", step[cand], last) > 0) & (rest_length[cand] >= min_length)
-              & (tip_potential[owner[cand]] > potential(line[-1:])[0]))
-        if not ok.any():
+        cand = cand[ok_strand[cand] & (first_step[cand] @ (line[-1] - line[-2]) > 0)]
+        if len(cand) == 0:
             continue
-        cand = cand[ok]
-        j = cand[np.argmin(np.linalg.norm(pts[cand] - line[-1], axis=1))]
-        rest = strands[owner[j]][index[j]:]
+        rest = strands[cand[np.argmin(np.linalg.norm(starts[cand] - line[-1], axis=1))]]
         if np.linalg.norm(rest[0] - line[-1]) <= 1e-12 * max(1.0, np.abs(line).max()):
             rest = rest[1:]
         joined = np.concatenate([line, rest])
@@ -187,7 +174,7 @@ def continue_lines(lines, strands, reach, min_length, potential, turn):
 
 
 def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mirrored=False):
-    """Streamlines of the sheet over roots that have no strand yet.
+    """Streamlines of the hair over roots that have no strand yet (the longest layer's).
 
     Parameters
     ----------
@@ -206,15 +193,37 @@ def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mir
     at = roots[missing]
     if mirrored:
         at = mirror_strands([at], scalp.center)[0]
-    quad, s, t = flow.over(at, vicinity, height)
     out = {}
-    for g, qi, s_, t_ in zip(missing.tolist(), quad.tolist(), s.tolist(), t.tolist()):
-        if qi < 0:
+    taken = []  # (first point, 8-point resampling) of the lines chosen so far
+    for g, layers in zip(missing.tolist(), flow.over(at, vicinity, height)):
+        lines = [flow.streamline(quad, s, t) for quad, s, t in layers]
+        lines = [(line, np.linalg.norm(np.diff(line, axis=0), axis=1).sum()) for line in lines]
+        lines = [(line, length) for line, length in lines if length >= min_length]
+        if not lines:
             continue
-        line = flow.streamline(qi, s_, t_)
-        if np.linalg.norm(np.diff(line, axis=0), axis=1).sum() >= min_length:
-            out[g] = mirror_strands([line], scalp.center)[0] if mirrored else line
+        # of the layers over a root the long hair shows (a ponytail's tail over its cap,
+        # cards over a shell); among layers about as long, the one least like what the
+        # neighbouring roots took, so a thick bundle is spread through, not traced on one face
+        longest = max(length for _, length in lines)
+        lines = [line for line, length in lines if length >= 0.8 * longest]
+        best = lines[0]
+        if len(lines) > 1 and taken:
+            near = [q for p0, q in taken if np.linalg.norm(p0 - best[0]) <= 2 * vicinity]
+            if near:
+                near = np.stack(near)
+                sep = [np.linalg.norm(near - _even(line, 8)[None], axis=2).mean(axis=1).min() for line in lines]
+                best = lines[int(np.argmax(sep))]
+        taken.append((best[0], _even(best, 8)))
+        out[g] = mirror_strands([best], scalp.center)[0] if mirrored else best
     return out
+
+
+def _even(line, n):
+    """(n, 3) points evenly spaced along a polyline (a cheap shape signature)."""
+    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    at = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(at, s, line[:, k]) for k in range(3)], axis=1)
 
 
 def hair_over(roots, scalp, surface_points, vicinity, height):
@@ -229,7 +238,8 @@ def hair_over(roots, scalp, surface_points, vicinity, height):
 
 
 def interpolate_guides(strands, real, roots, scalp, want, radius, k=4):
-    """Fill roots in ``want`` that have no strand from their neighbours' strands, groom-style.
+    """Fill gaps: roots in ``want`` with no strand, most of whose six nearest grid neighbours
+    have one, get a strand from their neighbours' strands, groom-style.
 
     Each neighbour's strand is taken relative to its own root in its root's
     scalp frame (:func:`artcg.scalp.root_frames`), the local shapes are averaged
@@ -250,8 +260,11 @@ def interpolate_guides(strands, real, roots, scalp, want, radius, k=4):
     from .scalp import root_frames
 
     strands, real = np.array(strands, np.float64), np.array(real, bool)
-    todo = np.flatnonzero(want & ~real)
     guides = np.flatnonzero(real)
+    # gaps only: a root most of whose grid neighbours have hair (the edge of a region of
+    # hair, such as the base of a ponytail, is not widened)
+    around = cKDTree(roots).query(roots, k=min(7, len(roots)))[1][:, 1:]
+    todo = np.flatnonzero(want & ~real & (real[around].mean(axis=1) >= 2 / 3))
     if len(todo) == 0 or len(guides) == 0:
         return strands, real, np.zeros(0, np.int64)
     frames = root_frames(roots - scalp.center)  # (S, 3, 3), rows tangent, bitangent, normal

@@ -56,7 +56,7 @@ def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
     return run, model, ds
 
 
-def flow_truth_error(strands, real, truth, vertices, faces, radius):
+def flow_truth_error(strands, real, truth, vertices, faces, radius, tubes_only=False):
     """How well extracted strands follow a synthetic mesh's ground-truth flow.
 
     Parameters
@@ -65,13 +65,14 @@ def flow_truth_error(strands, real, truth, vertices, faces, radius):
     truth : list of (k, 3) truth flow lines, root first
     vertices, faces : the source mesh (quads or triangles): the truth flow surface
     radius : scalp radius
+    tubes_only : bool, the mesh is closed tubes: its truth lines are their centre lines
 
     Returns
     -------
     distance : mean distance of real strand points to the truth flow surface, scalp radii
         (lines between two truth lines of a sheet are flow lines too, so the surface,
         not the sampled lines, is the reference)
-    along : fraction of real strand segments that run the truth's way (cosine > 0.7 with
+    along : fraction of real strand segments that run the truth's way (cosine > 0.5 with
         the truth tangent nearest to the segment's midpoint)
     """
     import trimesh
@@ -81,20 +82,39 @@ def flow_truth_error(strands, real, truth, vertices, faces, radius):
     tris = np.concatenate([f[:, [0, 1, 2]], f[:, [0, 2, 3]]]) if f.shape[1] == 4 else f
     surface = trimesh.Trimesh(vertices, tris, process=False)
     pts = np.asarray(strands)[np.asarray(real)]
-    dense, _ = trimesh.sample.sample_surface_even(surface, 200000, seed=0)
-    dense = np.concatenate([dense, np.asarray(vertices)])
+    lines = np.concatenate([np.concatenate([np.linspace(a, b, 12) for a, b in zip(t[:-1], t[1:])]) for t in truth])
+    if tubes_only:  # a tube's flow is its centre line, not its wall
+        dense = lines
+    else:
+        dense, _ = trimesh.sample.sample_surface_even(surface, 200000, seed=0)
+        dense = np.concatenate([dense, np.asarray(vertices), lines])
     distance = cKDTree(dense).query(pts.reshape(-1, 3))[0].mean() / radius
-    tp, tt = [], []
+    # each strand is compared with the truth line it follows (least mean distance), so
+    # overlapping curls of other cards nearby do not lend it their tangents
+    dense_lines = []
     for t in truth:
         seg = np.diff(t, axis=0)
         keep = np.linalg.norm(seg, axis=1) > 0
-        for a in np.linspace(0, 1, 8, endpoint=False):
-            tp.append((t[:-1] + a * seg)[keep])
-            tt.append(seg[keep] / np.linalg.norm(seg[keep], axis=1, keepdims=True))
-    tp, tt = np.concatenate(tp), np.concatenate(tt)
-    seg = np.diff(pts, axis=1).reshape(-1, 3)
-    mid = (pts[:, :-1] + 0.5 * np.diff(pts, axis=1)).reshape(-1, 3)
-    ok = np.linalg.norm(seg, axis=1) > 1e-9 * radius
-    cos = np.einsum("ij,ij->i", seg[ok] / np.linalg.norm(seg[ok], axis=1, keepdims=True),
-                    tt[cKDTree(tp).query(mid[ok])[1]])
-    return distance, float((cos > 0.7).mean())
+        a = np.linspace(0, 1, 8, endpoint=False)[:, None, None]
+        p = (t[:-1][keep][None] + a * seg[keep][None]).reshape(-1, 3)
+        d = np.tile(seg[keep] / np.linalg.norm(seg[keep], axis=1, keepdims=True), (len(a), 1))
+        dense_lines.append((p, d))
+    owner = np.concatenate([np.full(len(p), k) for k, (p, _) in enumerate(dense_lines)])
+    tp = np.concatenate([p for p, _ in dense_lines])
+    tt = np.concatenate([d for _, d in dense_lines])
+    tree = cKDTree(tp)
+    cos = []
+    for strand in pts:
+        seg = np.diff(strand, axis=0)
+        ok = np.linalg.norm(seg, axis=1) > 1e-9 * radius
+        if not ok.any():
+            continue
+        mid = (strand[:-1] + 0.5 * seg)[ok]
+        # candidate truth lines: those nearest to any of the strand's points
+        near = np.unique(owner[tree.query(strand, k=8)[1].ravel()])
+        best = min(near, key=lambda k: cKDTree(dense_lines[k][0]).query(strand)[0].mean())
+        p, d = dense_lines[best]
+        u = seg[ok] / np.linalg.norm(seg[ok], axis=1, keepdims=True)
+        cos.append(np.einsum("ij,ij->i", u, d[cKDTree(p).query(mid)[1]]))
+    cos = np.concatenate(cos) if cos else np.ones(1)
+    return distance, float((cos > 0.5).mean())

@@ -135,9 +135,9 @@ def test_flow_line_stops_at_an_interior_pole():
 def test_streamline_runs_between_edge_loops_downstream():
     v, q = sheet(np.linspace(40, 110, 9), np.linspace(120, 240, 31))
     flow = HairFlow(v, q, SCALP)
-    quad, s, t = flow.over(sphere_point(60.0, 183.0, 1.0)[None], 0.3, 2.0)
-    assert quad[0] >= 0
-    line = flow.streamline(quad[0], s[0], t[0])
+    (layers,) = flow.over(sphere_point(60.0, 183.0, 1.0)[None], 0.3, 2.0)
+    assert len(layers) == 1
+    line = flow.streamline(*layers[0])
     phi = np.degrees(np.arctan2(line[:, 0], line[:, 2])) % 360
     assert np.ptp(phi) < 1e-6 and abs(phi[0] - 183.0) < 0.1  # an iso-parameter line, between the 180 and 184 loops
     assert np.isclose(polar(line[:1])[0], 60.0, atol=0.5) and np.isclose(polar(line[-1:])[0], 110.0, atol=0.1)
@@ -146,8 +146,7 @@ def test_streamline_runs_between_edge_loops_downstream():
 
 def test_nothing_over_a_root_gives_no_hit():
     v, q = sheet(np.linspace(40, 110, 9), np.linspace(120, 240, 31))
-    quad, _, _ = HairFlow(v, q, SCALP).over(sphere_point(60.0, 0.0, 1.0)[None], 0.3, 2.0)
-    assert quad[0] == -1
+    assert HairFlow(v, q, SCALP).over(sphere_point(60.0, 0.0, 1.0)[None], 0.3, 2.0) == [[]]
 
 
 def test_no_quads_no_strands():
