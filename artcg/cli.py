@@ -22,7 +22,7 @@ import numpy as np
 def _head(path):
     if path is None:
         return None
-    from .dataset import load_head
+    from .scalp import load_head
     return load_head(path)
 
 
@@ -97,7 +97,8 @@ def cmd_preview(args):
     from .generate import Source, configured_cards
     from .plots import _font
     from .render import fit_extent, render
-    from .scalp import Scalp, push_outside
+    from .scalp import Scalp
+    from .scalp_repair import push_outside
 
     source = Source(args.model)
     cfg = _config(source, args)
@@ -133,13 +134,12 @@ def cmd_preview(args):
 
 
 def cmd_project(args):
-    from .config import load_config
+    from .config import generative_part, load_config
     from .dataset import extract
     from .generate import Source
 
     source = Source(args.model)
-    cfg = load_config(overrides={k: v for k, v in source.config.items()
-                                 if k in ("mesh", "roots", "strands", "repair", "selection")})
+    cfg = load_config(overrides=generative_part(source.config))
     # the model's scalp sphere, so the mesh lands on the same roots
     cfg["scalp"]["center"], cfg["scalp"]["radius"] = list(map(float, source.scalp_center)), float(source.scalp_radius)
     t0 = time.perf_counter()

@@ -27,8 +27,9 @@ DEFAULTS = {
     "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0},
 }
 
-# keys that decide the generative input: two datasets are comparable only if these agree
-GENERATIVE_KEYS = ("roots", "strands", "selection")
+# the tables that define extraction (mesh -> generative input): two datasets are comparable,
+# and a new mesh can be projected into a model, only if these agree
+EXTRACTION_TABLES = ("mesh", "roots", "strands", "repair", "selection")
 
 
 class ConfigError(ValueError):
@@ -160,5 +161,5 @@ def config_json(cfg):
 
 
 def generative_part(cfg):
-    """The part of a config that fixes the generative input's layout and meaning."""
-    return {k: cfg[k] for k in GENERATIVE_KEYS}
+    """The part of a config that fixes the generative input's layout and meaning (its extraction)."""
+    return {k: cfg[k] for k in EXTRACTION_TABLES}

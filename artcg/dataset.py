@@ -30,14 +30,13 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import trimesh
-
-from .config import config_json, load_config
+from .config import EXTRACTION_TABLES, config_json, load_config
 from .files import atomic_savez
+from .augment import mirror_strands
 from .loops import HairFlow, LoopReport
-from .mesh import HairMesh, MeshError, load_mesh, to_y_up
-from .scalp import Scalp, fit_head_sphere, root_grid
-from .selection import (continue_lines, hair_over, interpolate_guides, mirror_strands, pass_over, select_strands,
+from .mesh import HairMesh, MeshError, load_mesh
+from .scalp import make_scalp, root_grid
+from .selection import (continue_lines, hair_over, interpolate_guides, pass_over, select_strands,
                         streamlines_over)
 from .strands import RepairReport, repair, resample
 
@@ -60,43 +59,6 @@ class Dataset:
 
     def __len__(self):
         return len(self.names)
-
-
-def load_head(path, up="y"):
-    """A reference head mesh (any format trimesh reads) in artcg's frame."""
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise MeshError(f"{path}: no such head mesh file.")
-    try:
-        head = trimesh.load(path, force="mesh", process=False)
-    except Exception as exc:
-        raise MeshError(f"{path}: trimesh could not read the head mesh ({type(exc).__name__}: {exc}).") from None
-    if not isinstance(head, trimesh.Trimesh) or len(head.faces) == 0:
-        raise MeshError(f"{path}: the head file has no triangles.")
-    if not np.isfinite(head.vertices).all():
-        raise MeshError(f"{path}: the head mesh has non-finite vertex coordinates.")
-    return trimesh.Trimesh(to_y_up(head.vertices, up), head.faces, process=False)
-
-
-def make_scalp(cfg, head=None):
-    """The Scalp for a resolved config: the config's sphere, else one fitted to ``head``.
-
-    Parameters
-    ----------
-    cfg : dict, resolved config
-    head : str, os.PathLike or trimesh.Trimesh, optional
-    """
-    head_mesh = None
-    if head is not None:
-        head_mesh = head if isinstance(head, trimesh.Trimesh) else load_head(head, cfg["mesh"]["up"])
-    sc = cfg["scalp"]
-    if sc["center"] is not None:
-        return Scalp(sc["center"], sc["radius"], head_mesh)
-    if head_mesh is None:
-        raise ValueError("no scalp sphere: pass a reference head mesh (--head HEAD.obj) "
-                         "or set scalp.center and scalp.radius in the config")
-    center, radius = fit_head_sphere(head_mesh, sc["fit_top_fraction"])
-    return Scalp(center, radius, head_mesh)
 
 
 def mesh_inputs(inputs, head=None):
@@ -157,8 +119,8 @@ def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, sur
     # the root, wherever the sheet's own roots are; then strands rooted nearby
     if sel["pass_over"] and flow is not None:
         found = streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mirrored)
-        take(continue_lines(found, strands, cfg["repair"]["attach_vicinity"] * r, min_length,
-                            scalp.flow_potential, flow.turn), "streamlines")
+        attach = cfg["repair"]["attach_vicinity"] * r
+        take(continue_lines(found, strands, attach, min_length, scalp, flow.turn), "streamlines")
     near, near_real = select_strands(flat, roots, scalp, sel["operator"], vicinity)
     fill = near_real & ~real
     out[fill], real[fill] = near[fill], True
@@ -353,11 +315,11 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     """
     import hashlib
 
-    from .synth import VERSION, write_set
+    from .synth import KINDS, VERSION, write_set
 
     cfg = config if isinstance(config, dict) else load_config(config)
-    key = hashlib.sha1(json.dumps({k: cfg[k] for k in ("mesh", "roots", "strands", "repair", "selection",
-                                                       "augment")}, sort_keys=True).encode()).hexdigest()[:10]
+    key = hashlib.sha1(json.dumps({k: cfg[k] for k in (*EXTRACTION_TABLES, "augment")},
+                                 sort_keys=True).encode()).hexdigest()[:10]
     name = f"synth{VERSION}-{count}-s{seed}"
     path = os.path.join(folder, f"{name}-{key}.npz")
     if os.path.isfile(path):
@@ -365,7 +327,7 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     mesh_dir = os.path.join(folder, name)
     head = os.path.join(mesh_dir, "head.obj")
     if not os.path.isfile(head) or len(mesh_inputs([mesh_dir], head)) != count:
-        write_set(mesh_dir, count, seed)
+        write_set(mesh_dir, count, seed, kinds=KINDS)
     ds = extract([mesh_dir], cfg, head=head, progress=progress)
     save_dataset(path, ds)
     return ds, path

@@ -16,7 +16,8 @@ import numpy as np
 
 from .cards import Cards, hair_cards
 from .config import DEFAULTS
-from .scalp import Scalp, push_outside
+from .scalp import Scalp
+from .scalp_repair import push_outside
 
 
 class LikelihoodError(ValueError):

@@ -7,16 +7,19 @@ hairline), caps and sheets that start at a parting, cards draped over the
 head and closed tubes. So the edge-loop family is chosen by the hair itself:
 
 * every quad has two edge-loop families (sides 0/2 and sides 1/3); the one
-  along which the scalp's *flow potential* (``Scalp.flow_potential``: arc
-  length down from the crown plus height above the head) changes faster is
-  the hair's direction there;
-* neighbouring quads vote so that each grid patch takes one family (an
-  Ising-style smoothing; the parity is only broken around odd poles);
+  whose loops span more of the scalp's *flow potential* (``Scalp.flow_potential``:
+  arc length down from the crown plus height above the head) is the hair's
+  direction there (each edge loop is scored whole, by its range of potential);
+* the preferences are smoothed through the signed quad graph, so each grid
+  patch takes one family (the parity is only broken around odd poles);
 * *flow lines* are the maximal edge loops of flow edges (through valence-4
   vertices, stopping at poles and where the labelling changes);
-* each flow line is rooted at its lowest potential and runs from there to its
-  tip, so a line crossing a parting or the crown becomes two strands rooted
-  there, and a card draped over the head is rooted where it crosses the scalp;
+* each flow line is cut where its potential turns (by more than ``TURN``) into
+  runs rooted at their low end, so a line crossing a parting or the crown
+  becomes two strands rooted there, a card draped over the head is rooted where
+  it crosses the scalp, and a sheet folded under at its hem ends there;
+* every root under a sheet gets the sheet's *streamline* through the point over
+  it (:meth:`HairFlow.streamline`), an iso-parameter line between edge loops;
 * a *closed tube* (a ring cross-section repeated along a length, as in braids
   and ponytails) becomes one strand along its centre line.
 """
@@ -28,17 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-# neighbour agreement against a quad's own preference (preferences are in [-1, 1]);
-# 4 neighbours at 0.75 outvote any single quad, a clear local preference survives one dissenter
-_COUPLING = 0.75
-_SWEEPS = 40
 # how far (in quads, about 1 / sqrt of this) a quad's preference reaches when smoothed
 _LOCALITY = 1e-3
-# hair does not flow back up: a line whose potential falls back by more than this (scalp
-# radii) from a peak has turned (a sheet folded under at its hem); smaller wiggles are curls
-TURN = 0.25
+# hair does not flow back against the potential by more than this (scalp radii): a line
+# that turns by more (a sheet folded under at its hem, a line over the crown) is cut there;
+# smaller wiggles are curls, or hair from a side parting passing over the crown
+TURN = 0.4
 
 
 @dataclass
@@ -170,8 +171,8 @@ def flow_family(grid, potential_values):
     across the most potential, while loops across the hair (hoops round the head,
     the line of a parting, a card's width) stay at nearly one potential. A range is
     independent of a loop's length, so long hoops do not win over short hair, and
-    a loop crossing a parting is judged whole, not by its flat middle. Quads then
-    vote with their neighbours so each grid patch takes one family.
+    a loop crossing a parting is judged whole, not by its flat middle. The quads'
+    preferences are then smoothed over their grid patch, so each patch takes one family.
 
     Parameters
     ----------
@@ -186,7 +187,8 @@ def flow_family(grid, potential_values):
     q, h = grid.quads, potential_values
     spread = np.zeros(len(grid.edges))
     for verts, _, ids in _trace(grid, np.ones(len(grid.edges), bool)):
-        spread[ids] = np.ptp(h[verts])
+        # a loop of one edge (across a card) is weaker evidence than a loop of many
+        spread[ids] = np.ptp(h[verts]) * len(ids) / (len(ids) + 1.0)
     ra = spread[grid.side_edge[:, 0]] + spread[grid.side_edge[:, 2]]
     rb = spread[grid.side_edge[:, 1]] + spread[grid.side_edge[:, 3]]
     pref = (ra - rb) / np.maximum(ra + rb, 1e-300)
@@ -196,30 +198,17 @@ def flow_family(grid, potential_values):
     qa, qb = grid.edge_quads[two, 0], grid.edge_quads[two, 1]
     sign = np.where((grid.edge_side[two, 0] + grid.edge_side[two, 1]) % 2 == 0, 1.0, -1.0)
     n_q = len(q)
-    coupling = sp.coo_matrix((np.concatenate([sign, sign]) * _COUPLING,
-                              (np.concatenate([qa, qb]), np.concatenate([qb, qa]))), shape=(n_q, n_q)).tocsr()
-    # start from the preferences smoothed through the signed couplings: (D - J) x + eps x = pref
+    # the preferences smoothed through the signed couplings: (D - J) x + eps x = eps pref
     # (a signed graph Laplacian). On a grid patch without odd poles this is an ordinary
     # diffusion in the patch's own gauge, so a whole sheet follows its overall preference,
     # and a margin whose local preference disagrees (the front of a parting) is outvoted;
-    # around odd poles the seams fall where the preferences are weakest
-    from scipy.sparse.linalg import spsolve
+    # around odd poles the seams fall where the preferences are weakest. It does not depend
+    # on the order of the quads, so a re-triangulated copy gets the same flow
     signed = sp.coo_matrix((np.concatenate([sign, sign]), (np.concatenate([qa, qb]), np.concatenate([qb, qa]))),
                            shape=(n_q, n_q)).tocsr()
     degree = np.asarray(abs(signed).sum(axis=1)).ravel()
     smooth = spsolve((sp.diags(degree + _LOCALITY) - signed).tocsc(), pref * _LOCALITY) if n_q > 1 else pref
-    x = np.where(np.atleast_1d(smooth) >= 0, 1.0, -1.0)
-    rng = np.random.default_rng(0)
-    for _ in range(_SWEEPS):
-        field = pref + coupling @ x
-        new = np.where(field >= 0, 1.0, -1.0)
-        change = new != x
-        if not change.any():
-            break
-        # update a random half of the quads that want to change: synchronous updates of
-        # neighbours that disagree would oscillate
-        x = np.where(change & (rng.random(n_q) < 0.5), new, x)
-    return x > 0
+    return np.atleast_1d(smooth) >= 0
 
 
 def _trace(grid, is_line_edge):
@@ -330,9 +319,9 @@ def _tubes(vertices, grid, rings_family_lines, center, along_edge):
 
 
 def turning_points(h, tolerance):
-    """Indices where a sequence turns: its ends plus every local extremum that the sequence
-    moves away from by more than ``tolerance`` (a zigzag filter, so small wiggles of a curl
-    are not turns).
+    """Indices where a sequence turns: its ends plus every extremum that the sequence reached
+    by moving more than ``tolerance`` and left by moving more than ``tolerance`` back (a
+    zigzag filter: the wiggles of a curl and a dip by a parting are not turns).
 
     Parameters
     ----------
@@ -344,24 +333,19 @@ def turning_points(h, tolerance):
     sorted int list starting with 0 and ending with k - 1
     """
     h = np.asarray(h, np.float64)
-    turns = [0]
-    lo = hi = 0  # index of the running minimum and maximum since the last turn
-    trend = 0  # +1 rising, -1 falling, 0 not known yet
+    turns, trend, ext = [0], 0, 0  # trend +1 rising, -1 falling, 0 not yet clear of the start
     for i in range(1, len(h)):
-        if h[i] > h[hi]:
-            hi = i
-        if h[i] < h[lo]:
-            lo = i
-        if trend >= 0 and h[hi] - h[i] > tolerance:  # fell back from a peak
-            if trend > 0 or hi > 0:
-                turns.append(hi)
-            trend, lo = -1, i
-        elif trend <= 0 and h[i] - h[lo] > tolerance:  # rose from a trough
-            if trend < 0 or lo > 0:
-                turns.append(lo)
-            trend, hi = 1, i
-    turns.append(len(h) - 1)
-    return sorted(set(turns))
+        if trend == 0:
+            if abs(h[i] - h[0]) > tolerance:
+                trend, ext = (1 if h[i] > h[0] else -1), i
+        elif trend * (h[i] - h[ext]) > 0:
+            ext = i  # further the same way
+        elif trend * (h[ext] - h[i]) > tolerance:
+            turns.append(ext)
+            trend, ext = -trend, i
+    if turns[-1] != len(h) - 1:
+        turns.append(len(h) - 1)
+    return turns
 
 
 def root_and_split(line, h, tolerance):
@@ -635,10 +619,18 @@ class HairFlow:
         here = len(behind)
         hl = self.scalp.flow_potential(line)
         turns = turning_points(hl, self.turn)
-        j = max(k for k in range(len(turns) - 1) if turns[k] <= here) if len(turns) > 1 else 0
-        a, b = turns[j], turns[min(j + 1, len(turns) - 1)]
-        # (a single point when the hit is at the tip: too short, and dropped by the caller)
-        return line[here:b + 1] if hl[b] >= hl[a] else line[a:here + 1][::-1]
+        # each run holding the point (two when the point is where the line turns, as at the
+        # crown) offers the part from the point to its tip; the longer hair is taken, so the
+        # choice does not depend on which way the walk went
+        best, best_length = line[here:here + 1], -1.0
+        for a, b in zip(turns[:-1], turns[1:]):
+            if not a <= here <= b:
+                continue
+            part = line[here:b + 1] if hl[b] >= hl[a] else line[a:here + 1][::-1]
+            length = np.linalg.norm(np.diff(part, axis=0), axis=1).sum()
+            if length > best_length:
+                best, best_length = part, length
+        return best  # a single point when the hit is at the tip: too short, and dropped
 
 
 def pivotal_strands(vertices, quads, scalp, report=None):

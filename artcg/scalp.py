@@ -176,42 +176,46 @@ def root_grid(scalp, roots_config):
     return scalp.center + scalp.radius * d
 
 
-def push_outside(strands, scalp, margin=0.02, smooth=3):
-    """Scalp repair after prediction: no strand point inside the head (or the sphere).
+def load_head(path, up="y"):
+    """A reference head mesh (any format trimesh reads) in artcg's frame."""
+    import os
 
-    Points inside are moved to the surface plus ``margin`` (scalp radii); then
-    the moved strands are smoothed ``smooth`` times (each interior point halfway
-    to its neighbours' midpoint, roots kept) and pushed out again, so a repaired
-    strand bends smoothly around the head instead of kinking at the surface.
+    import trimesh
+
+    from .mesh import MeshError, to_y_up
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise MeshError(f"{path}: no such head mesh file.")
+    try:
+        head = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:
+        raise MeshError(f"{path}: trimesh could not read the head mesh ({type(exc).__name__}: {exc}).") from None
+    if not isinstance(head, trimesh.Trimesh) or len(head.faces) == 0:
+        raise MeshError(f"{path}: the head file has no triangles.")
+    if not np.isfinite(head.vertices).all():
+        raise MeshError(f"{path}: the head mesh has non-finite vertex coordinates.")
+    return trimesh.Trimesh(to_y_up(head.vertices, up), head.faces, process=False)
+
+
+def make_scalp(cfg, head=None):
+    """The Scalp for a resolved config: the config's sphere, else one fitted to ``head``.
 
     Parameters
     ----------
-    strands : (S, P, 3) or (B, S, P, 3) array, mesh units
-    scalp : Scalp (with a head mesh: tested against the head surface)
-
-    Returns
-    -------
-    (repaired strands, same shape; report dict with ``inside_before`` and
-    ``inside_after``, fractions of all points)
+    cfg : dict, resolved config
+    head : str, os.PathLike or trimesh.Trimesh, optional
     """
-    x = np.array(strands, np.float64)
-    shape = x.shape
-    x = x.reshape(-1, shape[-2], 3)
-    m = margin * scalp.radius
-    inside = scalp.inside(x.reshape(-1, 3)).reshape(x.shape[:2])
-    before = float(inside.mean())
-    touched = inside.any(1)
-    if touched.any():
-        y = x[touched]
-        for it in range(smooth + 1):
-            flat = y.reshape(-1, 3)
-            bad = scalp.inside(flat)
-            flat[bad] = scalp.lift(flat[bad], m)
-            y = flat.reshape(y.shape)
-            if it == smooth:
-                break
-            mid = 0.5 * (y[:, :-2] + y[:, 2:])
-            y[:, 1:-1] += 0.5 * (mid - y[:, 1:-1])
-        x[touched] = y  # the loop ends on a lift: nothing is left inside
-    after = float(scalp.inside(x.reshape(-1, 3)).mean())
-    return x.reshape(shape), {"inside_before": before, "inside_after": after}
+    import trimesh
+
+    head_mesh = None
+    if head is not None:
+        head_mesh = head if isinstance(head, trimesh.Trimesh) else load_head(head, cfg["mesh"]["up"])
+    sc = cfg["scalp"]
+    if sc["center"] is not None:
+        return Scalp(sc["center"], sc["radius"], head_mesh)
+    if head_mesh is None:
+        raise ValueError("no scalp sphere: pass a reference head mesh (--head HEAD.obj) "
+                         "or set scalp.center and scalp.radius in the config")
+    center, radius = fit_head_sphere(head_mesh, sc["fit_top_fraction"])
+    return Scalp(center, radius, head_mesh)

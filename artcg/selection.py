@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .augment import mirror_strands
 from .loops import rising_part
 
 OPERATORS = ("nearest", "average", "unique")
@@ -128,20 +129,22 @@ def pass_over(polylines, roots, real, scalp, vicinity, height, min_length):
     return out
 
 
-def continue_lines(lines, strands, reach, min_length, potential, turn):
-    """Lines that end where a strand begins go on along it (a cap into its ponytail).
+def continue_lines(lines, strands, reach, min_length, scalp, turn):
+    """Lines that end where a strand begins off the scalp go on along it (a cap into its ponytail).
 
     A line's end takes the nearest strand *starting* within ``reach`` that runs on
     the same way (its first segment does not turn back against the line's last
     one), is at least ``min_length`` long and ends further downstream. Only starts
-    count: hair does not jump onto the middle of a neighbouring card.
+    count, so hair does not jump onto the middle of a neighbouring card, and only
+    starts more than ``reach`` off the head: a strand that begins on the scalp is
+    hair of its own (a card's tip can lie by another card's root).
 
     Parameters
     ----------
     lines : dict {key: (k, 3) polyline}
     strands : list of (k_i, 3) polylines, root first
     reach, min_length : float, mesh units
-    potential : callable, (N, 3) -> (N,) flow potential (``Scalp.flow_potential``)
+    scalp : artcg.scalp.Scalp (its flow potential and distance to the head)
     turn : float, mesh units: the continued line is cut where its potential turns back
         down by more than this (:func:`artcg.loops.rising_part`)
 
@@ -155,7 +158,9 @@ def continue_lines(lines, strands, reach, min_length, potential, turn):
     starts = np.array([s_[0] for s_ in strands])
     first_step = np.array([s_[1] - s_[0] for s_ in strands])
     length = np.array([np.linalg.norm(np.diff(s_, axis=0), axis=1).sum() for s_ in strands])
-    ok_strand = (length >= min_length) & (potential(np.array([s_[-1] for s_ in strands])) > potential(starts))
+    potential = scalp.flow_potential
+    ok_strand = ((length >= min_length) & (potential(np.array([s_[-1] for s_ in strands])) > potential(starts))
+                 & (scalp.distance(starts) > reach))
     tree = cKDTree(starts)
     out = dict(lines)
     for key, line in lines.items():
@@ -280,23 +285,3 @@ def interpolate_guides(strands, real, roots, scalp, want, radius, k=4):
     strands[g] = roots[g, None] + np.einsum("mpi,mij->mpj", shape, frames[g])
     real[g] = True
     return strands, real, g
-
-
-def mirror_strands(strands, center):
-    """Reflect strands left-right (x -> 2 cx - x) about the scalp centre.
-
-    Parameters
-    ----------
-    strands : list of (k_i, 3) float arrays
-    center : (3,) float
-
-    Returns
-    -------
-    list of (k_i, 3) float arrays
-    """
-    out = []
-    for s in strands:
-        m = np.array(s, np.float64, copy=True)
-        m[:, 0] = 2.0 * center[0] - m[:, 0]
-        out.append(m)
-    return out

@@ -81,7 +81,7 @@ def check_log(record, latent_dim, shape):
 
 def head_json(head_path, up="y"):
     """The reference head as {vertices, faces} in artcg's frame (for the page)."""
-    from .dataset import load_head
+    from .scalp import load_head
     head = load_head(head_path, up)
     return {"vertices": np.asarray(head.vertices, np.float32).round(6).ravel().tolist(),
             "faces": np.asarray(head.faces, np.int32).ravel().tolist()}

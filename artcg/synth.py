@@ -65,7 +65,7 @@ HEAD_RADIUS = 0.1
 # how fast a strand turns downward: about two radians over its length, so hair falls instead of sticking out
 GRAVITY = 2.0
 # bump when generated hair changes, so cached default data (artcg.dataset.synthetic_dataset) is rebuilt
-VERSION = 2
+VERSION = 3
 KINDS = ("cards", "shell", "shell_cards", "parting_cap", "hanging_sheet", "tube", "braid")
 # sheets and tubes keep this far off the head sphere (head radii): enough that their faces, not only their
 # vertices, stay outside it despite the chord sag of quads ~20 degrees across

@@ -28,7 +28,8 @@ sys.path.insert(0, ROOT)
 
 from artcg.cards import hair_cards  # noqa: E402
 from artcg.runtime import Runtime  # noqa: E402
-from artcg.scalp import Scalp, push_outside  # noqa: E402
+from artcg.scalp import Scalp  # noqa: E402
+from artcg.scalp_repair import push_outside  # noqa: E402
 from decode import prepared_model  # noqa: E402
 
 DISSERTATION_S = 0.1

@@ -21,7 +21,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from artcg.config import load_config  # noqa: E402
-from artcg.dataset import extract_mesh, make_scalp  # noqa: E402
+from artcg.dataset import extract_mesh  # noqa: E402
+from artcg.scalp import make_scalp  # noqa: E402
 from artcg.mesh import load_mesh  # noqa: E402
 from artcg.quads import recover_quads  # noqa: E402
 from artcg.scalp import root_grid  # noqa: E402

@@ -16,7 +16,8 @@ import pytest
 from conftest import small_decoder
 from artcg.cards import hair_cards
 from artcg.runtime import Runtime
-from artcg.scalp import Scalp, push_outside
+from artcg.scalp import Scalp
+from artcg.scalp_repair import push_outside
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -5,7 +5,8 @@ import pytest
 import trimesh
 
 from artcg.cards import hair_cards, resample_arclength, ribbon_frames, taper, write_cards
-from artcg.scalp import Scalp, push_outside
+from artcg.scalp import Scalp
+from artcg.scalp_repair import push_outside
 
 C, R = np.array([0.0, 1.65, 0.0]), 0.1
 

@@ -10,7 +10,7 @@ from conftest import flow_truth_error
 
 import artcg
 from artcg.dataset import load_dataset, save_dataset
-from artcg.synth import load_truth, write_set
+from artcg.synth import KINDS, load_truth, truth_kind, truth_parts, write_set
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -48,6 +48,48 @@ def test_synthetic_strands_follow_the_ground_truth(synth_sets, kind):
     assert (ds.coverage > 0.5).all()
     if kind == "tri":
         assert all(r["quads_recovered"] == r["quads"] for r in ds.reports)
+
+
+@pytest.fixture(scope="module")
+def construction_sets(tmp_path_factory):
+    """Two styles of every construction (cards, shells, shells with cards, caps with a parting,
+    sheets hanging from a parting, tubes, braids), plain, re-triangulated and with cut pieces."""
+    base = tmp_path_factory.mktemp("kinds")
+    for kind, kw in [("plain", {}), ("tri", {"triangulate": True}), ("split", {"split_cards": True})]:
+        write_set(base / kind, 2 * len(KINDS), seed=5, kinds=KINDS, **kw)
+    return base
+
+
+@pytest.mark.parametrize("kind", ["plain", "tri", "split"])
+def test_every_construction_follows_its_ground_truth(construction_sets, kind):
+    """Strands lie within 0.01 r of the truth flow (a tube's: its centre line) and >= 99 % of
+    their segments run the truth's way, root -> tip, for every construction."""
+    from artcg.mesh import load_mesh
+    folder = construction_sets / kind
+    ds = artcg.extract([folder], head=folder / "head.obj")
+    assert len(ds) == 2 * len(KINDS)
+    for i, name in enumerate(ds.names):
+        path = folder / f"{name}.truth.npz"
+        mesh = load_mesh(folder / f"{name}.obj")
+        faces = mesh.quads if len(mesh.quads) else mesh.triangles
+        tubes = all(p == "tube" for p in truth_parts(path))
+        dist, along = flow_truth_error(ds.strands[i], ds.real[i], load_truth(path), mesh.vertices, faces,
+                                       ds.scalp_radius, tubes_only=tubes)
+        what = f"{name} ({truth_kind(path)}): distance {dist:.4f} r, along {along:.3f}"
+        assert dist <= 0.01 and along >= 0.99, what
+        assert ds.real[i].any(), what
+        if truth_kind(path) in ("tube", "braid"):
+            assert ds.reports[i]["tubes"] >= 1, what
+    if kind == "tri":
+        assert all(r["quads_recovered"] == r["quads"] for r in ds.reports)
+
+
+def test_constructions_triangulated_give_the_same_strands(construction_sets):
+    plain = artcg.extract([construction_sets / "plain"], head=construction_sets / "plain" / "head.obj")
+    tri = artcg.extract([construction_sets / "tri"], head=construction_sets / "tri" / "head.obj")
+    both = plain.real & tri.real
+    d = np.linalg.norm(plain.strands - tri.strands, axis=-1)[both].mean() / plain.scalp_radius
+    assert d <= 0.01 and (plain.real == tri.real).mean() >= 0.99, d
 
 
 def test_split_and_triangulated_sets_match_the_plain_one(synth_sets):
@@ -121,7 +163,7 @@ def test_makehuman_extracts_root_to_tip(makehuman_ds, makehuman):
     ds = makehuman_ds
     assert len(ds) == 8 and not np.isnan(ds.strands).any()
     _, head = makehuman
-    scalp = artcg.dataset.make_scalp(ds.config, head)
+    scalp = artcg.scalp.make_scalp(ds.config, head)
     real = ds.strands[ds.real]
     # root -> tip along the flow: down from the crown, or out from the head
     first, last = scalp.flow_potential(real[:, 0]), scalp.flow_potential(real[:, -1])
@@ -197,7 +239,7 @@ def test_makehuman_roots_under_hair_get_hair(makehuman_ds, makehuman):
     from artcg.selection import hair_over
     files, head = makehuman
     ds = makehuman_ds
-    scalp = artcg.dataset.make_scalp(ds.config, head)
+    scalp = artcg.scalp.make_scalp(ds.config, head)
     r, sel = scalp.radius, ds.config["selection"]
     for i, path in enumerate(files):
         mesh = load_mesh(path)

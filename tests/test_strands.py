@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from artcg.scalp import Scalp, fit_head_sphere, root_directions
-from artcg.selection import mirror_strands, select_strands
+from artcg.augment import mirror_strands
+from artcg.selection import select_strands
 from artcg.strands import RepairReport, polyline_length, repair, resample
 
 import trimesh

@@ -17,6 +17,7 @@ import numpy as np
 from ._deps import cards as cardlib
 from ._deps import runtime as rtlib
 from ._deps import scalp as scalplib
+from ._deps import scalp_repair
 
 COLLECTION = "artcg"
 STRANDS = "artcg strands"
@@ -255,7 +256,7 @@ class Session:
         u, v = min(max(u, 0.0), w), min(max(v, 0.0), h)
         latent = self.rt.pixel_to_latent(u, v)
         strands, variance, likelihood = self.rt.decode(latent[None].astype(self.rt.dtype))
-        repaired, report = scalplib.push_outside(strands[0], self.scalp, self.margin)
+        repaired, report = scalp_repair.push_outside(strands[0], self.scalp, self.margin)
         r = self.rt.scalp_radius
         cards = cardlib.hair_cards(repaired, self.rt.scalp_center, r, self.width, self.tip, self.profile,
                                    min_length=self.min_length)

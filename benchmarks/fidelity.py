@@ -1,0 +1,1015 @@
+"""Hair fidelity: the measures of ../shared/fidelity.md, per source mesh, and for a trained model.
+
+    python benchmarks/fidelity.py [MESHES...] [--head HEAD] [--config C] [--model RUN_DIR] [--out DIR]
+
+MESHES are hair mesh files or folders (default: the 8 MakeHuman styles of
+../shared/data with their head). Prints a table per mesh and a final
+``fidelity: key=value ...`` line; writes ``DIR/fidelity.json`` (every number)
+and ``DIR/fidelity.png`` (contact sheet: original | extracted | reconstruction,
+each seen from the front, the right side, the back and the top, with the head).
+DIR defaults to runs/fidelity/.
+
+Every length is divided by the scalp radius r; c is the scalp centre. "Real
+strand" = a strand of length > 0 (extracted; lengths under 1e-9 r, rounding
+of a collapsed strand, count as 0) or > 0.02 r (decoded).
+
+How each definition is read here (where fidelity.md leaves a choice):
+
+* Reference ribbons: per real strand a constant-width ribbon 0.25 r wide
+  centred on the strand, side = normalise(tangent x (point - c)) at each
+  point, tangents by central differences (one-sided at the ends); the side's
+  sign is propagated along the strand so the ribbon never twists into a bow
+  tie. Each segment is a quad split into two triangles.
+* Root coverage: the source surface (quads split on the 0-2 diagonal, plus its
+  triangles) sampled at 50,000 area-uniform points plus its vertices; a grid
+  root "has hair over it" when some sample lies within 10 degrees of the
+  root's direction from c (an angular KD-tree on unit directions) at a
+  distance from c in [0.8 r, 3 r]. Root coverage = fraction of those roots
+  whose strand is real. Roots are the config's grid (artcg.scalp.root_grid).
+* Crown rays: 8,000 even samples of the head surface (trimesh
+  sample_surface_even, seed 0), kept where polar < 90 degrees and not
+  (|azimuth| < 50 and polar > 55). The ray of a sample p runs along
+  d = (p - c) / |p - c| from p - 0.05 r d to the point 2 r from c, i.e. it
+  "reaches 2 r" from the centre (the reading where 2 r is a distance from c
+  like the 0.8 r .. 3 r of root coverage; see RAY_REACH). Hits are exact
+  segment-triangle tests (Moller-Trumbore) on candidates pruned by angle
+  from c, so no rtree/embree is needed. The same rays serve every mesh;
+  ratio = coverage(ribbons) / coverage(source).
+* Silhouette IoU: views front (from +Z), back (-Z), left (+X), right (-X),
+  top (+Y), 256 x 256 px. The window of a view is the 2-D bounding box of the
+  source hair and head vertices seen in that view, scaled x1.1 about its
+  centre and widened along its shorter side to a square (square pixels).
+  Every triangle is filled with its outline (Pillow), so edge-on cards still
+  mark their pixels. IoU per view, then the mean of the five.
+* Completeness: 3,000 even source-surface samples (sample_surface_even, seed
+  0); exact point-to-segment distance to the nearest segment of any real
+  strand (candidate segments from a KD-tree, no resampling error).
+* Accuracy: every point of every real strand; exact point-to-triangle
+  distance to the source surface (candidates from a KD-tree of triangle
+  centroids, no sampling error).
+* Model (--model RUN_DIR): decoding is what ``artcg generate --head`` does
+  (decode, scalp repair ``push_outside`` with the model config's generate
+  margin and smoothing, cards with its ``cards`` table), with one Scalp for
+  all decodes. Meshes are extracted with the model's generative config and
+  scalp sphere (as ``artcg project`` does), so strands share its roots.
+  Reconstruction IoU and crown ratio use reference ribbons of the decoded
+  real strands, as the definitions say; the same figures with the cards
+  ``artcg generate`` makes (config widths, strands >= cards min_length) are
+  given beside them (``*_cards``), since the project's last recorded
+  reconstruction figures match those.
+  Reconstruction distance = mean over all S x P points of the distance
+  between corresponding points of the repaired decoded strands and the
+  mesh's extracted strands. Projection vs nearest neighbour, for meshes not
+  among the model's training names: the projection (Source.project) decoded
+  and repaired is compared by IoU with the unseen source; the baseline is
+  the reconstruction of the nearest training style (nearest by mean
+  per-point distance between its training strands and the unseen style's
+  extracted strands) compared with the same unseen source. The projection
+  wins when its IoU is higher. (The baseline's IoU against its own source is
+  reported too.) Plausibility: a 16 x 16 grid of pixel centres over the
+  manifold window, decoded and repaired, cards with the config defaults.
+  A segment of a real strand "passes through the head" when one of 8 points
+  evenly inside it (t = 1/9 .. 8/9) is inside the head: inside the head
+  mesh's bounding box (hair below a cut-off neck is not "inside") and
+  Scalp.inside (the nearest-surface-normal test scalp repair uses); "deep"
+  when such a point is also more than 0.1 r below the surface. A card quad
+  is folded when the normals of its triangles (0, 1, 2) and (0, 2, 3) have a
+  negative dot product. An upward spike is a real strand whose tip is more
+  than 0.5 r above its root (y) while its root (first point) is more than 30
+  degrees from +Y about c, i.e. below the crown's top. Every rate (segments,
+  quads, strands) is also measured on the model's training strands (cards
+  from the same config) as the baseline. Mean likelihoods of grid points with
+  and without each kind of defect (and any) are reported, and the Spearman
+  correlation of likelihood with a point's through-head rate.
+* Contact sheet: every column shows strands as reference ribbons (original:
+  the source mesh), one window per view and style (the IoU windows), the
+  head drawn Lambert-shaded in depth order (artcg.render.render_meshes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import logging
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import trimesh  # noqa: E402
+from PIL import Image, ImageDraw  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
+
+from artcg.render import HAIR, HAIR_TIP, HEAD, mask_view, render_meshes, view_window  # noqa: E402
+
+SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
+IOU_VIEWS = ("front", "back", "left", "right", "top")
+SHEET_VIEWS = ("front", "right", "back", "top")
+RIBBON_WIDTH = 0.25          # reference ribbon width, scalp radii
+ROOT_ANGLE = 10.0            # degrees: source hair "over" a root
+ROOT_SHELL = (0.8, 3.0)      # scalp radii from c
+ROOT_SAMPLES = 50000
+CROWN_SAMPLES = 8000         # head surface samples, before keeping the hair region
+RAY_BELOW = 0.05             # rays start this far below the head surface (r)
+RAY_REACH = 2.0              # ... and end this far from c (r)
+COMPLETENESS_SAMPLES = 3000
+MASK_SIZE = 256
+DECODED_REAL = 0.02          # decoded strand is real above this length (r)
+COLLAPSED = 1e-9             # r: lengths below this are 0 (rounding of collapsed strands)
+SPIKE_RISE = 0.5             # r
+SPIKE_POLAR = 30.0           # degrees: roots farther than this from +Y are below the crown's top
+SEGMENT_SUBSAMPLES = 8
+DEEP = 0.1                   # r: a segment through the head deeper than this below its surface
+GRID = 16
+SOURCE_COLOUR = (120, 82, 50)
+
+
+# ---------------------------------------------------------------- geometry
+
+
+def strand_lengths(strands):
+    """(S,) polyline length of each strand (S, P, 3)."""
+    s = np.asarray(strands, np.float64)
+    return np.linalg.norm(np.diff(s, axis=1), axis=-1).sum(1)
+
+
+def real_mask(strands, radius, min_length=0.0):
+    """(S,) bool: strand length > ``min_length`` scalp radii (0: the extraction's "real").
+
+    Lengths below COLLAPSED r count as 0: a collapsed strand that went through
+    float arithmetic (a model's mean + scale * Y) keeps ~1e-16 of length.
+    """
+    return strand_lengths(strands) > max(min_length, COLLAPSED) * radius
+
+
+def source_surface(mesh):
+    """The source surface as a trimesh.Trimesh: quads split into (0, 1, 2), (0, 2, 3), plus the triangles.
+
+    ``mesh``: an artcg.mesh.HairMesh (or a trimesh.Trimesh, returned as it is).
+    """
+    if isinstance(mesh, trimesh.Trimesh):
+        return mesh
+    q = np.asarray(mesh.quads, np.int64).reshape(-1, 4)
+    faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]], np.asarray(mesh.triangles, np.int64).reshape(-1, 3)])
+    return trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), faces, process=False)
+
+
+def ribbon_arrays(strands, center, radius, width=RIBBON_WIDTH):
+    """Reference ribbons of the given strands (all of them; filter real ones first).
+
+    Returns vertices (n*P*2, 3), faces (n*(P-1)*2, 3) and, per face, the
+    fraction along its strand (0 root .. 1 tip).
+    """
+    s = np.asarray(strands, np.float64)
+    if s.ndim != 3 or len(s) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0)
+    n, P, _ = s.shape
+    t = np.gradient(s, axis=1)                                        # central differences
+    side = np.cross(t, s - np.asarray(center, np.float64))
+    norm = np.linalg.norm(side, axis=-1, keepdims=True)
+    weak = norm[..., 0] < 1e-12
+    if weak.any():  # tangent along the radial direction (or zero): any horizontal side
+        alt = np.cross(t[weak], [0.0, 1.0, 0.0])
+        alt[np.linalg.norm(alt, axis=-1) < 1e-12] = [1.0, 0.0, 0.0]
+        side[weak], norm[weak] = alt, np.linalg.norm(alt, axis=-1, keepdims=True)
+    side /= norm
+    agree = np.sign(np.einsum("skc,skc->sk", side[:, 1:], side[:, :-1]))
+    agree[agree == 0] = 1.0
+    side *= np.concatenate([np.ones((n, 1)), np.cumprod(agree, axis=1)], axis=1)[..., None]
+    half = 0.5 * width * radius * side
+    verts = np.stack([s - half, s + half], axis=2).reshape(-1, 3)      # strand k, point j, left/right
+    i = (np.arange(n)[:, None] * P + np.arange(P - 1)[None, :]) * 2    # left vertex of point j
+    a, b, c, d = i, i + 1, i + 3, i + 2                                # L_j, R_j, R_j+1, L_j+1
+    faces = np.concatenate([np.stack([a, b, c], -1)[..., None, :], np.stack([a, c, d], -1)[..., None, :]],
+                           axis=2).reshape(-1, 3)
+    along = np.repeat(np.broadcast_to((np.arange(P - 1) + 0.5) / (P - 1), (n, P - 1)).ravel(), 2)
+    return verts, faces, along
+
+
+def reference_ribbons(strands, center, radius, min_length=0.0, width=RIBBON_WIDTH):
+    """trimesh.Trimesh of the reference ribbons of the real strands (length > ``min_length`` r)."""
+    s = np.asarray(strands, np.float64)
+    v, f, _ = ribbon_arrays(s[real_mask(s, radius, min_length)], center, radius, width)
+    return trimesh.Trimesh(v, f, process=False)
+
+
+def cards_mesh(cards):
+    """trimesh.Trimesh of artcg.cards.Cards (quads split on the 0-2 diagonal)."""
+    return trimesh.Trimesh(np.asarray(cards.vertices, np.float64).reshape(-1, 3), cards.triangles, process=False)
+
+
+def surface_points(mesh, count, seed=0, even=True):
+    """(count, 3) points on a mesh surface: even (Poisson-disc-like rejection) or area-uniform."""
+    if len(mesh.faces) == 0 or mesh.area <= 0:
+        return np.zeros((0, 3))
+    if even:
+        log = logging.getLogger("trimesh")
+        level = log.level
+        log.setLevel(logging.ERROR)
+        try:
+            radius = math.sqrt(mesh.area / (3 * count))
+            for _ in range(8):
+                pts, _ = trimesh.sample.sample_surface_even(mesh, count, radius=radius, seed=seed)
+                if len(pts) >= count:
+                    return np.asarray(pts[:count], np.float64)
+                radius *= 0.75
+        finally:
+            log.setLevel(level)
+    return np.asarray(trimesh.sample.sample_surface(mesh, count, seed=seed)[0], np.float64)
+
+
+def _pairs(tree, points, radii):
+    """Flattened (point index, tree index) pairs of a ball query with per-point radii."""
+    lists = tree.query_ball_point(points, radii)
+    counts = np.fromiter(map(len, lists), np.int64, len(lists))
+    flat = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(counts.sum()))
+    return np.repeat(np.arange(len(points)), counts), flat
+
+
+def _segment_distance(p, a, b):
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
+def _min_by_group(values, groups, n):
+    out = np.full(n, np.inf)
+    np.minimum.at(out, groups, values)
+    return out
+
+
+def polyline_distance(points, strands, piece=None, chunk=400):
+    """(N,) exact distance from each point to the nearest segment of the polylines (S, P, 3).
+
+    Segments are split into pieces no longer than ``piece`` (default: the median
+    segment length) only to keep the KD-tree candidate balls tight; the distance
+    is to the true segments. inf when there are no segments.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    s = np.asarray(strands, np.float64)
+    if s.ndim != 3 or len(s) == 0 or s.shape[1] < 2:
+        return np.full(len(p), np.inf)
+    a, b = s[:, :-1].reshape(-1, 3), s[:, 1:].reshape(-1, 3)
+    length = np.linalg.norm(b - a, axis=1)
+    piece = float(np.median(length)) if piece is None else float(piece)
+    k = np.maximum(1, np.ceil(length / max(piece, 1e-12)).astype(np.int64))
+    seg = np.repeat(np.arange(len(a)), k)
+    j = np.arange(len(seg)) - np.repeat(np.cumsum(k) - k, k)
+    t0, t1 = (j / k[seg])[:, None], ((j + 1) / k[seg])[:, None]
+    A, B = a[seg] + t0 * (b - a)[seg], a[seg] + t1 * (b - a)[seg]
+    mid, half = (A + B) / 2, np.linalg.norm(B - A, axis=1).max() / 2
+    tree = cKDTree(mid)
+    out = np.empty(len(p))
+    for lo in range(0, len(p), chunk):
+        q = p[lo:lo + chunk]
+        upper = tree.query(q)[0]           # the midpoint is on a segment: an upper bound
+        i, m = _pairs(tree, q, upper + half + 1e-12)
+        out[lo:lo + chunk] = _min_by_group(_segment_distance(q[i], A[m], B[m]), i, len(q))
+    return out
+
+
+def _point_triangle_distance(p, a, b, c):
+    n = np.cross(b - a, c - a)
+    nn = np.linalg.norm(n, axis=1)
+    ok = nn > 1e-300
+    nh = n / np.maximum(nn, 1e-300)[:, None]
+    h = np.einsum("ij,ij->i", p - a, nh)
+    q = p - h[:, None] * nh
+    inside = ok
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside = inside & (np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0)
+    edge = np.minimum(np.minimum(_segment_distance(p, a, b), _segment_distance(p, b, c)), _segment_distance(p, c, a))
+    return np.where(inside, np.abs(h), edge)
+
+
+def mesh_distance(points, mesh, chunk=400):
+    """(N,) exact distance from each point to a triangle mesh's surface (inf for no triangles)."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    f = np.asarray(mesh.faces, np.int64)
+    if len(f) == 0:
+        return np.full(len(p), np.inf)
+    tri = np.asarray(mesh.vertices, np.float64)[f]
+    cen = tri.mean(1)
+    reach = np.linalg.norm(tri - cen[:, None], axis=2).max()
+    tree = cKDTree(cen)
+    out = np.empty(len(p))
+    for lo in range(0, len(p), chunk):
+        q = p[lo:lo + chunk]
+        upper = tree.query(q)[0]           # the centroid is on its triangle: an upper bound
+        i, m = _pairs(tree, q, upper + reach + 1e-12)
+        d = _point_triangle_distance(q[i], tri[m, 0], tri[m, 1], tri[m, 2])
+        out[lo:lo + chunk] = _min_by_group(d, i, len(q))
+    return out
+
+
+def radial_hits(center, directions, t0, t1, mesh, chunk=200000):
+    """(R,) bool: the segment c + t d, t in [t0, t1], crosses some triangle of the mesh.
+
+    Candidates: a triangle can only be crossed by rays whose direction from c
+    lies in the smallest cap (around its centroid's direction) holding its
+    corners' directions; triangles too close to c to bound get every ray.
+    """
+    d = np.asarray(directions, np.float64).reshape(-1, 3)
+    t0 = np.broadcast_to(np.asarray(t0, np.float64), len(d))
+    t1 = np.broadcast_to(np.asarray(t1, np.float64), len(d))
+    hit = np.zeros(len(d), bool)
+    f = np.asarray(mesh.faces, np.int64)
+    if len(f) == 0 or len(d) == 0:
+        return hit
+    c = np.asarray(center, np.float64)
+    tri = np.asarray(mesh.vertices, np.float64)[f]                  # (F, 3, 3)
+    w = tri - c
+    cen = w.mean(1)
+    cn = np.linalg.norm(cen, axis=1)
+    wn = np.linalg.norm(w, axis=2)
+    cdir = cen / np.maximum(cn, 1e-300)[:, None]
+    cos = np.einsum("fkc,fc->fk", w, cdir) / np.maximum(wn, 1e-300)
+    angle = np.arccos(np.clip(cos.min(1), -1, 1))
+    bounded = (cn > 1e-12) & (wn.min(1) > 1e-12) & (angle < math.radians(89.0))
+    chord = np.where(bounded, 2 * np.sin(np.minimum(angle, math.pi / 2) / 2) + 1e-9, 2.5)
+    ti, ri = _pairs(cKDTree(d), np.where(bounded[:, None], cdir, 0.0), chord)
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    for lo in range(0, len(ti), chunk):
+        fi, r = ti[lo:lo + chunk], ri[lo:lo + chunk]
+        o = c + t0[r, None] * d[r]
+        D = (t1[r] - t0[r])[:, None] * d[r]
+        pv = np.cross(D, e2[fi])
+        det = np.einsum("ij,ij->i", e1[fi], pv)
+        good = np.abs(det) > 1e-300
+        inv = 1.0 / np.where(good, det, 1.0)
+        tv = o - tri[fi, 0]
+        u = np.einsum("ij,ij->i", tv, pv) * inv
+        qv = np.cross(tv, e1[fi])
+        v = np.einsum("ij,ij->i", D, qv) * inv
+        t = np.einsum("ij,ij->i", e2[fi], qv) * inv
+        ok = good & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        hit[r[ok]] = True
+    return hit
+
+
+# ---------------------------------------------------------------- measures
+
+
+def root_hair(source, roots, center, radius, samples=ROOT_SAMPLES, seed=0, angle=ROOT_ANGLE, shell=ROOT_SHELL):
+    """(S,) bool: grid roots with source hair over them (see the module docstring)."""
+    mesh = source_surface(source)
+    pts = np.concatenate([np.asarray(mesh.vertices, np.float64), surface_points(mesh, samples, seed, even=False)])
+    c = np.asarray(center, np.float64)
+    v = pts - c
+    dist = np.linalg.norm(v, axis=1)
+    keep = (dist >= shell[0] * radius) & (dist <= shell[1] * radius)
+    rd = np.asarray(roots, np.float64) - c
+    rd /= np.linalg.norm(rd, axis=1, keepdims=True)
+    if not keep.any():
+        return np.zeros(len(rd), bool)
+    tree = cKDTree(v[keep] / dist[keep, None])
+    return tree.query_ball_point(rd, 2 * math.sin(math.radians(angle) / 2), return_length=True) > 0
+
+
+def root_coverage(source, strands, roots, center, radius, hair=None, **kw):
+    """Fraction of the roots with source hair over them that got a real strand (nan when none has hair).
+
+    Returns (coverage, roots with hair (int), of those with a real strand (int)).
+    """
+    hair = root_hair(source, roots, center, radius, **kw) if hair is None else hair
+    real = real_mask(strands, radius)
+    n = int(hair.sum())
+    got = int((hair & real).sum())
+    return (got / n if n else float("nan")), n, got
+
+
+def crown_rays(head, center, radius, count=CROWN_SAMPLES, seed=0, below=RAY_BELOW, reach=RAY_REACH):
+    """Rays of the crown coverage: (directions (R, 3), t0 (R,), t1 (R,)), each ray c + t d, t0 <= t <= t1."""
+    c = np.asarray(center, np.float64)
+    pts = surface_points(head, count, seed)
+    v = pts - c
+    dist = np.linalg.norm(v, axis=1)
+    d = v / np.maximum(dist, 1e-300)[:, None]
+    polar = np.degrees(np.arccos(np.clip(d[:, 1], -1, 1)))
+    azimuth = np.degrees(np.arctan2(d[:, 0], d[:, 2]))
+    face = (np.abs(azimuth) < 50) & (polar > 55)
+    t0 = dist - below * radius
+    keep = (polar < 90) & ~face & (t0 < reach * radius) & (dist > 0)
+    return d[keep], t0[keep], np.full(int(keep.sum()), reach * radius)
+
+
+def ray_coverage(mesh, rays, center):
+    """Fraction of the rays (from :func:`crown_rays`) that hit the mesh."""
+    d, t0, t1 = rays
+    return float(radial_hits(center, d, t0, t1, mesh).mean()) if len(d) else float("nan")
+
+
+def view_windows(source, head=None, views=IOU_VIEWS, pad=1.1):
+    """{view: square window} over the source hair (and head) vertices, x``pad`` (see render.view_window)."""
+    pts = [np.asarray(source_surface(source).vertices, np.float64)]
+    if head is not None:
+        pts.append(np.asarray(head.vertices, np.float64))
+    pts = np.concatenate(pts)
+    return {v: view_window(pts, v, pad) for v in views}
+
+
+def silhouette_iou(mesh_a, mesh_b, windows, size=MASK_SIZE):
+    """{view: IoU of the two meshes' silhouettes, ..., "mean": mean over views}.
+
+    A view where both masks are empty counts as 1.
+    """
+    out = {}
+    for view, window in windows.items():
+        a = mask_view(view, mesh_a.vertices, mesh_a.faces, window, size)
+        b = mask_view(view, mesh_b.vertices, mesh_b.faces, window, size)
+        union = int((a | b).sum())
+        out[view] = float((a & b).sum() / union) if union else 1.0
+    out["mean"] = float(np.mean([out[v] for v in windows]))
+    return out
+
+
+def completeness(source, strands, radius, count=COMPLETENESS_SAMPLES, seed=0, points=None):
+    """Mean distance (r) from ``count`` even source-surface points to the nearest real strand polyline.
+
+    inf when there is no real strand.
+    """
+    s = np.asarray(strands, np.float64)
+    s = s[real_mask(s, radius)]
+    pts = surface_points(source_surface(source), count, seed) if points is None else points
+    if len(s) == 0:
+        return float("inf")
+    return float(polyline_distance(pts, s).mean() / radius)
+
+
+def accuracy(source, strands, radius):
+    """Mean distance (r) from the points of the real strands to the source surface (nan without strands)."""
+    s = np.asarray(strands, np.float64)
+    s = s[real_mask(s, radius)]
+    if len(s) == 0:
+        return float("nan")
+    return float(mesh_distance(s.reshape(-1, 3), source_surface(source)).mean() / radius)
+
+
+def point_distance(a, b, radius):
+    """Mean per-point distance (r) between corresponding points of strand sets (S, P, 3)."""
+    return float(np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64), axis=-1).mean() / radius)
+
+
+def extraction_measures(source, strands, roots, center, radius, head=None, rays=None, windows=None,
+                        size=MASK_SIZE):
+    """All extraction measures of one mesh: a dict of plain floats and ints (lengths in r).
+
+    Parameters
+    ----------
+    source : artcg.mesh.HairMesh or trimesh.Trimesh, the source hair
+    strands : (S, P, 3) extracted strands, mesh units, one per root
+    roots : (S, 3) the root grid
+    head : trimesh.Trimesh, optional (needed for crown rays and the windows when they are not given)
+    rays : from :func:`crown_rays`, optional; windows : from :func:`view_windows`, optional
+    """
+    mesh = source_surface(source)
+    rays = crown_rays(head, center, radius) if rays is None else rays
+    windows = view_windows(mesh, head) if windows is None else windows
+    ribbons = reference_ribbons(strands, center, radius)
+    t = {}
+    t0 = time.perf_counter()
+    cov, n_hair, n_got = root_coverage(mesh, strands, roots, center, radius)
+    t["root_coverage"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cov_src, cov_rib = ray_coverage(mesh, rays, center), ray_coverage(ribbons, rays, center)
+    t["crown"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    iou = silhouette_iou(mesh, ribbons, windows, size)
+    t["iou"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    comp = completeness(mesh, strands, radius)
+    t["completeness"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    acc = accuracy(mesh, strands, radius)
+    t["accuracy"] = time.perf_counter() - t0
+    return {
+        "real_strands": int(real_mask(strands, radius).sum()), "roots": int(len(roots)),
+        "root_coverage": cov, "roots_with_hair": n_hair, "roots_with_hair_covered": n_got,
+        "crown_ratio": cov_rib / cov_src if cov_src > 0 else float("nan"),
+        "crown_coverage_source": cov_src, "crown_coverage_ribbons": cov_rib, "crown_rays": int(len(rays[0])),
+        "iou": iou["mean"], "iou_views": {k: v for k, v in iou.items() if k != "mean"},
+        "completeness": comp, "accuracy": acc, "seconds": t,
+    }
+
+
+# ---------------------------------------------------------------- model
+
+
+def decode_repaired(source, latent, scalp, cfg=None):
+    """What ``artcg generate --head`` does, batched: decode, scalp repair, cards.
+
+    Returns (strands (B, S, P, 3) repaired, likelihood (B,), list of B Cards).
+    """
+    from artcg.generate import configured_cards
+    from artcg.scalp_repair import push_outside
+
+    cfg = cfg or source.config
+    g = cfg["generate"]
+    strands, _, likelihood = source.decode(np.atleast_2d(np.asarray(latent, np.float64)))
+    strands, _ = push_outside(np.asarray(strands, np.float64), scalp, g["margin"], g["smooth"])
+    return strands, np.asarray(likelihood, np.float64), [configured_cards(s, source, cfg) for s in strands]
+
+
+def training_strands(source):
+    """(n, S, P, 3) the model's training strands, mesh units (a run directory's model), or None."""
+    m = source.model
+    if m is None:
+        return None
+    S, P = m.shape
+    return (m.mean + m.scale * m.gplvm.Y.numpy()).reshape(-1, S, P, 3)
+
+
+def through_head(strands, scalp, radius, min_length=DECODED_REAL, subsamples=SEGMENT_SUBSAMPLES, deep=DEEP):
+    """Segments of the real strands of (S, P, 3) strands that pass through the head.
+
+    A segment passes through when one of ``subsamples`` points evenly inside it
+    (t = 1/(k+1) .. k/(k+1)) is inside the head: within the head's bounding box
+    (below a cut neck is not "inside") and :meth:`Scalp.inside` (the test scalp
+    repair uses). ``deep``: that point is also more than ``deep`` r from the head surface.
+
+    Returns (segments, through, through deep).
+    """
+    s = np.asarray(strands, np.float64)
+    s = s[real_mask(s, radius, min_length)]
+    a, b = s[:, :-1].reshape(-1, 3), s[:, 1:].reshape(-1, 3)
+    t = (np.arange(subsamples) + 1.0) / (subsamples + 1.0)
+    pts = (a[:, None] + t[None, :, None] * (b - a)[:, None]).reshape(-1, 3)
+    if scalp.head is not None:
+        lo, hi = np.asarray(scalp.head.bounds, np.float64)
+    else:
+        lo, hi = scalp.center - scalp.radius, scalp.center + scalp.radius
+    test = np.flatnonzero(((pts >= lo) & (pts <= hi)).all(1))
+    inside = np.zeros(len(pts), bool)
+    inside[test] = scalp.inside(pts[test])
+    deeper = np.zeros(len(pts), bool)
+    deeper[inside] = scalp.distance(pts[inside]) > deep * radius
+    return (len(a), int(inside.reshape(len(a), subsamples).any(1).sum()),
+            int(deeper.reshape(len(a), subsamples).any(1).sum()))
+
+
+def folded_quads(cards):
+    """(F,) bool: card quads whose triangles (0, 1, 2) and (0, 2, 3) face opposite ways."""
+    q = cards.vertices[cards.quads]
+    n1 = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    n2 = np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])
+    return np.einsum("ij,ij->i", n1, n2) < 0
+
+
+def upward_spikes(strands, center, radius, min_length=0.0, rise=SPIKE_RISE, polar=SPIKE_POLAR):
+    """(real strands, spikes) of strands (..., S, P, 3): tip > ``rise`` r above the root, root polar > ``polar``."""
+    s = np.asarray(strands, np.float64).reshape(-1, *np.shape(strands)[-2:])
+    s = s[real_mask(s, radius, min_length)]
+    d = s[:, 0] - np.asarray(center, np.float64)
+    root_polar = np.degrees(np.arccos(np.clip(d[:, 1] / np.maximum(np.linalg.norm(d, axis=1), 1e-300), -1, 1)))
+    spike = (s[:, -1, 1] - s[:, 0, 1] > rise * radius) & (root_polar > polar)
+    return len(s), int(spike.sum())
+
+
+def grid_latents(source, n=GRID):
+    """(n*n, q) latent points at the pixel centres of an n x n grid over the manifold window (row 0 = top)."""
+    m = source.manifold
+    x0, x1, y0, y1 = m["bounds"]
+    cells = (np.arange(n) + 0.5) / n
+    gx, gy = np.meshgrid(x0 + cells * (x1 - x0), y1 - cells * (y1 - y0))
+    z = np.tile(np.asarray(m["fixed"], np.float64), (n * n, 1))
+    z[:, m["dims"][0]], z[:, m["dims"][1]] = gx.ravel(), gy.ravel()
+    return z
+
+
+def defects(strands, cards, scalp, center, radius, min_length=DECODED_REAL):
+    """Per hairstyle (list of dicts): segments / through_head / through_head_deep, quads / folded,
+    real_strands / spikes, for strands (B, S, P, 3) and their cards (list of B artcg.cards.Cards)."""
+    out = []
+    for s, k in zip(strands, cards):
+        seg, th, deep = through_head(s, scalp, radius, min_length)
+        f = folded_quads(k)
+        nr, ns = upward_spikes(s, center, radius, min_length)
+        out.append({"segments": seg, "through_head": th, "through_head_deep": deep, "quads": int(len(f)),
+                    "folded": int(f.sum()), "real_strands": nr, "spikes": ns})
+    return out
+
+
+def _rates(per):
+    def frac(a, b):
+        tot = sum(p[b] for p in per)
+        return sum(p[a] for p in per) / tot if tot else 0.0
+    return {"through_head_segments": frac("through_head", "segments"),
+            "through_head_deep_segments": frac("through_head_deep", "segments"),
+            "folded_quads": frac("folded", "quads"), "spike_rate": frac("spikes", "real_strands"),
+            "through_head_styles": float(np.mean([p["through_head"] > 0 for p in per])),
+            "folded_styles": float(np.mean([p["folded"] > 0 for p in per])),
+            "spike_styles": float(np.mean([p["spikes"] > 0 for p in per]))}
+
+
+def plausibility(source, scalp, n=GRID, train=None, cfg=None):
+    """Defects of an n x n grid of decoded hairstyles over the manifold window, beside the training strands'.
+
+    The training strands (default: the run's model data) get the same tests, with
+    cards from the same config (as extracted: length > 0 is real), as the baseline.
+    """
+    from artcg.generate import configured_cards
+
+    cfg = cfg or source.config
+    r, c = source.scalp_radius, source.scalp_center
+    z = grid_latents(source, n)
+    strands, lik, cards = decode_repaired(source, z, scalp, cfg)
+    per = defects(strands, cards, scalp, c, r, DECODED_REAL)
+    out = {"grid": n, "points": int(len(z)), **_rates(per)}
+    train = training_strands(source) if train is None else train
+    if train is not None and len(train):
+        base = _rates(defects(train, [configured_cards(s, source, cfg) for s in train], scalp, c, r, 0.0))
+        out.update({k + "_training": v for k, v in base.items()})
+    lik = np.asarray(lik, np.float64)
+    kinds = {"any": [p["through_head"] + p["folded"] + p["spikes"] > 0 for p in per],
+             "through_head": [p["through_head"] > 0 for p in per],
+             "through_head_deep": [p["through_head_deep"] > 0 for p in per],
+             "folded": [p["folded"] > 0 for p in per], "spike": [p["spikes"] > 0 for p in per]}
+    for kind, flag in kinds.items():
+        flag = np.asarray(flag)
+        out[f"likelihood_{kind}_with"] = float(lik[flag].mean()) if flag.any() else float("nan")
+        out[f"likelihood_{kind}_without"] = float(lik[~flag].mean()) if (~flag).any() else float("nan")
+    seg_rate = np.array([p["through_head"] / max(p["segments"], 1) for p in per])
+    out["likelihood_vs_through_head_spearman"] = _spearman(lik, seg_rate)
+    out["likelihood_mean"] = float(lik.mean())
+    out["per_point"] = [{"latent": zi.tolist(), "likelihood": float(li), **p} for zi, li, p in zip(z, lik, per)]
+    return out
+
+
+def _spearman(a, b):
+    from scipy.stats import spearmanr
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b)[0])
+
+
+def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
+    """Reconstruction, projection vs nearest neighbour and plausibility of a trained model.
+
+    Parameters
+    ----------
+    source : artcg.generate.Source
+    items : list of dicts with ``name``, ``mesh`` (trimesh source surface), ``strands``
+        (S, P, 3) extracted with the model's config, ``windows`` (:func:`view_windows`) and
+        ``measures`` (:func:`extraction_measures`). Items that get decoded receive
+        ``recon_strands`` and ``recon_cards`` (and ``projected`` for unseen styles).
+    scalp : artcg.scalp.Scalp with the head (scalp repair, through-head test)
+    rays : from :func:`crown_rays`
+
+    Returns
+    -------
+    {"reconstruction": {name: ...}, "projection": {name: ...}, "plausibility": ...}
+    """
+    r, c = source.scalp_radius, source.scalp_center
+    names = list(map(str, source.names))
+    X = np.asarray(source.training_latent, np.float64)
+    train = training_strands(source)
+    by_name = {it["name"]: it for it in items}
+    if train is None:  # an ONNX decoder only: the extraction of the training meshes given
+        train = np.stack([by_name[n]["strands"] if n in by_name else np.full_like(items[0]["strands"], np.nan)
+                          for n in names])
+    recon = {}
+    for i, name in enumerate(names):
+        if name not in by_name:
+            continue
+        it = by_name[name]
+        s, lik, k = decode_repaired(source, X[i], scalp)
+        rib, cards = reference_ribbons(s[0], c, r, DECODED_REAL), cards_mesh(k[0])
+        cov_src = it["measures"]["crown_coverage_source"]
+        cov, cov_cards = ray_coverage(rib, rays, c), ray_coverage(cards, rays, c)
+        recon[name] = {
+            "latent": X[i].tolist(), "likelihood": float(lik[0]),
+            "real_strands": int(real_mask(s[0], r, DECODED_REAL).sum()),
+            "iou": silhouette_iou(it["mesh"], rib, it["windows"], size)["mean"],
+            "crown_ratio": cov / cov_src if cov_src > 0 else float("nan"), "crown_coverage": cov,
+            "distance": point_distance(s[0], it["strands"], r),
+            # the same with the generated cards (config widths) instead of reference ribbons
+            "iou_cards": silhouette_iou(it["mesh"], cards, it["windows"], size)["mean"],
+            "crown_ratio_cards": cov_cards / cov_src if cov_src > 0 else float("nan"),
+        }
+        it["recon_strands"], it["recon_cards"] = s[0], k[0]
+    projection = {}
+    for it in items:
+        if it["name"] in names:
+            continue
+        z, _ = source.project(np.asarray(it["strands"], np.float64)[None])
+        s, lik, k = decode_repaired(source, z[0], scalp)
+        dist = [point_distance(it["strands"], t, r) if np.isfinite(t).all() else np.inf for t in train]
+        j = int(np.argmin(dist))
+        near = names[j]
+        sn, _, kn = decode_repaired(source, X[j], scalp)
+
+        def iou(mesh):
+            return silhouette_iou(it["mesh"], mesh, it["windows"], size)["mean"]
+        iou_p = iou(reference_ribbons(s[0], c, r, DECODED_REAL))
+        iou_n = iou(reference_ribbons(sn[0], c, r, DECODED_REAL))
+        iou_pc, iou_nc = iou(cards_mesh(k[0])), iou(cards_mesh(kn[0]))
+        projection[it["name"]] = {
+            "latent": z[0].tolist(), "likelihood": float(lik[0]), "nearest": near,
+            "nearest_distance": float(dist[j]), "iou_projection": iou_p, "iou_nearest": iou_n,
+            "iou_nearest_own": recon.get(near, {}).get("iou", float("nan")),
+            "distance_projection": point_distance(s[0], it["strands"], r),
+            "win": bool(iou_p > iou_n),
+            "iou_projection_cards": iou_pc, "iou_nearest_cards": iou_nc, "win_cards": bool(iou_pc > iou_nc),
+        }
+        it["recon_strands"], it["recon_cards"], it["projected"] = s[0], k[0], True
+    t0 = time.perf_counter()
+    plaus = plausibility(source, scalp, grid, training_strands(source) if source.model is not None else
+                         train[np.isfinite(train).all(axis=(1, 2, 3))])
+    plaus["seconds"] = time.perf_counter() - t0
+    return {"reconstruction": recon, "projection": projection, "plausibility": plaus}
+
+
+# ---------------------------------------------------------------- pictures
+
+
+def _gradient(along):
+    a = np.asarray(along, np.float64)[:, None]
+    return HAIR[None] * (1 - a) + HAIR_TIP[None] * a
+
+
+def _head_layer(head):
+    return (head.vertices, head.faces, HEAD, True)
+
+
+def contact_sheet(items, head, center, radius, views=SHEET_VIEWS, thumb=176, with_model=False):
+    """The contact sheet: a row per style, columns original | extracted | reconstruction, each in ``views``."""
+    from artcg.plots import _font
+
+    columns = ["original mesh", f"extracted strands (reference ribbons, {RIBBON_WIDTH:g} r)"]
+    if with_model:
+        columns.append("model: reconstruction (training style) or projection (unseen), repaired, ribbons")
+    label_w, head_h = 150, 40
+    group_w = thumb * len(views)
+    sheet = Image.new("RGB", (label_w + group_w * len(columns) + 8 * (len(columns) - 1),
+                              head_h + thumb * len(items)), "white")
+    draw = ImageDraw.Draw(sheet)
+    font, small = _font(15), _font(12)
+    for j, title in enumerate(columns):
+        x = label_w + j * (group_w + 8)
+        draw.text((x + 4, 4), title, fill=(20, 20, 20), font=font)
+        for v, view in enumerate(views):
+            draw.text((x + v * thumb + 4, 23), view, fill=(90, 90, 90), font=small)
+    for i, it in enumerate(items):
+        y = head_h + i * thumb
+        m = it["measures"]
+        lines = [it["name"], f"real {m['real_strands']}/{m['roots']}", f"roots {m['root_coverage']:.2f}",
+                 f"crown {m['crown_ratio']:.2f}", f"IoU {m['iou']:.2f}", f"compl {m['completeness']:.3f} r"]
+        if it.get("recon_iou") is not None:
+            lines.append(f"{'proj' if it.get('projected') else 'recon'} IoU {it['recon_iou']:.2f}")
+        for k, line in enumerate(lines):
+            draw.text((6, y + 8 + 18 * k), line, fill=(20, 20, 20), font=font if k == 0 else small)
+        mesh = it["mesh"]
+        rv, rf, ra = ribbon_arrays(it["strands"][real_mask(it["strands"], radius)], center, radius)
+        groups = [[(mesh.vertices, mesh.faces, SOURCE_COLOUR, False)], [(rv, rf, _gradient(ra), False)]]
+        if with_model:
+            d = it.get("recon_strands")
+            if d is not None:
+                dv, df, da = ribbon_arrays(d[real_mask(d, radius, DECODED_REAL)], center, radius)
+                groups.append([(dv, df, _gradient(da), False)])
+            else:
+                groups.append(None)
+        for j, layers in enumerate(groups):
+            x = label_w + j * (group_w + 8)
+            for v, view in enumerate(views):
+                window = it.get("windows", {}).get(view) or view_window(
+                    np.concatenate([mesh.vertices, head.vertices]), view, 1.1)
+                if layers is None:
+                    img = Image.new("RGB", (thumb, thumb), (235, 235, 235))
+                    ImageDraw.Draw(img).text((8, thumb // 2 - 8), "(not decoded)", fill=(120, 120, 120), font=small)
+                else:
+                    img = render_meshes(view, layers + [_head_layer(head)], window, thumb)
+                sheet.paste(img, (x + v * thumb, y))
+        draw.line([(0, y), (sheet.size[0], y)], fill=(200, 200, 200))
+    return sheet
+
+
+# ---------------------------------------------------------------- command line
+
+
+def _clean(obj):
+    """JSON-safe copy: non-finite floats -> None, numpy scalars -> Python."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def _stats(prefix, values, names, worst="min"):
+    """mean / worst / worst_style keys over finite values (worst = min or max)."""
+    v = np.array([x if x is not None and np.isfinite(x) else np.nan for x in values], np.float64)
+    if np.isnan(v).all():
+        return {f"{prefix}_mean": float("nan")}
+    pick = np.nanargmin if worst == "min" else np.nanargmax
+    j = int(pick(v))
+    return {f"{prefix}_mean": float(np.nanmean(v)), f"{prefix}_worst": float(v[j]),
+            f"{prefix}_worst_style": names[j]}
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "nan" if not math.isfinite(v) else f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    return str(v)
+
+
+def main(argv=None):
+    from artcg.config import ConfigError, load_config
+    from artcg.config import EXTRACTION_TABLES
+    from artcg.dataset import extract_mesh, mesh_inputs
+    from artcg.scalp import load_head, make_scalp
+    from artcg.files import save_png, write_json
+    from artcg.mesh import MeshError, load_mesh
+    from artcg.scalp import root_grid
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("meshes", nargs="*", help="hair mesh files or folders (default: ../shared MakeHuman styles)")
+    ap.add_argument("--head", help="reference head mesh (default with no MESHES: ../shared's MakeHuman head)")
+    ap.add_argument("--config", help="TOML config (default: built-in defaults)")
+    ap.add_argument("--model", help="run directory (train.py) or decoder.onnx: reconstruction, projection, "
+                                    "plausibility")
+    ap.add_argument("--out", default=os.path.join(ROOT, "runs", "fidelity"), help="output folder")
+    ap.add_argument("--thumb", type=int, default=176, help="contact sheet view size, pixels")
+    ap.add_argument("--grid", type=int, default=GRID, help="plausibility grid side")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+
+    inputs, head_path = args.meshes, args.head
+    if not inputs:
+        hair = os.path.join(SHARED, "makehuman-hair")
+        if not os.path.isdir(hair):
+            sys.exit(f"no MESHES given and the default MakeHuman data is not at {hair}; "
+                     "pass hair meshes and --head HEAD")
+        inputs = [hair]
+        head_path = head_path or os.path.join(SHARED, "makehuman-head.obj")
+    if head_path is None:
+        sys.exit("the fidelity measures need the reference head (crown rays, windows, pictures): pass --head HEAD")
+    files = mesh_inputs(inputs, head_path)
+    if not files:
+        sys.exit(f"no mesh files found in {inputs}")
+
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        sys.exit(f"error: {exc}")
+    source = None
+    if args.model:
+        from artcg.generate import Source
+        try:
+            source = Source(args.model)
+        except (ValueError, FileNotFoundError) as exc:
+            sys.exit(f"error: {exc}")
+        # extract as `artcg project` does: the model's generative config and scalp sphere (same roots)
+        for table in EXTRACTION_TABLES:
+            if table in source.config and source.config[table] != cfg[table]:
+                print(f"note: using the model's [{table}] table for extraction")
+            cfg[table] = dict(source.config.get(table, cfg[table]))
+        cfg["scalp"]["center"] = list(map(float, source.scalp_center))
+        cfg["scalp"]["radius"] = float(source.scalp_radius)
+    t0 = time.perf_counter()
+    try:
+        head = load_head(head_path, cfg["mesh"]["up"])
+    except MeshError as exc:
+        sys.exit(f"error: {exc}")
+    scalp = make_scalp(cfg, head)
+    roots = root_grid(scalp, cfg["roots"])
+    c, r = scalp.center, scalp.radius
+    rays = crown_rays(head, c, r)
+    print(f"head {head_path}: scalp centre {np.round(c, 4).tolist()}, radius {r:.4f}; {len(roots)} roots; "
+          f"{len(rays[0])} crown rays ({time.perf_counter() - t0:.2f} s)")
+
+    items = []
+    for path in files:
+        t0 = time.perf_counter()
+        try:
+            name, strands, real, report = extract_mesh(path, cfg, scalp, roots)[0]
+        except MeshError as exc:
+            print(f"skipped: {exc}")
+            continue
+        t_ext = time.perf_counter() - t0
+        mesh = source_surface(load_mesh(path, cfg["mesh"]["up"]))
+        windows = view_windows(mesh, head)
+        t0 = time.perf_counter()
+        m = extraction_measures(mesh, strands, roots, c, r, head, rays, windows)
+        m["seconds"]["extract"] = t_ext
+        m["seconds"]["measures"] = time.perf_counter() - t0
+        if int(real.sum()) != m["real_strands"]:
+            print(f"note: {name}: {int(real.sum())} strands flagged real, {m['real_strands']} of length > 0")
+        items.append({"name": name, "path": path, "mesh": mesh, "strands": np.asarray(strands, np.float64),
+                      "windows": windows, "measures": m})
+        print(f"{name:12s} extracted in {t_ext:.2f} s, measured in {m['seconds']['measures']:.2f} s")
+    if not items:
+        sys.exit("nothing could be extracted")
+
+    print()
+    print(f"{'style':12s} {'real':>7s} {'root cov':>14s} {'crown':>6s} {'(src':>5s} {'rib)':>5s} "
+          f"{'IoU':>5s} {'F':>5s} {'B':>5s} {'L':>5s} {'R':>5s} {'T':>5s} {'compl r':>8s} {'acc r':>8s}")
+    for it in items:
+        m = it["measures"]
+        iv = m["iou_views"]
+        print(f"{it['name']:12s} {m['real_strands']:3d}/{m['roots']:3d} "
+              f"{m['root_coverage']:5.2f} ({m['roots_with_hair_covered']:3d}/{m['roots_with_hair']:3d}) "
+              f"{m['crown_ratio']:6.2f} {m['crown_coverage_source']:5.2f} {m['crown_coverage_ribbons']:5.2f} "
+              f"{m['iou']:5.2f} " + " ".join(f"{iv[v]:5.2f}" for v in IOU_VIEWS) +
+              f" {m['completeness']:8.3f} {m['accuracy']:8.4f}")
+    names = [it["name"] for it in items]
+    ms = [it["measures"] for it in items]
+    summary = {}
+    summary.update(_stats("root_coverage", [m["root_coverage"] for m in ms], names))
+    summary.update(_stats("crown_ratio", [m["crown_ratio"] for m in ms], names))
+    summary.update(_stats("iou", [m["iou"] for m in ms], names))
+    summary.update(_stats("completeness", [m["completeness"] for m in ms], names, "max"))
+    summary.update(_stats("accuracy", [m["accuracy"] for m in ms], names, "max"))
+
+    model_out = None
+    if source is not None:
+        t0 = time.perf_counter()
+        model_out = model_measures(source, items, scalp, rays, grid=args.grid)
+        rec, proj, pl = model_out["reconstruction"], model_out["projection"], model_out["plausibility"]
+        for it in items:
+            it["recon_iou"] = (rec.get(it["name"]) or {}).get("iou", (proj.get(it["name"]) or {}).get(
+                "iou_projection"))
+        print(f"\nmodel {args.model} ({len(source.names)} training styles), {time.perf_counter() - t0:.1f} s")
+        if rec:
+            print(f"{'reconstruction':14s} {'IoU':>5s} {'crown':>6s} {'dist r':>7s} {'lik':>5s} {'real':>5s}   "
+                  f"with the generated cards instead of ribbons: {'IoU':>5s} {'crown':>6s}")
+            for name, v in rec.items():
+                print(f"{name:14s} {v['iou']:5.2f} {v['crown_ratio']:6.2f} {v['distance']:7.3f} "
+                      f"{v['likelihood']:5.2f} {v['real_strands']:5d}   {'':44s}{v['iou_cards']:5.2f} "
+                      f"{v['crown_ratio_cards']:6.2f}")
+            rn = list(rec)
+            summary.update(_stats("recon_iou", [rec[n]["iou"] for n in rn], rn))
+            summary.update(_stats("recon_crown", [rec[n]["crown_ratio"] for n in rn], rn))
+            summary.update(_stats("recon_distance", [rec[n]["distance"] for n in rn], rn, "max"))
+            summary.update(_stats("recon_cards_iou", [rec[n]["iou_cards"] for n in rn], rn))
+            summary.update(_stats("recon_cards_crown", [rec[n]["crown_ratio_cards"] for n in rn], rn))
+        if proj:
+            print(f"{'projection':14s} {'IoU':>5s} {'nearest':>12s} {'IoU':>5s} {'(own)':>6s} {'result':>6s}   "
+                  f"with cards: {'IoU':>5s} {'near':>5s} {'result':>6s}")
+            for name, v in proj.items():
+                print(f"{name:14s} {v['iou_projection']:5.2f} {v['nearest']:>12s} {v['iou_nearest']:5.2f} "
+                      f"{v['iou_nearest_own']:6.2f} {'win' if v['win'] else 'lose':>6s}   {'':11s} "
+                      f"{v['iou_projection_cards']:5.2f} {v['iou_nearest_cards']:5.2f} "
+                      f"{'win' if v['win_cards'] else 'lose':>6s}")
+            summary["projection_wins"] = sum(v["win"] for v in proj.values())
+            summary["projection_wins_cards"] = sum(v["win_cards"] for v in proj.values())
+            summary["projection_tried"] = len(proj)
+            summary["projection_iou_mean"] = float(np.mean([v["iou_projection"] for v in proj.values()]))
+            summary["nearest_iou_mean"] = float(np.mean([v["iou_nearest"] for v in proj.values()]))
+        else:
+            print("projection: every mesh is a training style (no unseen style to project)")
+        tr = lambda k: pl.get(k + "_training", float("nan"))  # noqa: E731
+        print(f"plausibility ({pl['grid']} x {pl['grid']} grid, {pl['seconds']:.1f} s), grid vs training strands:")
+        print(f"  segments through the head  {pl['through_head_segments']:7.2%} vs {tr('through_head_segments'):7.2%}"
+              f"   (deeper than {DEEP:g} r: {pl['through_head_deep_segments']:.2%} vs "
+              f"{tr('through_head_deep_segments'):.2%}; styles with any {pl['through_head_styles']:.0%})")
+        print(f"  folded card quads          {pl['folded_quads']:7.2%} vs {tr('folded_quads'):7.2%}"
+              f"   (styles with any {pl['folded_styles']:.0%})")
+        print(f"  upward spikes              {pl['spike_rate']:7.2%} vs {tr('spike_rate'):7.2%}"
+              f"   of real strands (styles with any {pl['spike_styles']:.0%})")
+        print("  mean likelihood with / without: " + ", ".join(
+            f"{k} {pl[f'likelihood_{k}_with']:.3f} / {pl[f'likelihood_{k}_without']:.3f}"
+            for k in ("any", "through_head", "through_head_deep", "folded", "spike")) +
+            f"; Spearman(likelihood, through-head rate) {pl['likelihood_vs_through_head_spearman']:.2f}")
+        for key in ("through_head_segments", "through_head_segments_training", "through_head_deep_segments",
+                    "through_head_deep_segments_training", "folded_quads", "folded_quads_training", "spike_rate",
+                    "spike_rate_training", "likelihood_any_with", "likelihood_any_without",
+                    "likelihood_through_head_deep_with", "likelihood_through_head_deep_without",
+                    "likelihood_folded_with", "likelihood_folded_without"):
+            summary[key] = pl.get(key, float("nan"))
+
+    t0 = time.perf_counter()
+    sheet = contact_sheet(items, head, c, r, thumb=args.thumb, with_model=source is not None)
+    png = os.path.join(args.out, "fidelity.png")
+    save_png(sheet, png)
+    t_sheet = time.perf_counter() - t0
+    out_json = os.path.join(args.out, "fidelity.json")
+    summary["seconds_total"] = time.perf_counter() - t_start
+    write_json(out_json, _clean({
+        "summary": summary, "head": os.path.abspath(head_path), "model": args.model,
+        "scalp_center": c.tolist(), "scalp_radius": r, "config": cfg,
+        "definitions": {"ribbon_width_r": RIBBON_WIDTH, "root_angle_deg": ROOT_ANGLE, "root_shell_r": ROOT_SHELL,
+                        "ray_below_r": RAY_BELOW, "ray_reach_from_center_r": RAY_REACH,
+                        "crown_head_samples": CROWN_SAMPLES, "mask_size": MASK_SIZE, "views": IOU_VIEWS,
+                        "completeness_samples": COMPLETENESS_SAMPLES, "decoded_real_r": DECODED_REAL},
+        "styles": [{"name": it["name"], "path": it["path"], **it["measures"]} for it in items],
+        **({"model_measures": model_out} if model_out is not None else {}),
+    }))
+    print(f"\nwrote {out_json} and {png} ({sheet.size[0]} x {sheet.size[1]}, {t_sheet:.1f} s); "
+          f"total {summary['seconds_total']:.1f} s")
+    print("fidelity: " + " ".join(f"{k}={_fmt(v)}" for k, v in summary.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
