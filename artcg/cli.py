@@ -109,7 +109,6 @@ def cmd_preview(args):
     strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
     c, r = source.scalp_center, source.scalp_radius
     cards = [configured_cards(s, source, cfg) for s in strands]
-    extent = max(fit_extent(c, r, cards=k) for k in cards)  # one scale for every thumbnail
     thumb = args.thumb
     k = args.grid
     side = image.size[0]
@@ -123,9 +122,13 @@ def cmd_preview(args):
     sheet.paste(marked, (0, 0))
     head = scalp.head
     for i, card in enumerate(cards):
+        # each thumbnail framed on the head and its own hair, its scale stated (pixels per
+        # scalp radius), so a short style is not a speck beside the longest one
+        extent = fit_extent(c, r, cards=card)
         img = render(c, r, cards=card, head=head, size=thumb, extent=extent)
         d = ImageDraw.Draw(img)
         d.text((4, 2), f"{i + 1}  L={likelihood[i]:.2f}", fill=(30, 90, 220), font=font)
+        d.text((4, thumb - font.size - 4), f"r = {thumb * r / (2 * extent):.0f} px", fill=(90, 90, 90), font=font)
         sheet.paste(img, (side + (i % k) * 2 * thumb, (i // k) * thumb))
     save_png(sheet, args.out)
     print(f"wrote {args.out}: manifold ({side} px) and {len(cards)} previews at the {args.at} points, "

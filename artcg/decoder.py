@@ -46,7 +46,8 @@ def frozen_kernel(kernel):
 
     The raw parameters are replaced by their constrained values and each
     positivity transform by the identity, so the exported graph holds the
-    hyperparameters as plain constants (no Softplus per call).
+    hyperparameters as plain constants (no Softplus per call); stationary kernels
+    take exact differences (see ``Stationary.exact_distances``).
     """
     frozen = copy.deepcopy(kernel).requires_grad_(False)
     for module in frozen.modules():
@@ -55,6 +56,8 @@ def frozen_kernel(kernel):
                 for _, p in module.named_parameters(recurse=False):
                     p.copy_(module.positive(p))
             module.positive = nn.Identity()
+        if hasattr(module, "exact_distances"):
+            module.exact_distances = True
     return frozen
 
 

@@ -97,9 +97,16 @@ class Stationary(Kernel):
 
     # exponential and Matérn take sqrt(r^2): their K(X, X) diagonal must be exactly 0
     zero_diagonal = False
+    # the exported decoder sets this: differences are taken before squaring, so float32 keeps
+    # its precision where |a|^2 + |b|^2 - 2 a.b would cancel (a small lengthscale against
+    # large latent coordinates); (B, n, q) is small at decode time
+    exact_distances = False
 
     def scaled_sq_dist(self, x1, x2):
         ls = self.lengthscale
+        if self.exact_distances and x1 is not x2:
+            d = (x1[:, None, :] - x2[None, :, :]) / ls
+            return (d * d).sum(-1)
         if x1 is x2:
             z = x1 / ls
             return sq_dist(z, z, self.zero_diagonal)

@@ -586,7 +586,7 @@ class HairFlow:
         def walk(qi, s, t, direction):
             """Points where the iso-line leaves each quad, from (s, t) of quad qi onward."""
             along_s = bool(self.a_flows[qi])
-            out, seen = [], {qi}
+            out, pot, seen = [], [], {qi}
             for _ in range(max_steps):
                 # exit side and the fraction along it (side k runs corner k -> corner k+1)
                 if along_s:
@@ -595,6 +595,7 @@ class HairFlow:
                     side, f = (2, 1.0 - s) if direction > 0 else (0, s)
                 a, b = q[qi, side], q[qi, (side + 1) % 4]
                 out.append((1 - f) * v[a] + f * v[b])
+                pot.append((1 - f) * h[a] + f * h[b])  # the vertices' potential, interpolated
                 e = grid.side_edge[qi, side]
                 if grid.counts[e] != 2 or not self.cross_edge[e]:
                     break  # the boundary, or the grid's labelling breaks
@@ -610,14 +611,15 @@ class HairFlow:
                 if along_s != (nside % 2 == 1):
                     break  # entered through a flow edge: labelling conflict
                 qi = nxt
-            return out
+            return out, pot
 
         # the whole iso-line through the point, cut into runs like a pivotal strand; the run
         # holding the point, from the point to that run's tip
-        ahead, behind = walk(quad, s, t, 1), walk(quad, s, t, -1)
+        (ahead, h_ahead), (behind, h_behind) = walk(quad, s, t, 1), walk(quad, s, t, -1)
         line = np.array(behind[::-1] + [point(quad, s, t)] + ahead)
         here = len(behind)
-        hl = self.scalp.flow_potential(line)
+        w = np.array([(1 - s) * (1 - t), s * (1 - t), s * t, (1 - s) * t])
+        hl = np.array(h_behind[::-1] + [float(w @ h[q[quad]])] + h_ahead)
         turns = turning_points(hl, self.turn)
         # each run holding the point (two when the point is where the line turns, as at the
         # crown) offers the part from the point to its tip; the longer hair is taken, so the

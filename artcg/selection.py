@@ -199,7 +199,8 @@ def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mir
     if mirrored:
         at = mirror_strands([at], scalp.center)[0]
     out = {}
-    taken = []  # (first point, 8-point resampling) of the lines chosen so far
+    # first points and 8-point shapes of the lines chosen so far
+    taken_start, taken_shape, n_taken = np.zeros((len(missing), 3)), np.zeros((len(missing), 8, 3)), 0
     for g, layers in zip(missing.tolist(), flow.over(at, vicinity, height)):
         lines = [flow.streamline(quad, s, t) for quad, s, t in layers]
         lines = [(line, np.linalg.norm(np.diff(line, axis=0), axis=1).sum()) for line in lines]
@@ -212,13 +213,14 @@ def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mir
         longest = max(length for _, length in lines)
         lines = [line for line, length in lines if length >= 0.8 * longest]
         best = lines[0]
-        if len(lines) > 1 and taken:
-            near = [q for p0, q in taken if np.linalg.norm(p0 - best[0]) <= 2 * vicinity]
-            if near:
-                near = np.stack(near)
-                sep = [np.linalg.norm(near - _even(line, 8)[None], axis=2).mean(axis=1).min() for line in lines]
-                best = lines[int(np.argmax(sep))]
-        taken.append((best[0], _even(best, 8)))
+        if len(lines) > 1 and n_taken:
+            near = np.linalg.norm(taken_start[:n_taken] - best[0], axis=1) <= 2 * vicinity
+            if near.any():
+                shapes = np.stack([_even(line, 8) for line in lines])  # (L, 8, 3)
+                sep = np.linalg.norm(shapes[:, None] - taken_shape[:n_taken][near][None], axis=3).mean(axis=2)
+                best = lines[int(np.argmax(sep.min(axis=1)))]
+        taken_start[n_taken], taken_shape[n_taken] = best[0], _even(best, 8)
+        n_taken += 1
         out[g] = mirror_strands([best], scalp.center)[0] if mirrored else best
     return out
 

@@ -65,14 +65,25 @@ def test_manifold_markers_are_drawn_over_neighbouring_labels(small_set):
     ds, _ = small_set
     model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, fast_config())
     _, info = manifold_image(model, size=256)
-    # put style 0 just right of style 1's marker, where style 1's name (drawn after it) is written
+    # put style 0 just right of style 1's marker, where style 1's name (drawn after it) is written...
     with torch.no_grad():
         model.gplvm.X[0] = model.gplvm.X[1] + torch.tensor([12 * info["step"], 0.0], dtype=torch.float64)
     img, info = manifold_image(model, size=256)
-    u, v = latent_to_pixel(model.X[:1], info)[0]
-    disc = np.asarray(img.convert("RGB"), float)[round(v) - 1:round(v) + 2, round(u) - 1:round(u) + 2]
-    r, g, b = disc.reshape(-1, 3).T
-    assert ((r > g + 60) & (r > b + 60)).all(), disc  # the red marker, not the label's white outline
+    # ...exactly on an inked pixel of that name (red, right of style 1's marker, not style 0's)
+    rgb = np.asarray(img.convert("RGB")).astype(int)
+    u1, v1 = latent_to_pixel(model.X[1:2], info)[0]
+    u0, v0 = latent_to_pixel(model.X[:1], info)[0]
+    ink = np.argwhere((rgb[..., 0] > rgb[..., 1] + 100) & ~(rgb == (220, 30, 30)).all(-1))
+    ink = ink[(np.abs(ink[:, 0] - v1) < 12) & (ink[:, 1] > u1 + 6) & (ink[:, 1] < u1 + 60)
+              & (np.hypot(ink[:, 0] - v0, ink[:, 1] - u0) > 4)]
+    assert len(ink), "style 1's label was not found"
+    v, u = ink[np.argmin(np.abs(ink[:, 1] - (u1 + 12)))]
+    with torch.no_grad():
+        model.gplvm.X[0, 0] = info["bounds"][0] + u * info["step"]
+        model.gplvm.X[0, 1] = info["bounds"][3] - v * info["step"]
+    img, info = manifold_image(model, size=256)
+    u0, v0 = np.round(latent_to_pixel(model.X[:1], info)[0]).astype(int)
+    assert tuple(np.asarray(img.convert("RGB"))[v0, u0]) == (220, 30, 30)  # the marker, not the label
 
 
 def test_train_writes_a_complete_run(small_set, tmp_path):
