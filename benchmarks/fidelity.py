@@ -263,13 +263,18 @@ def polyline_distance(points, strands, piece=None, chunk=400):
     t0, t1 = (j / k[seg])[:, None], ((j + 1) / k[seg])[:, None]
     A, B = a[seg] + t0 * (b - a)[seg], a[seg] + t1 * (b - a)[seg]
     mid, half = (A + B) / 2, np.linalg.norm(B - A, axis=1).max() / 2
-    tree = cKDTree(mid)
+    # the midpoint is on its segment: the distance to it is an upper bound
+    return _exact_min(p, cKDTree(mid), half, lambda q, m: _segment_distance(q, A[m], B[m]), chunk)
+
+
+def _exact_min(p, tree, reach, distance, chunk):
+    """(N,) exact least ``distance(points, pieces)`` over pieces whose anchor (in ``tree``)
+    lies within the nearest anchor's distance plus ``reach`` (a piece's size), in chunks."""
     out = np.empty(len(p))
     for lo in range(0, len(p), chunk):
         q = p[lo:lo + chunk]
-        upper = tree.query(q)[0]           # the midpoint is on a segment: an upper bound
-        i, m = _pairs(tree, q, upper + half + 1e-12)
-        out[lo:lo + chunk] = _min_by_group(_segment_distance(q[i], A[m], B[m]), i, len(q))
+        i, m = _pairs(tree, q, tree.query(q)[0] + reach + 1e-12)
+        out[lo:lo + chunk] = _min_by_group(distance(q[i], m), i, len(q))
     return out
 
 
@@ -296,15 +301,9 @@ def mesh_distance(points, mesh, chunk=400):
     tri = np.asarray(mesh.vertices, np.float64)[f]
     cen = tri.mean(1)
     reach = np.linalg.norm(tri - cen[:, None], axis=2).max()
-    tree = cKDTree(cen)
-    out = np.empty(len(p))
-    for lo in range(0, len(p), chunk):
-        q = p[lo:lo + chunk]
-        upper = tree.query(q)[0]           # the centroid is on its triangle: an upper bound
-        i, m = _pairs(tree, q, upper + reach + 1e-12)
-        d = _point_triangle_distance(q[i], tri[m, 0], tri[m, 1], tri[m, 2])
-        out[lo:lo + chunk] = _min_by_group(d, i, len(q))
-    return out
+    # the centroid is on its triangle: the distance to it is an upper bound
+    return _exact_min(p, cKDTree(cen), reach, lambda q, m: _point_triangle_distance(q, tri[m, 0], tri[m, 1], tri[m, 2]),
+                      chunk)
 
 
 def radial_hits(center, directions, t0, t1, mesh, chunk=200000):
