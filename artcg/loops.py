@@ -55,20 +55,6 @@ class LoopReport:
     poles_hit: int = 0  # flow lines stopped at an interior pole
 
 
-def quad_edges(quads):
-    """Unique edges of (Q, 4) quads and the number of quads on each.
-
-    Returns
-    -------
-    edges : (E, 2) int, sorted vertex pairs
-    counts : (E,) int
-    """
-    q = np.asarray(quads, np.int64)
-    e = np.sort(np.concatenate([q[:, [0, 1]], q[:, [1, 2]], q[:, [2, 3]], q[:, [3, 0]]]), axis=1)
-    edges, counts = np.unique(e, axis=0, return_counts=True)
-    return edges, counts
-
-
 def submeshes(quads, n_vertices):
     """Label each quad with its connected sub-mesh.
 

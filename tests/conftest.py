@@ -101,7 +101,6 @@ def flow_truth_error(strands, real, truth, vertices, faces, radius, tubes_only=F
         dense_lines.append((p, d))
     owner = np.concatenate([np.full(len(p), k) for k, (p, _) in enumerate(dense_lines)])
     tp = np.concatenate([p for p, _ in dense_lines])
-    tt = np.concatenate([d for _, d in dense_lines])
     tree = cKDTree(tp)
     cos = []
     for strand in pts:
