@@ -28,11 +28,12 @@ sys.path.insert(0, ROOT)
 from artcg.config import ConfigError, generative_part, load_config  # noqa: E402
 from artcg.dataset import extract, load_dataset, synthetic_dataset  # noqa: E402
 from artcg.evaluate import leave_one_out, reconstruction  # noqa: E402
-from artcg.gplvm import GPLVMError  # noqa: E402
+from artcg.gp import GPLVMError  # noqa: E402
 from artcg.kernels import make_kernel  # noqa: E402
 from artcg.mesh import MeshError  # noqa: E402
 from artcg.files import save_png, write_json  # noqa: E402
-from artcg.model import check_training_data, save_model, train_model  # noqa: E402
+from artcg.model import save_model  # noqa: E402
+from artcg.training import check_training_data, train_model  # noqa: E402
 from artcg.plots import loss_image, manifold_image  # noqa: E402
 
 DEFAULT_DATA = os.path.join(ROOT, "data")
@@ -138,7 +139,9 @@ def main(argv=None):
     if not args.no_loo:
         try:
             loo = leave_one_out(strands, ds.roots, ds.scalp_center, radius, list(ds.names), cfg, progress=True)
-            print(f"leave-one-out error: {loo['mean_radii']:.4f} scalp radii ({loo['mean_units']:.4g} mesh units)")
+            print(f"leave-one-out error: {loo['mean_radii']:.4f} scalp radii ({loo['mean_units']:.4g} mesh units); "
+                  f"baselines: nearest training style {loo['nearest_radii']:.4f}, mean style "
+                  f"{loo['mean_style_radii']:.4f}")
         except GPLVMError as exc:
             loo = {"skipped": str(exc)}
             print(f"leave-one-out skipped: {exc}", file=sys.stderr)
@@ -148,8 +151,7 @@ def main(argv=None):
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.tmp-", dir=parent)
     try:
-        image, model.manifold = manifold_image(model)
-        save_png(image, os.path.join(tmp, "manifold.png"))
+        save_png(manifold_image(model), os.path.join(tmp, "manifold.png"))
         save_png(loss_image(history), os.path.join(tmp, "loss.png"))
         save_model(model, tmp)
         metrics = {

@@ -4,10 +4,11 @@ A variational posterior ``q(X) = prod_n N(mu_n, diag(S_n))`` over the latent
 points and m inducing inputs Z replace the point estimate of X; the objective
 is the negative of the collapsed lower bound
 
-    F = -nd/2 log(2 pi s2) - tr(YY^T) / (2 s2) + tr(C YY^T C^T) / (2 s2^2) - d/2 log|B|
-        - d / (2 s2) (psi0 - tr(Kmm^-1 Psi2)) - KL(q(X) || N(0, I))
+    F = -nd/2 log(2 pi s2) - tr(YY^T) / (2 s2) + tr(c YY^T c^T) / (2 s2^2) - d/2 log|B|
+        - d / (2 s2) (psi0 - tr(C)) - KL(q(X) || N(0, I))
 
-with ``B = I + L^-1 Psi2 L^-T / s2`` (``Kmm = L L^T``) and ``C = LB^-1 L^-1 Psi1^T``.
+with ``C = L^-1 Psi2 L^-T`` (``Kmm = L L^T``, so tr(C) = tr(Kmm^-1 Psi2)),
+``B = I + C / s2 = LB LB^T`` and ``c = LB^-1 L^-1 Psi1^T`` (m x n).
 Y enters only through ``tr(YY^T)`` and ``YY^T`` (n x n), computed once: an
 iteration costs O(n^2 m + n m^2 + m^3), whatever the number d of strand values.
 
@@ -20,12 +21,13 @@ dimensions) for every other kernel and for sums.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
-from .gplvm import jitchol
+from .gp import LatentGP, jitchol
 from .kernels import RBF, Linear, Positive
 
 QUADRATURE_POINTS = 8  # Gauss-Hermite nodes per latent dimension
@@ -83,48 +85,45 @@ def psi_statistics(kernel, mu, S, Z):
     return psi_quadrature(kernel, mu, S, Z)
 
 
-class BayesianGPLVM(nn.Module):
-    """Bayesian GP-LVM on normalised data.
+class BoundPieces(NamedTuple):
+    """The shared quantities of the bound and the predictive distribution (see the module docstring)."""
+
+    S: torch.Tensor       # (n, q) variances of q(X)
+    psi0: torch.Tensor    # scalar
+    psi1: torch.Tensor    # (n, m)
+    C: torch.Tensor       # (m, m) L^-1 Psi2 L^-T
+    L: torch.Tensor       # (m, m) Cholesky factor of Kmm (with jitter)
+    LB: torch.Tensor      # (m, m) Cholesky factor of B = I + C / s2
+    c: torch.Tensor       # (m, n) LB^-1 L^-1 Psi1^T
+    s2: torch.Tensor      # noise variance
+
+
+class BayesianGPLVM(LatentGP):
+    """Bayesian GP-LVM on normalised data (see :class:`artcg.gp.LatentGP` for Y, X, kernel and noise).
 
     Parameters
     ----------
-    Y : (n, d) array, normalised
     X : (n, q) array, initial means of q(X) (``X`` is the mean, like the GP-LVM's points)
-    kernel : artcg.kernels.Kernel
     Z : (m, q) array, initial inducing inputs
     X_variance : float or (n, q) array, initial variances of q(X)
-    noise, noise_floor : Gaussian noise variance, its initial value and floor
     """
 
+    kind = "bayesian"
     prior = True  # the KL term plays the prior's part; projection uses N(0, I) too
 
-    def __init__(self, Y, X, kernel, Z, X_variance=0.1, noise=0.1, noise_floor=1e-6):
-        super().__init__()
-        Y = torch.as_tensor(np.asarray(Y), dtype=torch.float64)
-        self.register_buffer("Y", Y)
-        self.register_buffer("YYt", Y @ Y.T)
+    def __init__(self, Y, X, kernel, Z, X_variance=0.1, noise=0.1, noise_floor=1e-6, noise_max=None):
+        super().__init__(Y, X, kernel, noise, noise_floor, noise_max)
         self.trYY = float(torch.trace(self.YYt))
-        self.X = nn.Parameter(torch.as_tensor(np.asarray(X), dtype=torch.float64).clone())
         self.Z = nn.Parameter(torch.as_tensor(np.asarray(Z), dtype=torch.float64).clone())
-        self.kernel = kernel.double()
         self.variance_positive = Positive(1e-10)
         S0 = torch.as_tensor(np.broadcast_to(np.asarray(X_variance, np.float64), self.X.shape).copy())
         self.raw_X_variance = nn.Parameter(self.variance_positive.inverse(S0))
-        self.noise_positive = Positive(noise_floor)
-        self.raw_noise = nn.Parameter(self.noise_positive.inverse(noise).reshape(()))
-        self.noise_floor = float(noise_floor)
 
-    n = property(lambda self: self.Y.shape[0])
-    d = property(lambda self: self.Y.shape[1])
     m = property(lambda self: self.Z.shape[0])
 
     @property
     def X_variance(self):
         return self.variance_positive(self.raw_X_variance)
-
-    @property
-    def noise(self):
-        return self.noise_positive(self.raw_noise)
 
     def _pieces(self):
         S = self.X_variance
@@ -139,7 +138,7 @@ class BayesianGPLVM(nn.Module):
         s2 = self.noise
         LB, _ = jitchol(eye + C / s2, "B = I + L^-1 Psi2 L^-T / noise")
         c = torch.linalg.solve_triangular(LB, torch.linalg.solve_triangular(L, psi1.T, upper=False), upper=False)
-        return S, psi0, psi1, C, L, LB, c, s2
+        return BoundPieces(S, psi0, psi1, C, L, LB, c, s2)
 
     def bound(self):
         """The variational lower bound F on log p(Y) (a scalar; larger is better)."""
@@ -157,12 +156,6 @@ class BayesianGPLVM(nn.Module):
 
     loss = nll
 
-    def forward(self):
-        return self.loss()
-
-    def noise_at_floor(self):
-        return self.noise.item() < self.noise_floor * 1.05 + 1e-12
-
     def posterior_parts(self):
         """(inputs Z, alpha (m, d), factor (m, m), jitter) of the sparse predictive distribution.
 
@@ -171,7 +164,8 @@ class BayesianGPLVM(nn.Module):
         with ``F = L^-T chol(I - B^-1)``.
         """
         with torch.no_grad():
-            _, _, _, _, L, LB, c, s2 = self._pieces()
+            p = self._pieces()
+            L, LB, c, s2 = p.L, p.LB, p.c, p.s2
             eye = torch.eye(self.m, dtype=torch.float64)
             LBi_cY = torch.linalg.solve_triangular(LB.T, c @ self.Y, upper=True)
             alpha = torch.linalg.solve_triangular(L.T, LBi_cY, upper=True) / s2

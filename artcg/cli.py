@@ -66,13 +66,14 @@ def cmd_generate(args):
     return 0
 
 
-def preview_points(source, info, k, at, grid=128):
+def preview_points(source, k, at, grid=128):
     """k*k latent points and their image coordinates (u, v) on the manifold image.
 
     ``grid``: the centres of a k x k grid over the window; ``peaks``: the k*k
     highest local maxima of the likelihood (the dissertation's suggested previews).
     """
-    size, step, (x0, _, _, y1) = info["size"], info["step"], info["bounds"]
+    window = source.manifold
+    size = window.size
     if at == "grid":
         cells = (np.arange(k) + 0.5) / k * size
         uu, vv = np.meshgrid(cells, cells)
@@ -84,10 +85,7 @@ def preview_points(source, info, k, at, grid=128):
         rows, cols = np.nonzero(peak)
         order = np.argsort(-lik[rows, cols], kind="stable")[: k * k]
         uv = np.stack([cols[order] + 0.5, rows[order] + 0.5], 1) * (size / grid)
-    latent = np.tile(np.asarray(info["fixed"], np.float64), (len(uv), 1))
-    latent[:, info["dims"][0]] = x0 + uv[:, 0] * step
-    latent[:, info["dims"][1]] = y1 - uv[:, 1] * step
-    return latent, uv
+    return window.to_latent(uv), uv
 
 
 def cmd_preview(args):
@@ -102,8 +100,8 @@ def cmd_preview(args):
 
     source = Source(args.model)
     cfg = _config(source, args)
-    image, info = source.manifold_image()
-    latent, uv = preview_points(source, info, args.grid, args.at)
+    image = source.manifold_image()
+    latent, uv = preview_points(source, args.grid, args.at)
     strands, _, likelihood = source.decode(latent)
     scalp = Scalp(source.scalp_center, source.scalp_radius, _head(args.head))
     strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])

@@ -19,7 +19,8 @@ DEFAULTS = {
     "augment": {"mirror": False},
     # the GP-LVM (train.py); command-line options override these
     "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
-              "prior": False, "noise": "pca", "noise_floor": 1e-6, "adam_iters": 100, "adam_lr": 0.05,
+              "prior": False, "noise": "pca", "noise_floor": 1e-6, "noise_max": 1e-3, "lengthscale_min": 1.0,
+              "representation": "root_frame", "init": "mds", "adam_iters": 100, "adam_lr": 0.05,
               "lbfgs_iters": 500, "restarts": "auto", "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)
     "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False},
@@ -80,6 +81,16 @@ def _check(cfg, source):
             fail(f"train.{key} must be a non-negative number, got {t[key]!r}")
     if t["noise"] != "pca" and not t["noise"] > t["noise_floor"]:
         fail(f"train.noise ({t['noise']}) must exceed train.noise_floor ({t['noise_floor']})")
+    if not isinstance(t["noise_max"], (int, float)) or isinstance(t["noise_max"], bool) \
+            or not t["noise_max"] > t["noise_floor"]:
+        fail(f"train.noise_max must be a number above train.noise_floor ({t['noise_floor']}), got {t['noise_max']!r}")
+    if not isinstance(t["lengthscale_min"], (int, float)) or isinstance(t["lengthscale_min"], bool) \
+            or t["lengthscale_min"] < 0:
+        fail(f"train.lengthscale_min must be a non-negative number, got {t['lengthscale_min']!r}")
+    if t["representation"] not in ("world", "root_frame"):
+        fail(f"train.representation must be 'world' or 'root_frame', got {t['representation']!r}")
+    if t["init"] not in ("pca", "mds"):
+        fail(f"train.init must be 'pca' or 'mds', got {t['init']!r}")
     if t["model"] not in ("gplvm", "bayesian"):
         fail(f"train.model must be 'gplvm' or 'bayesian', got {t['model']!r}")
     if not isinstance(t["inducing"], int) or isinstance(t["inducing"], bool) or t["inducing"] < 1:

@@ -4,7 +4,7 @@ The graph maps ``latent`` (B, q) to
 
 * ``strands`` (B, S, P, 3): mesh units, normalisation undone inside the graph;
 * ``variance`` (B,): predictive variance of each strand coordinate, mesh units squared;
-* ``likelihood`` (B,): the normalised likelihood ``sqrt(noise / (noise + v))`` in (0, 1]
+* ``likelihood`` (B,): the normalised likelihood ``1 - v / k(x, x)`` in [0, 1]
 
 exactly as :meth:`artcg.model.HairModel.predict` defines them. Everything that
 needs a factorisation is done once at export: ``alpha' = scale K^-1 Y`` and
@@ -31,9 +31,29 @@ from . import __version__
 from .files import atomic_write
 
 OPSET = 18  # >= 17 asked for; 18 is what the torch.export-based exporter emits natively
-LIKELIHOOD_DEFINITION = ("likelihood = sqrt(noise / (noise + v)), v = k(x,x) - k(x,X) K^-1 k(X,x) the latent "
-                         "predictive variance in normalised units; 1 where the model is certain")
-VARIANCE_DEFINITION = "variance = scale^2 * v: predictive variance of each strand coordinate, mesh units squared"
+# the variance each model kind writes into the graph (likelihood_definition states the one exported)
+LATENT_VARIANCE = {
+    "gplvm": "v = k(x,x) - k(x,X) K^-1 k(X,x), K = k(X,X) + noise I (the GP-LVM's exact predictive variance)",
+    "bayesian": "v = k(x,x) - k(x,Z) (Kmm^-1 - Sigma) k(Z,x), Sigma = (Kmm + Psi2 / noise)^-1 (the Bayesian "
+                "GP-LVM's sparse predictive variance over inducing inputs Z)",
+}
+VARIANCE_FEATURES = {
+    "world": "each strand coordinate",
+    "root_frame": "each root-frame feature (offsets, segment lengths, reach-scaled directions; lengths)",
+}
+
+
+def likelihood_definition(model):
+    """The ``likelihood_definition`` metadata string for this model kind."""
+    return (f"likelihood = 1 - v / k(x,x) in [0, 1], the share of the prior variance the training styles "
+            f"explain at x: 1 at a training style, 0 far from all; {LATENT_VARIANCE[model.gplvm.kind]}, "
+            "normalised units")
+
+
+def variance_definition(model):
+    """The ``variance_definition`` metadata string for this model's representation."""
+    return (f"variance = scale^2 * v: predictive variance of {VARIANCE_FEATURES[model.representation.kind]}, "
+            "mesh units squared")
 FORBIDDEN_OPS = {"Cholesky", "Inverse", "Solve", "CDist", "Det"}
 
 
@@ -81,21 +101,22 @@ class Decoder(nn.Module):
             self.register_buffer("alpha", (post.alpha * model.scale).to(dtype))          # (n, d)
             self.register_buffer("mean", torch.from_numpy(np.asarray(model.mean)).to(dtype))  # (d,)
             self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
-            self.register_buffer("noise", torch.tensor(post.noise, dtype=dtype))
             self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
+            # features -> world strands (root frames, reach, rest as constants)
+            self.to_strands = model.representation.decoder(dtype)
 
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
-        strands = (Ks @ self.alpha + self.mean).reshape(-1, self.S, self.P, 3)
+        strands = self.to_strands(Ks @ self.alpha + self.mean)             # (B, S, P, 3)
         w = Ks @ self.factor                                               # (B, r)
-        v = (self.kernel.diag(latent) - (w * w).sum(-1)).clamp_min(0.0)
-        return strands, v * self.scale2, torch.sqrt(self.noise / (self.noise + v))
+        prior = self.kernel.diag(latent)
+        v = (prior - (w * w).sum(-1)).clamp_min(0.0)
+        return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0)
 
 
 def metadata(model, dtype_name, manifold_image=None):
     """``metadata_props`` of the exported graph: everything a host needs besides the graph."""
     S, P = model.shape
-    m = model.manifold or {}
     return {
         "artcg_version": __version__,
         "format": "artcg-decoder-1",
@@ -112,15 +133,15 @@ def metadata(model, dtype_name, manifold_image=None):
         "noise_units": repr(float(model.posterior.noise * model.scale ** 2)),
         "training_names": json.dumps(list(model.names)),
         "training_latent": json.dumps(np.asarray(model.X).round(9).tolist()),
-        "manifold": json.dumps(m),
+        "manifold": json.dumps(model.manifold.as_dict()),
         "manifold_image": manifold_image or "",
         "manifold_pixel_mapping": ("image coordinates (u, v) in pixels from the top-left corner of the "
                                    "size x size manifold image (pixel (i, j) covers [i, i+1) x [j, j+1)) <-> "
                                    "latent[dims[0]] = bounds[0] + u * step, latent[dims[1]] = bounds[3] - v * step, "
                                    "other dimensions = fixed; brightness = likelihood at the pixel centre"),
         "outputs": "strands (B, S, P, 3) mesh units, Y up, root first; variance (B,); likelihood (B,)",
-        "likelihood_definition": LIKELIHOOD_DEFINITION,
-        "variance_definition": VARIANCE_DEFINITION,
+        "likelihood_definition": likelihood_definition(model),
+        "variance_definition": variance_definition(model),
         # the resolved config: lets a host extract new meshes onto the same roots (artcg project)
         "config": json.dumps(model.config, sort_keys=True),
     }
@@ -128,15 +149,16 @@ def metadata(model, dtype_name, manifold_image=None):
 
 def parity_latents(model, grid=24, beyond=256, seed=0):
     """Latent points for the parity check: a grid over the manifold window plus random points beyond it."""
-    latent, info = model.manifold_grid(size=grid)
-    x0, x1, y0, y1 = info["bounds"]
+    window = model.manifold
+    latent = window.grid(grid)
+    x0, x1, y0, y1 = window.bounds
     rng = np.random.default_rng(seed)
-    far = np.tile(np.asarray(info["fixed"]), (beyond, 1))
+    far = np.tile(np.asarray(window.fixed), (beyond, 1))
     cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2
-    far[:, info["dims"][0]] = cx + rng.uniform(-4, 4, beyond) * half
-    far[:, info["dims"][1]] = cy + rng.uniform(-4, 4, beyond) * half
+    far[:, window.dims[0]] = cx + rng.uniform(-4, 4, beyond) * half
+    far[:, window.dims[1]] = cy + rng.uniform(-4, 4, beyond) * half
     if model.latent_dim > 2:
-        others = [d for d in range(model.latent_dim) if d not in info["dims"]]
+        others = [d for d in range(model.latent_dim) if d not in window.dims]
         far[:, others] += rng.normal(0, 2 * half, (beyond, len(others)))
     return np.concatenate([latent, far])
 
@@ -203,9 +225,7 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     path = os.fspath(path)
     stem = os.path.splitext(os.path.basename(path))[0]
     png_name = f"{stem}_manifold.png" if manifold_png else None
-    image = None
-    if manifold_png or not model.manifold:
-        image, model.manifold = manifold_image(model)
+    image = manifold_image(model) if manifold_png else None
     proto = to_onnx(model, dtype)
     for key, value in metadata(model, dtype, png_name).items():
         entry = proto.metadata_props.add()

@@ -46,14 +46,14 @@ class Source:
             m = self.model
             self.latent_dim, self.names, self.training_latent = m.latent_dim, list(m.names), m.X
             self.scalp_center, self.scalp_radius, self.roots = m.scalp_center, m.scalp_radius, m.roots
-            self.config, self.manifold = resolved(m.config), dict(m.manifold)
+            self.config, self.manifold = resolved(m.config), m.manifold
         elif os.path.isfile(path) and path.lower().endswith(".onnx"):
             from .runtime import Runtime
             self.model = None
             self.runtime = rt = Runtime(path)
             self.latent_dim, self.names, self.training_latent = rt.latent_dim, rt.names, rt.training_latent
             self.scalp_center, self.scalp_radius, self.roots = rt.scalp_center, rt.scalp_radius, rt.roots
-            self.config, self.manifold = resolved(rt.meta.get("config")), dict(rt.meta["manifold"])
+            self.config, self.manifold = resolved(rt.meta.get("config")), rt.window
         else:
             raise ValueError(f"{path}: not a run directory (train.py) or a .onnx decoder (export.py)")
 
@@ -64,34 +64,28 @@ class Source:
         return tuple(np.asarray(a, np.float64) for a in self.runtime.decode(latent))
 
     def manifold_image(self):
-        """The manifold image (PIL) and its window info."""
+        """The manifold image (PIL) of the window ``self.manifold`` (:class:`artcg.manifold.Window`)."""
         from PIL import Image
         if self.model is not None:
             from .plots import manifold_image
-            img, info = manifold_image(self.model)
-            return img, info
+            return manifold_image(self.model)
         png = self.runtime.manifold_image_path()
         if not png or not os.path.isfile(png):
             raise ValueError(f"{self.path}: its manifold image {png!r} is missing; re-run export.py")
-        return Image.open(png).convert("RGB"), self.manifold
+        return Image.open(png).convert("RGB")
 
     def likelihood_grid(self, n=128):
         """Normalised likelihood (n, n) at the pixel centres of an n x n grid over the manifold window.
 
         Row 0 is the top, like the manifold image (whose own pixels carry markers and labels).
         """
-        m = self.manifold
-        x0, x1, y0, y1 = m["bounds"]
-        step = (x1 - x0) / n
-        cells = (np.arange(n) + 0.5) * step
-        gx, gy = np.meshgrid(x0 + cells, y1 - cells)
-        latent = np.tile(np.asarray(m["fixed"], np.float64), (n * n, 1))
-        latent[:, m["dims"][0]], latent[:, m["dims"][1]] = gx.ravel(), gy.ravel()
+        latent = self.manifold.grid(n)
         if self.model is not None:
             import torch
             post = self.model.posterior
             with torch.no_grad():
-                lik = post.likelihood(post.variance(torch.from_numpy(latent))).numpy()
+                z = torch.from_numpy(latent)
+                lik = post.likelihood(z, post.variance(z)).numpy()
         else:  # chunks: each decode also returns the strands
             lik = np.concatenate([self.decode(chunk)[2] for chunk in np.array_split(latent, max(1, n * n // 2048))])
         return lik.reshape(n, n)
@@ -105,23 +99,16 @@ class Source:
 
 
 def _project_onnx(source, strands, starts=3):
-    """Projection with onnxruntime alone: Nelder-Mead on the negative log predictive density.
-
-    ``-log p(y | x) = d/2 log(s2) + |y - mean(x)|^2 / (2 s2) + const`` with
-    ``s2 = variance(x) + noise`` per coordinate (mesh units), from the nearest
-    training points' latents.
-    """
+    """Projection with onnxruntime alone: Nelder-Mead on the distance objective of
+    :func:`artcg.gp.project`, the mean square difference between y and the decoded
+    strands, from the nearest training points' latents."""
     from scipy.optimize import minimize
 
-    rt = source.runtime
-    d = strands[0].size
     train = source.decode(source.training_latent)[0].reshape(len(source.training_latent), -1)
     out = []
     for y in strands.reshape(len(strands), -1):
         def nlp(z):
-            mean, var, _ = source.decode(z[None])
-            s2 = var[0] + rt.noise
-            return 0.5 * np.log(s2) + 0.5 * ((y - mean[0].ravel()) ** 2).mean() / s2
+            return ((y - source.decode(z[None])[0][0].ravel()) ** 2).mean()
         order = np.argsort(((train - y) ** 2).sum(1))[:starts]
         best = min((minimize(nlp, source.training_latent[i], method="Nelder-Mead",
                              options={"xatol": 1e-4, "fatol": 1e-9, "maxiter": 400 * source.latent_dim})

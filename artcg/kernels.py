@@ -37,6 +37,25 @@ class Positive(nn.Module):
         return v + torch.log(-torch.expm1(-v))  # log(expm1(v)) without overflow
 
 
+class Bounded(nn.Module):
+    """Logistic transform ``value = floor + (ceiling - floor) * sigmoid(raw)`` and its inverse."""
+
+    def __init__(self, floor, ceiling):
+        super().__init__()
+        if not ceiling > floor:
+            raise ValueError(f"a bounded hyperparameter needs ceiling > floor, got {floor} .. {ceiling}")
+        self.floor, self.ceiling = float(floor), float(ceiling)
+
+    def forward(self, raw):
+        return self.floor + (self.ceiling - self.floor) * torch.sigmoid(raw)
+
+    def inverse(self, value):
+        f = (torch.as_tensor(value, dtype=torch.float64) - self.floor) / (self.ceiling - self.floor)
+        if ((f <= 0) | (f >= 1)).any():
+            raise ValueError(f"a bounded hyperparameter must lie inside ({self.floor}, {self.ceiling}), got {value}")
+        return torch.log(f) - torch.log1p(-f)
+
+
 def _param(value, shape):
     """A raw parameter initialised so that Positive() gives ``value``."""
     value = torch.full(shape, float(value), dtype=torch.float64) if not torch.is_tensor(value) else value
@@ -78,14 +97,22 @@ class Kernel(nn.Module):
 
 
 class Stationary(Kernel):
-    """``variance * profile(r)`` with ``r^2 = sum_j (x_j - x'_j)^2 / lengthscale_j^2``."""
+    """``variance * profile(r)`` with ``r^2 = sum_j (x_j - x'_j)^2 / lengthscale_j^2``.
 
-    def __init__(self, q, ard=True, variance=1.0, lengthscale=1.0):
+    ``lengthscale_min``: a floor under every lengthscale (latent units), so
+    neighbouring latent points stay correlated and the space between training
+    styles blends them (:func:`artcg.training.train_model` sets it from
+    ``train.lengthscale_min``). It is added outside the positivity transform,
+    ``lengthscale = lengthscale_min + softplus(raw)``, so a frozen kernel keeps it.
+    """
+
+    def __init__(self, q, ard=True, variance=1.0, lengthscale=1.0, lengthscale_min=0.0):
         super().__init__()
         self.q, self.ard = q, ard
         self.positive = Positive()
+        self.lengthscale_min = float(lengthscale_min)
         self.raw_variance = _param(variance, ())
-        self.raw_lengthscale = _param(lengthscale, (q if ard else 1,))
+        self.raw_lengthscale = _param(lengthscale, (q if ard else 1,))  # starts at floor + lengthscale
 
     @property
     def variance(self):
@@ -93,7 +120,7 @@ class Stationary(Kernel):
 
     @property
     def lengthscale(self):
-        return self.positive(self.raw_lengthscale)
+        return self.lengthscale_min + self.positive(self.raw_lengthscale)
 
     # exponential and Matérn take sqrt(r^2): their K(X, X) diagonal must be exactly 0
     zero_diagonal = False
@@ -288,7 +315,7 @@ def scale_variances(kernel, factor):
 KERNELS = {k.name: k for k in (RBF, Exponential, Linear, Matern32, Matern52, Bias, White)}
 
 
-def make_kernel(spec, q, ard=True):
+def make_kernel(spec, q, ard=True, lengthscale_min=0.0):
     """Kernel from a spec like ``"rbf"`` or ``"rbf+linear+bias"``.
 
     Parameters
@@ -299,11 +326,14 @@ def make_kernel(spec, q, ard=True):
         Latent dimension.
     ard : bool
         One lengthscale (stationary) or variance (linear) per latent dimension.
+    lengthscale_min : float
+        Floor under the lengthscales of the stationary parts (latent units).
     """
     names = [s.strip().lower() for s in str(spec).split("+")]
     unknown = [n for n in names if n not in KERNELS]
     if unknown or not names:
         raise ValueError(f"unknown kernel {', '.join(unknown) or spec!r} in {spec!r}; "
                          f"use one of {', '.join(KERNELS)} or a sum such as rbf+linear")
-    parts = [KERNELS[n](q, ard=ard) for n in names]
+    parts = [KERNELS[n](q, ard=ard, lengthscale_min=lengthscale_min) if issubclass(KERNELS[n], Stationary)
+             else KERNELS[n](q, ard=ard) for n in names]
     return parts[0] if len(parts) == 1 else Sum(parts)

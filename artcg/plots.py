@@ -14,30 +14,20 @@ def _font(size):
         return ImageFont.load_default()
 
 
-def manifold_likelihood(model, size=None, margin=None):
-    """Normalised likelihood on the manifold image's pixel grid.
-
-    Returns
-    -------
-    (likelihood (size, size) float64 in (0, 1], row 0 at the top; info dict from
-    :meth:`artcg.model.HairModel.manifold_grid`)
-    """
-    latent, info = model.manifold_grid(size, margin)
+def manifold_likelihood(model, size=None):
+    """Normalised likelihood (n, n) float64 in (0, 1] at the pixel centres of an n x n image of the
+    model's manifold window (default n: the window's size), row 0 at the top."""
+    window = model.manifold
+    n = window.size if size is None else int(size)
+    latent = window.grid(n)
     post = model.posterior
     with torch.no_grad():
-        lik = torch.cat([post.likelihood(post.variance(torch.from_numpy(chunk)))
-                         for chunk in np.array_split(latent, max(1, len(latent) // 16384))])
-    return lik.numpy().reshape(info["size"], info["size"]), info
+        chunks = [torch.from_numpy(c) for c in np.array_split(latent, max(1, len(latent) // 16384))]
+        lik = torch.cat([post.likelihood(c, post.variance(c)) for c in chunks])
+    return lik.numpy().reshape(n, n)
 
 
-def latent_to_pixel(latent, info):
-    """(m, q) latent points -> (m, 2) pixel coordinates (column, row) of the manifold image."""
-    x0, _, _, y1 = info["bounds"]
-    z = np.asarray(latent, np.float64)[:, info["dims"]]
-    return np.stack([(z[:, 0] - x0) / info["step"], (y1 - z[:, 1]) / info["step"]], axis=1)
-
-
-def manifold_image(model, size=None, margin=None):
+def manifold_image(model):
     """The latent manifold (dissertation fig. 3.10) as an RGB image.
 
     Brightness is the normalised likelihood (white = 1); training hairstyles
@@ -46,22 +36,23 @@ def manifold_image(model, size=None, margin=None):
 
     Returns
     -------
-    (PIL.Image.Image, info dict: dims, bounds, size, step, fixed; see
-    :meth:`artcg.model.HairModel.manifold_grid` for the pixel <-> latent mapping)
+    PIL.Image.Image of the model's manifold window (:class:`artcg.manifold.Window`,
+    which also maps its pixels to latent points)
     """
-    lik, info = manifold_likelihood(model, size, margin)
+    window = model.manifold
+    lik = manifold_likelihood(model)
     grey = np.clip(np.round(lik * 255), 0, 255).astype(np.uint8)
     img = Image.fromarray(np.repeat(grey[:, :, None], 3, axis=2), "RGB")
     draw = ImageDraw.Draw(img)
-    font = _font(max(9, info["size"] // 40))
-    radius = max(2, info["size"] // 120)
-    points = latent_to_pixel(model.X, info)
+    font = _font(max(9, window.size // 40))
+    radius = max(2, window.size // 120)
+    points = window.to_pixel(model.X)
     for (cx, cy), name in zip(points, model.names):
         draw.text((cx + radius + 2, cy - radius - 2), name, fill=(200, 0, 0), font=font,
                   stroke_width=1, stroke_fill=(255, 255, 255))
     for cx, cy in points:  # markers last: a neighbour's label never hides a training point
         draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], fill=(220, 30, 30), outline=(0, 0, 0))
-    return img, info
+    return img
 
 
 def loss_image(history, width=640, height=400):

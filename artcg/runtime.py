@@ -18,6 +18,8 @@ import os
 import numpy as np
 import onnxruntime as ort
 
+from .manifold import Window
+
 _JSON_KEYS = ("roots", "scalp_center", "training_names", "training_latent", "manifold", "config")
 
 
@@ -55,6 +57,7 @@ class Runtime:
         self.names = list(self.meta["training_names"])
         self.training_latent = np.asarray(self.meta["training_latent"], np.float64)
         self.dtype = np.dtype(raw["dtype"])
+        self.window = Window.from_dict(self.meta["manifold"])
         self._input = self.session.get_inputs()[0].name
 
     def decode(self, latent):
@@ -87,17 +90,12 @@ class Runtime:
         (u, v) are pixels from the image's top-left corner, as a mouse reports
         them; pixel (i, j) covers [i, i+1) x [j, j+1), its centre is (i + 0.5, j + 0.5).
         """
-        m = self.meta["manifold"]
-        z = np.asarray(m["fixed"], np.float64).copy()
-        z[m["dims"][0]] = m["bounds"][0] + u * m["step"]
-        z[m["dims"][1]] = m["bounds"][3] - v * m["step"]
-        return z
+        return self.window.to_latent([[u, v]])[0]
 
     def latent_to_pixel(self, latent):
         """Image coordinates (u, v) of latent point (q,) on the manifold image."""
-        m = self.meta["manifold"]
-        z = np.asarray(latent, np.float64)
-        return (z[m["dims"][0]] - m["bounds"][0]) / m["step"], (m["bounds"][3] - z[m["dims"][1]]) / m["step"]
+        u, v = self.window.to_pixel(latent)[0]
+        return float(u), float(v)
 
     def manifold_image_path(self):
         """Path of the manifold image written beside the decoder, or None."""

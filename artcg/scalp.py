@@ -49,6 +49,7 @@ class Scalp:
                 normals = -normals
             self._normals = normals
             self._tree = cKDTree(self._samples)
+            self._box = np.asarray(head.bounds, np.float64)
 
     def distance(self, points):
         """(N,) unsigned distance of (N, 3) points to the head surface, or to
@@ -58,28 +59,57 @@ class Scalp:
             return self._tree.query(p)[0]
         return np.abs(np.linalg.norm(p - self.center, axis=1) - self.radius)
 
-    def inside(self, points):
-        """(N,) bool: inside the head mesh (when given) or the sphere.
+    def height(self, points):
+        """(N,) signed height of (N, 3) points above the head (when given) or the sphere, mesh units:
+        negative inside.
 
-        For a head, a point is inside when it lies behind the outward normal of
-        its nearest surface sample: robust for open meshes (necks, eye holes)
-        where ray-parity tests fail.
+        For a head, the height of a point within the head's bounding box is its
+        distance along the outward normal of its nearest surface sample (the
+        sample's tangent plane): robust for open meshes (necks, eye holes)
+        where ray-parity tests fail. Outside the box it is +inf: below a cut
+        neck, or far under the chin, the nearest sample is on the rim and its
+        normal says nothing.
         """
-        p = np.asarray(points, np.float64).reshape(-1, 3)
-        if self._tree is None:
-            return np.linalg.norm(p - self.center, axis=1) < self.radius * (1 - 1e-9)
-        _, i = self._tree.query(p)
-        return np.einsum("ij,ij->i", p - self._samples[i], self._normals[i]) < 0
+        return self._height_and_normal(points)[0]
 
-    def lift(self, points, margin):
-        """(N, 3) points moved onto the surface (head or sphere) plus ``margin`` mesh units outward."""
+    def _height_and_normal(self, points):
+        """(height (N,), outward normal (N, 3)) with one nearest-sample query."""
         p = np.asarray(points, np.float64).reshape(-1, 3)
         if self._tree is None:
             d = p - self.center
-            return self.center + (self.radius + margin) * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True),
-                                                                         1e-12)
+            n = np.linalg.norm(d, axis=1)
+            return n - self.radius, d / np.maximum(n, 1e-12)[:, None]
+        lo, hi = self._box
+        test = np.flatnonzero(((p >= lo) & (p <= hi)).all(1))
+        h, normal = np.full(len(p), np.inf), np.zeros_like(p)
+        _, i = self._tree.query(p[test])
+        h[test] = np.einsum("ij,ij->i", p[test] - self._samples[i], self._normals[i])
+        normal[test] = self._normals[i]
+        return h, normal
+
+    def inside(self, points):
+        """(N,) bool: inside the head mesh (when given) or the sphere (:meth:`height` < 0)."""
+        return self.height(points) < -self.radius * 1e-9
+
+    def outward(self, points):
+        """(N, 3) unit outward directions at (N, 3) points: the nearest head sample's normal, or radial."""
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        if self._tree is None:
+            d = p - self.center
+            return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
         _, i = self._tree.query(p)
-        return self._samples[i] + margin * self._normals[i]
+        return self._normals[i]
+
+    def lift(self, points, margin):
+        """(N, 3) points below ``margin`` (mesh units) moved out along :meth:`outward` to height
+        ``margin``; points above it are returned unchanged. The move goes to 0 as a point's height
+        reaches the margin, so repair is continuous in the points."""
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        h, normal = self._height_and_normal(p)
+        low = h < margin
+        out = p.copy()
+        out[low] = p[low] + (margin - h[low])[:, None] * normal[low]
+        return out
 
     def flow_potential(self, points):
         """(N,) how far "downstream" (N, 3) points lie: arc length from the crown plus height above the head.

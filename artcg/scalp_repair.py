@@ -2,7 +2,8 @@
 
 numpy only, so hosts (the Blender add-on vendors this file) repair strands the
 same way as ``artcg generate``. ``scalp`` is an :class:`artcg.scalp.Scalp` (or
-anything with its ``inside``, ``lift`` and ``radius``).
+anything with its ``height``, ``_height_and_normal``, ``inside``, ``outward``, ``center``, ``radius``
+and ``head``).
 """
 
 from __future__ import annotations
@@ -10,13 +11,34 @@ from __future__ import annotations
 import numpy as np
 
 
-def push_outside(strands, scalp, margin=0.02, smooth=3):
-    """Scalp repair after prediction: no strand point inside the head (or the sphere).
+SEGMENT_SAMPLES = 8   # points tested inside each segment (t = 1/9 .. 8/9)
+SEGMENT_PASSES = 30   # lifts of segments that still cut through the head (most need 1-3)
+RISE = 10.0           # a point at depth h inside rises to min(margin, RISE * h) above the surface
+SOFT_POWER = 4        # soft maximum of lifts: weights |lift|^(2 * SOFT_POWER)
+NEAREST_PASSES = 6    # ... the first of them along the nearest normal, the rest radially
 
-    Points inside are moved to the surface plus ``margin`` (scalp radii); then
-    the moved strands are smoothed ``smooth`` times (each interior point halfway
-    to its neighbours' midpoint, roots kept) and pushed out again, so a repaired
-    strand bends smoothly around the head instead of kinking at the surface.
+
+def push_outside(strands, scalp, margin=0.02, smooth=3):
+    """Scalp repair after prediction: no strand point below the margin, and no strand segment inside the head.
+
+    Every point inside the head moves out along the surface normal to
+    ``margin`` (scalp radii) above it (less when it is barely inside: RISE
+    times its depth, so the move starts from 0); then moved strands are
+    smoothed ``smooth`` times (each interior point halfway to its neighbours'
+    midpoint, roots kept, weighted by how far the strand was moved, up to the
+    margin) and pushed out again, so a repaired strand bends smoothly around
+    the head instead of kinking at the surface. Then segments whose straight line still dips into the head
+    (a chord across a curved scalp, or a strand whose two ends are outside on
+    either side of it) are lifted: the deepest of ``SEGMENT_SAMPLES`` points
+    inside the segment is moved out above the surface by moving its two ends
+    (only the far end for a strand's first segment, whose root stays), along
+    the normal, then radially from the scalp centre if that has not converged
+    after ``NEAREST_PASSES``, until no sample is inside or ``SEGMENT_PASSES``
+    runs out.
+
+    Every move shrinks to 0 as a point reaches the height it is moved to, so
+    the repair is continuous in the strands: a latent point moved a little
+    moves the repaired hair a little (no flicker while browsing).
 
     Parameters
     ----------
@@ -26,26 +48,128 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     Returns
     -------
     (repaired strands, same shape; report dict with ``inside_before`` and
-    ``inside_after``, fractions of all points)
+    ``inside_after`` (fractions of all points inside the head) and
+    ``segments_inside_after`` (fraction of all segments with a sample inside))
     """
     x = np.array(strands, np.float64)
     shape = x.shape
     x = x.reshape(-1, shape[-2], 3)
     m = margin * scalp.radius
-    inside = scalp.inside(x.reshape(-1, 3)).reshape(x.shape[:2])
-    before = float(inside.mean())
-    touched = inside.any(1)
-    if touched.any():
-        y = x[touched]
-        for it in range(smooth + 1):
-            flat = y.reshape(-1, 3)
-            bad = scalp.inside(flat)
-            flat[bad] = scalp.lift(flat[bad], m)
-            y = flat.reshape(y.shape)
-            if it == smooth:
-                break
-            mid = 0.5 * (y[:, :-2] + y[:, 2:])
-            y[:, 1:-1] += 0.5 * (mid - y[:, 1:-1])
-        x[touched] = y  # the loop ends on a lift: nothing is left inside
-    after = float(scalp.inside(x.reshape(-1, 3)).mean())
-    return x.reshape(shape), {"inside_before": before, "inside_after": after}
+    flat = x.reshape(-1, 3)
+    before = float(scalp.inside(flat).mean()) if len(flat) else 0.0
+    y = _raise(flat, scalp, m).reshape(x.shape)
+    # smoothing weight per strand: how far it was moved, up to the margin (0 for a strand left alone,
+    # so the weight, and the repair, change continuously with the strand)
+    weight = np.minimum(1.0, np.linalg.norm(y - x, axis=-1).max(1) / max(m, 1e-300))[:, None, None]
+    for _ in range(smooth):
+        mid = 0.5 * (y[:, :-2] + y[:, 2:])
+        y[:, 1:-1] += 0.5 * weight * (mid - y[:, 1:-1])
+        y = _raise(y.reshape(-1, 3), scalp, m).reshape(y.shape)
+    x = y
+    cut = _lift_segments(x, scalp, m) if x.shape[1] > 1 else np.zeros(x.shape[:2], bool)
+    after = float(scalp.inside(x.reshape(-1, 3)).mean()) if x.size else 0.0
+    segments = float(cut.mean()) if cut.size else 0.0
+    return x.reshape(shape), {"inside_before": before, "inside_after": after, "segments_inside_after": segments}
+
+
+def _raise(points, scalp, m):
+    """(N, 3) points inside the head moved out along the normal to min(m, RISE * depth) above it.
+
+    Points outside are not moved, and a point just inside moves just out: the
+    move grows from 0 with the depth, so repair is continuous in the strands.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    h, normal = scalp._height_and_normal(p)
+    low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
+    out = p.copy()
+    target = np.minimum(m, -RISE * h[low])
+    out[low] = p[low] + (target - h[low])[:, None] * normal[low]
+    return out
+
+
+def _segment_samples(x):
+    """(N, P-1, k, 3) points evenly inside each segment of strands x (N, P, 3)."""
+    t = (np.arange(SEGMENT_SAMPLES) + 1.0) / (SEGMENT_SAMPLES + 1.0)
+    a, b = x[:, :-1, None, :], x[:, 1:, None, :]
+    return a + t[:, None] * (b - a), t
+
+
+def _radial_exit(points, scalp, step=0.1, refine=6):
+    """(N, 3) points inside moved outward from the scalp centre to the surface.
+
+    Radially, not along the nearest normal: a chord through the nose or an
+    ear then leaves on one side instead of being pushed back and forth
+    between two. Marching in ``step`` r, then bisection. A point that has not
+    left within three times its depth (plus 0.1 r) is moved along the normal
+    instead, so no point is thrown far from the head.
+    """
+    p = np.asarray(points, np.float64)
+    if not len(p) or getattr(scalp, "head", None) is None:  # a sphere: the normal is radial already
+        return scalp.lift(p, 0.0) if len(p) else p.copy()
+    u = p - scalp.center
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    reach = 3.0 * np.abs(scalp.height(p)) + 0.1 * scalp.radius
+    out = scalp.lift(p, 0.0)
+    lo, hi = np.zeros(len(p)), np.full(len(p), np.nan)
+    live = np.arange(len(p))
+    k = 1
+    while len(live):
+        a = k * step * scalp.radius
+        done = ~scalp.inside(p[live] + a * u[live, :])
+        hi[live[done]] = a
+        lo[live[~done]] = a
+        live = live[~done & (a < reach[live])]
+        k += 1
+    ok = np.isfinite(hi)
+    for _ in range(refine):  # bisection: the exit, not the next marching step
+        mid = 0.5 * (lo[ok] + hi[ok])
+        inside = scalp.inside(p[ok] + mid[:, None] * u[ok])
+        lo[ok] = np.where(inside, mid, lo[ok])
+        hi[ok] = np.where(inside, hi[ok], mid)
+    out[ok] = p[ok] + hi[ok, None] * u[ok]
+    return out
+
+
+def _lift_segments(x, scalp, m):
+    """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
+    N, P, _ = x.shape
+    live = np.arange(N)
+    for n_pass in range(SEGMENT_PASSES + 1):
+        y = x[live]
+        pts, t = _segment_samples(y)
+        # a sample inside rises to min(margin / 2, RISE x depth) above the surface: clear of it, so the
+        # passes converge, and by 0 at depth 0, so the repair stays continuous
+        h = scalp.height(pts.reshape(-1, 3)).reshape(pts.shape[:3])
+        bad = h < -scalp.radius * 1e-9
+        hit = bad.any(2)
+        if not hit.any() or n_pass == SEGMENT_PASSES:
+            break
+        push = np.zeros(pts.shape)
+        q = pts[bad]
+        target = np.minimum(0.5 * m, -RISE * h[bad])
+        if n_pass < NEAREST_PASSES:  # along the nearest normal first (the smallest lift)
+            lifted = q + (target - h[bad])[:, None] * scalp._height_and_normal(q)[1]
+        else:  # then radially, which cannot be pushed back and forth between two sides of a nose or an ear
+            lifted = _radial_exit(q, scalp) + target[:, None] * scalp.outward(q)
+        push[bad] = lifted - q
+        # the segment's lift: its samples' lifts weighted by a high power of their size (a soft
+        # maximum: the deepest dominates), not an argmax, so the lift changes smoothly with the strand
+        w = (push * push).sum(-1) ** SOFT_POWER                              # (n, P-1, k)
+        total = w.sum(2)
+        wn = w / np.maximum(total, 1e-300)[..., None]
+        d = (wn[..., None] * push).sum(2)                                    # (n, P-1, 3)
+        tj = np.where(total > 0, (wn * t).sum(2), 0.5)
+        # a segment moves rigidly by d; the first one turns about its fixed root (its far end moves d / t)
+        ends = np.zeros((len(y), P, 2, 3))
+        ends[:, 1:, 0] = d                               # as the far end of segment k - 1
+        ends[:, 1, 0] = d[:, 0] / tj[:, :1]
+        ends[:, :-1, 1] = d                              # as the near end of segment k (never the root)
+        ends[:, 0, 1] = 0.0
+        # a point shared by two segments takes their lifts' soft maximum too
+        we = (ends * ends).sum(-1) ** SOFT_POWER
+        move = (we[..., None] * ends).sum(2) / np.maximum(we.sum(2), 1e-300)[..., None]
+        # a moved end can land low where the head curves: back to the margin
+        x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
+        live = live[hit.any(1)]
+    pts, _ = _segment_samples(x)  # the final check covers every strand, not only those still moving
+    return scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)

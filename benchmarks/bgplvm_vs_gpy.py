@@ -28,7 +28,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 from artcg.bgplvm import inducing_init  # noqa: E402
-from artcg.model import initial_state, normalised_data  # noqa: E402
+from artcg.model import normalised_data  # noqa: E402
+from artcg.training import initial_state  # noqa: E402
 from fit_vs_gpy import cases, compare, ours, timed  # noqa: E402
 
 
@@ -63,7 +64,7 @@ def main():
     for name, strands, ds, cfg in cases(args.quick):
         cfg = {**cfg, "train": {**cfg["train"], "model": "bayesian"}}
         t = cfg["train"]
-        Y, _, _ = normalised_data(strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
+        Y, _, _, _ = normalised_data(strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
         if not warmed:  # lazy imports and thread pools, once
             ours(strands, ds, cfg)
             warmed = True

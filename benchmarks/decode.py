@@ -112,7 +112,8 @@ def main():
         from artcg.config import load_config
         from artcg.dataset import synthetic_dataset
         from artcg.decoder import export
-        from artcg.model import save_model, train_model
+        from artcg.model import save_model
+        from artcg.training import train_model
         cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
         ds, _ = synthetic_dataset(os.path.join(ROOT, "data"), 30, 0, cfg)
         model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)

@@ -126,6 +126,8 @@ SPIKE_POLAR = 30.0           # degrees: roots farther than this from +Y are belo
 SEGMENT_SUBSAMPLES = 8
 DEEP = 0.1                   # r: a segment through the head deeper than this below its surface
 GRID = 16
+COLLAPSE_APART = 0.1          # r: pairs of styles this different must stay apart when decoded
+INTERPOLATE = ("bob01:long01", "afro01:ponytail01")
 SOURCE_COLOUR = (120, 82, 50)
 
 
@@ -519,8 +521,7 @@ def training_strands(source):
     m = source.model
     if m is None:
         return None
-    S, P = m.shape
-    return (m.mean + m.scale * m.gplvm.Y.numpy()).reshape(-1, S, P, 3)
+    return m.training_strands()
 
 
 def through_head(strands, scalp, radius, min_length=DECODED_REAL, subsamples=SEGMENT_SUBSAMPLES, deep=DEEP):
@@ -538,13 +539,7 @@ def through_head(strands, scalp, radius, min_length=DECODED_REAL, subsamples=SEG
     a, b = s[:, :-1].reshape(-1, 3), s[:, 1:].reshape(-1, 3)
     t = (np.arange(subsamples) + 1.0) / (subsamples + 1.0)
     pts = (a[:, None] + t[None, :, None] * (b - a)[:, None]).reshape(-1, 3)
-    if scalp.head is not None:
-        lo, hi = np.asarray(scalp.head.bounds, np.float64)
-    else:
-        lo, hi = scalp.center - scalp.radius, scalp.center + scalp.radius
-    test = np.flatnonzero(((pts >= lo) & (pts <= hi)).all(1))
-    inside = np.zeros(len(pts), bool)
-    inside[test] = scalp.inside(pts[test])
+    inside = scalp.inside(pts)  # within the head's bounding box and behind its surface
     deeper = np.zeros(len(pts), bool)
     deeper[inside] = scalp.distance(pts[inside]) > deep * radius
     return (len(a), int(inside.reshape(len(a), subsamples).any(1).sum()),
@@ -571,13 +566,7 @@ def upward_spikes(strands, center, radius, min_length=0.0, rise=SPIKE_RISE, pola
 
 def grid_latents(source, n=GRID):
     """(n*n, q) latent points at the pixel centres of an n x n grid over the manifold window (row 0 = top)."""
-    m = source.manifold
-    x0, x1, y0, y1 = m["bounds"]
-    cells = (np.arange(n) + 0.5) / n
-    gx, gy = np.meshgrid(x0 + cells * (x1 - x0), y1 - cells * (y1 - y0))
-    z = np.tile(np.asarray(m["fixed"], np.float64), (n * n, 1))
-    z[:, m["dims"][0]], z[:, m["dims"][1]] = gx.ravel(), gy.ravel()
-    return z
+    return source.manifold.grid(n)
 
 
 def defects(strands, cards, scalp, center, radius, min_length=DECODED_REAL):
@@ -677,6 +666,7 @@ def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
             continue
         it = by_name[name]
         s, lik, k = decode_repaired(source, X[i], scalp)
+        raw = np.asarray(source.decode(X[i][None])[0], np.float64)
         rib, cards = reference_ribbons(s[0], c, r, DECODED_REAL), cards_mesh(k[0])
         cov_src = it["measures"]["crown_coverage_source"]
         cov, cov_cards = ray_coverage(rib, rays, c), ray_coverage(cards, rays, c)
@@ -686,11 +676,12 @@ def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
             "iou": silhouette_iou(it["mesh"], rib, it["windows"], size)["mean"],
             "crown_ratio": cov / cov_src if cov_src > 0 else float("nan"), "crown_coverage": cov,
             "distance": point_distance(s[0], it["strands"], r),
+            "distance_decoded": point_distance(raw[0], it["strands"], r),  # before scalp repair
             # the same with the generated cards (config widths) instead of reference ribbons
             "iou_cards": silhouette_iou(it["mesh"], cards, it["windows"], size)["mean"],
             "crown_ratio_cards": cov_cards / cov_src if cov_src > 0 else float("nan"),
         }
-        it["recon_strands"], it["recon_cards"] = s[0], k[0]
+        it["recon_strands"], it["recon_cards"], it["decoded"] = s[0], k[0], raw[0]
     projection = {}
     for it in items:
         if it["name"] in names:
@@ -724,6 +715,67 @@ def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
 
 
 # ---------------------------------------------------------------- pictures
+
+
+def collapse(items, radius, apart=COLLAPSE_APART):
+    """No-collapse figure: over pairs of training styles whose extracted strands differ by more than
+    ``apart`` r (mean per-point), the smallest ratio of their decodes' distance to that distance
+    (decodes at their own latents, before repair). Returns (ratio or nan, pairs, worst pair)."""
+    decoded = [it for it in items if it.get("decoded") is not None]
+    best = (float("nan"), 0, None)
+    ratios = []
+    for a, b in itertools.combinations(decoded, 2):
+        d_in = point_distance(a["strands"], b["strands"], radius)
+        if d_in > apart:
+            ratios.append((point_distance(a["decoded"], b["decoded"], radius) / d_in, (a["name"], b["name"])))
+    if ratios:
+        worst = min(ratios)
+        best = (worst[0], len(ratios), worst[1])
+    return best
+
+
+def interpolation_sheet(source, scalp, pairs, head, steps=5, thumb=176, views=("front", "right", "top")):
+    """Rows of ``steps`` decodes (repaired, generated cards) along the straight latent line between
+    two training styles, each in ``views``; returns (PIL image, per-pair figures)."""
+    from artcg.plots import _font
+
+    names = list(map(str, source.names))
+    X = np.asarray(source.training_latent, np.float64)
+    c, r = source.scalp_center, source.scalp_radius
+    rows, figures = [], {}
+    for a, b in pairs:
+        za, zb = X[names.index(a)], X[names.index(b)]
+        t = np.linspace(0.0, 1.0, steps)
+        z = (1 - t)[:, None] * za + t[:, None] * zb
+        s, lik, cards = decode_repaired(source, z, scalp)
+        ends = s[[0, -1]]
+        figures[f"{a}->{b}"] = {
+            "t": t.tolist(), "likelihood": lik.tolist(),
+            "distance_to_start": [point_distance(x, ends[0], r) for x in s],
+            "distance_to_end": [point_distance(x, ends[1], r) for x in s],
+            "spikes": [upward_spikes(x, c, r, DECODED_REAL)[1] for x in s],
+            "folded": [int(folded_quads(k).sum()) for k in cards],
+        }
+        rows.append((a, b, t, lik, cards))
+    label_h, gap = 22, 10
+    width = steps * (thumb * len(views) + gap)
+    sheet = Image.new("RGB", (width, len(rows) * (thumb + label_h)), "white")
+    draw = ImageDraw.Draw(sheet)
+    font = _font(13)
+    for i, (a, b, t, lik, cards) in enumerate(rows):
+        # one window per row (its head and all its steps), so steps compare and short styles are not specks
+        every = np.concatenate([head.vertices] + [k.vertices.reshape(-1, 3) for k in cards if len(k.vertices)])
+        windows = {v: view_window(every, v, 1.05) for v in views}
+        y = i * (thumb + label_h)
+        for j, k in enumerate(cards):
+            x = j * (thumb * len(views) + gap)
+            draw.text((x + 4, y + 4), f"{a} -> {b}  t={t[j]:.2f}  L={lik[j]:.2f}", fill=(20, 20, 20), font=font)
+            for v, view in enumerate(views):
+                mesh = cards_mesh(k)
+                img = render_meshes(view, [(mesh.vertices, mesh.faces, HAIR, False), _head_layer(head)],
+                                    windows[view], thumb)
+                sheet.paste(img, (x + v * thumb, y + label_h))
+    return sheet, figures
 
 
 def _gradient(along):
@@ -840,6 +892,9 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "fidelity"), help="output folder")
     ap.add_argument("--thumb", type=int, default=176, help="contact sheet view size, pixels")
     ap.add_argument("--grid", type=int, default=GRID, help="plausibility grid side")
+    ap.add_argument("--interpolate", nargs="*", default=None, metavar="A:B",
+                    help="training-style pairs for the 5-step interpolation sheet (default: "
+                         f"{' '.join(INTERPOLATE)}, where the model has them)")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
 
@@ -942,10 +997,21 @@ def main(argv=None):
         if rec:
             print(f"{'reconstruction':14s} {'IoU':>5s} {'crown':>6s} {'dist r':>7s} {'lik':>5s} {'real':>5s}   "
                   f"with the generated cards instead of ribbons: {'IoU':>5s} {'crown':>6s}")
+            by_name = {it["name"]: it for it in items}
             for name, v in rec.items():
+                ext = by_name[name]["measures"]
                 print(f"{name:14s} {v['iou']:5.2f} {v['crown_ratio']:6.2f} {v['distance']:7.3f} "
                       f"{v['likelihood']:5.2f} {v['real_strands']:5d}   {'':44s}{v['iou_cards']:5.2f} "
-                      f"{v['crown_ratio_cards']:6.2f}")
+                      f"{v['crown_ratio_cards']:6.2f}   decoded {v['distance_decoded']:.4f} r; IoU "
+                      f"{v['iou'] / ext['iou']:.3f} x extraction, crown {v['crown_ratio'] / ext['crown_ratio']:.3f} x")
+            ratio, pairs, worst = collapse(items, r)
+            print(f"no collapse: {pairs} pairs of styles > {COLLAPSE_APART:g} r apart; smallest ratio of decoded "
+                  f"to dataset distance {ratio:.3f} ({' / '.join(worst) if worst else '-'})")
+            summary["collapse_ratio_min"] = ratio
+            summary["recon_distance_decoded_max"] = max(rec[n]["distance_decoded"] for n in rec)
+            summary["recon_iou_ratio_min"] = min(rec[n]["iou"] / by_name[n]["measures"]["iou"] for n in rec)
+            summary["recon_crown_ratio_min"] = min(rec[n]["crown_ratio"] / by_name[n]["measures"]["crown_ratio"]
+                                                   for n in rec)
             rn = list(rec)
             summary.update(_stats("recon_iou", [rec[n]["iou"] for n in rn], rn))
             summary.update(_stats("recon_crown", [rec[n]["crown_ratio"] for n in rn], rn))
@@ -986,6 +1052,21 @@ def main(argv=None):
                     "likelihood_through_head_deep_with", "likelihood_through_head_deep_without",
                     "likelihood_folded_with", "likelihood_folded_without"):
             summary[key] = pl.get(key, float("nan"))
+
+    if source is not None:
+        wanted = INTERPOLATE if args.interpolate is None else args.interpolate
+        pairs = [tuple(p.split(":", 1)) for p in wanted if ":" in p]
+        pairs = [p for p in pairs if all(n in list(map(str, source.names)) for n in p)]
+        if pairs:
+            img, figs = interpolation_sheet(source, scalp, pairs, head, thumb=args.thumb)
+            save_png(img, os.path.join(args.out, "interpolation.png"))
+            model_out["interpolation"] = figs
+            for key, f in figs.items():
+                print(f"interpolation {key}: likelihood " + " ".join(f"{v:.2f}" for v in f["likelihood"]) +
+                      "; distance to start " + " ".join(f"{v:.2f}" for v in f["distance_to_start"]) +
+                      " r; spikes " + " ".join(str(v) for v in f["spikes"]) +
+                      "; folded quads " + " ".join(str(v) for v in f["folded"]))
+            print(f"wrote {os.path.join(args.out, 'interpolation.png')}")
 
     t0 = time.perf_counter()
     sheet = contact_sheet(items, head, c, r, thumb=args.thumb, with_model=source is not None)

@@ -45,7 +45,7 @@ def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
     from artcg.config import load_config
     from artcg.dataset import synthetic_dataset
     from artcg.decoder import export
-    from artcg.model import train_model
+    from artcg.training import train_model
 
     cfg = load_config(os.path.join(ROOT, "configs", config))
     cfg["train"].update({"adam_iters": 30, "lbfgs_iters": 150, **train})

@@ -23,7 +23,7 @@ from artcg import __version__  # noqa: E402
 from artcg.config import load_config  # noqa: E402
 from artcg.dataset import synthetic_dataset  # noqa: E402
 from artcg.files import atomic_savez  # noqa: E402
-from artcg.model import train_model  # noqa: E402
+from artcg.training import train_model  # noqa: E402
 
 GOLDEN = {"gplvm": os.path.join(ROOT, "tests", "golden", "decoder.npz"),
           "bayesian": os.path.join(ROOT, "tests", "golden", "decoder_bayesian.npz")}

@@ -10,7 +10,7 @@ import torch
 import train
 from artcg.bgplvm import BayesianGPLVM, inducing_init, psi_linear, psi_quadrature, psi_rbf
 from artcg.decoder import export
-from artcg.gplvm import Posterior, fit, pca_latent
+from artcg.gp import Posterior, fit, pca_latent
 from artcg.kernels import make_kernel
 from artcg.model import load_model
 from artcg.runtime import Runtime

@@ -13,7 +13,8 @@ import export as export_cli
 from artcg.config import load_config
 from artcg.dataset import synthetic_dataset
 from artcg.decoder import FORBIDDEN_OPS, OPSET, ExportError, export
-from artcg.model import save_model, train_model
+from artcg.model import save_model
+from artcg.training import train_model
 from artcg.runtime import Runtime
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

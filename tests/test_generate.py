@@ -14,7 +14,8 @@ from artcg.dataset import extract, synthetic_dataset
 from artcg.decoder import export
 from artcg.synth import VERSION
 from artcg.generate import LikelihoodError, Source, generate
-from artcg.model import save_model, train_model
+from artcg.model import save_model
+from artcg.training import train_model
 from artcg.render import BACKGROUND, HEAD, render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from artcg.gplvm import GPLVM, GPLVMError, Posterior, fit, jitchol, pca_init, pca_latent, project
+from artcg.gp import GPLVMError, Posterior, fit, jitchol, pca_init, pca_latent, project
+from artcg.gplvm import GPLVM
 from artcg.kernels import KERNELS, Positive, Sum, make_kernel, scale_variances, sq_dist
 
 ALL_KERNELS = list(KERNELS) + ["rbf+linear", "matern52+bias+white"]
@@ -138,7 +139,9 @@ def test_posterior_interpolates_and_projection_finds_training_points():
     assert resid < 0.05
     far = post.predict(torch.full((1, 2), 1e3, dtype=torch.float64))
     assert far[1].item() == pytest.approx(gp.kernel.variance.item(), rel=1e-6)  # prior variance far away
-    assert post.likelihood(var).min() > post.likelihood(far[1]).item()
+    far_x = torch.full((1, 2), 1e3, dtype=torch.float64)
+    assert post.likelihood(gp.X.detach(), var).min() > 0.9   # a training point: the data explain its variance
+    assert post.likelihood(far_x, far[1]).item() == pytest.approx(0.0, abs=1e-6)
     X_new = project(post, Y[:3], gp.X.detach().numpy(), Y)
     mean_new = post.predict(torch.from_numpy(X_new))[0].numpy()
     assert np.abs(mean_new - Y[:3]).mean() <= np.abs(mean.numpy()[:3] - Y[:3]).mean() * 1.05

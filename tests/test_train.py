@@ -11,9 +11,10 @@ import train
 from artcg.config import load_config
 from artcg.dataset import Dataset, load_dataset, save_dataset, synthetic_dataset
 from artcg.evaluate import loo_groups
-from artcg.gplvm import pca_init
+from artcg.gp import pca_init
 from artcg.kernels import make_kernel
-from artcg.model import build_gplvm, initial_state, load_model, normalised_data, save_model, train_model
+from artcg.model import load_model, normalised_data, save_model
+from artcg.training import build_gplvm, initial_state, train_model
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "configs", "small.toml")
@@ -35,15 +36,18 @@ def fast_config(**train):
 def test_pca_start_sets_noise_and_signal_from_the_data(small_set):
     ds, _ = small_set
     t = load_config(SMALL)["train"]
-    Y, _, _ = normalised_data(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
+    Y, _, _, _ = normalised_data(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, t)
     X0, noise, signal = initial_state(Y, t)
     _, residual, _ = pca_init(Y, t["latent_dim"])
-    assert np.isclose(noise, residual) and np.isclose(noise + signal, 1.0)  # Y has unit mean square
+    assert np.isclose(noise, min(residual, (t["noise_floor"] + t["noise_max"]) / 2))  # within train.noise_max
+    assert np.isclose(noise + signal, 1.0)  # Y has unit mean square
     gp = build_gplvm(t, Y, X0, make_kernel("rbf+linear", 2), noise, signal)
     assert np.isclose(gp.noise.item(), noise)
     assert np.isclose(gp.kernel.diag(gp.X).mean().item(), signal)
-    X0, fixed, none = initial_state(Y, {**t, "noise": 0.2})
-    assert fixed == 0.2 and none is None
+    X0, fixed, none = initial_state(Y, {**t, "noise": 2e-4})
+    assert fixed == 2e-4 and none is None
+    _, capped, _ = initial_state(Y, {**t, "noise": 0.2})  # above train.noise_max: starts inside the bounds
+    assert capped == pytest.approx((t["noise_floor"] + t["noise_max"]) / 2)
 
 
 def test_restarts_keep_the_best_start(small_set):
@@ -60,30 +64,37 @@ def test_restarts_keep_the_best_start(small_set):
 
 
 def test_manifold_markers_are_drawn_over_neighbouring_labels(small_set):
+    import dataclasses
+
     import torch
-    from artcg.plots import latent_to_pixel, manifold_image
+    from artcg.plots import manifold_image
     ds, _ = small_set
-    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, fast_config())
-    _, info = manifold_image(model, size=256)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names,
+                           fast_config(manifold_size=256))
+    window = model.manifold
+    assert window.size == 256
     # put style 0 just right of style 1's marker, where style 1's name (drawn after it) is written...
     with torch.no_grad():
-        model.gplvm.X[0] = model.gplvm.X[1] + torch.tensor([12 * info["step"], 0.0], dtype=torch.float64)
-    img, info = manifold_image(model, size=256)
+        model.gplvm.X[0] = model.gplvm.X[1] + torch.tensor([12 * window.step, 0.0], dtype=torch.float64)
+    img = manifold_image(model)
     # ...exactly on an inked pixel of that name (red, right of style 1's marker, not style 0's)
     rgb = np.asarray(img.convert("RGB")).astype(int)
-    u1, v1 = latent_to_pixel(model.X[1:2], info)[0]
-    u0, v0 = latent_to_pixel(model.X[:1], info)[0]
+    u1, v1 = window.to_pixel(model.X[1:2])[0]
+    u0, v0 = window.to_pixel(model.X[:1])[0]
     ink = np.argwhere((rgb[..., 0] > rgb[..., 1] + 100) & ~(rgb == (220, 30, 30)).all(-1))
     ink = ink[(np.abs(ink[:, 0] - v1) < 12) & (ink[:, 1] > u1 + 6) & (ink[:, 1] < u1 + 60)
               & (np.hypot(ink[:, 0] - v0, ink[:, 1] - u0) > 4)]
     assert len(ink), "style 1's label was not found"
     v, u = ink[np.argmin(np.abs(ink[:, 1] - (u1 + 12)))]
     with torch.no_grad():
-        model.gplvm.X[0, 0] = info["bounds"][0] + u * info["step"]
-        model.gplvm.X[0, 1] = info["bounds"][3] - v * info["step"]
-    img, info = manifold_image(model, size=256)
-    u0, v0 = np.round(latent_to_pixel(model.X[:1], info)[0]).astype(int)
+        model.gplvm.X[0] = torch.from_numpy(window.to_latent([[u + 0.5, v + 0.5]])[0])
+    img = manifold_image(model)
+    u0, v0 = np.floor(window.to_pixel(model.X[:1])[0]).astype(int)
     assert tuple(np.asarray(img.convert("RGB"))[v0, u0]) == (220, 30, 30)  # the marker, not the label
+    # the same window at another size maps the same latent to the same place, scaled
+    half = dataclasses.replace(window, size=128)
+    np.testing.assert_allclose(half.to_pixel(model.X), window.to_pixel(model.X) / 2)
+    np.testing.assert_allclose(window.to_latent(window.to_pixel(model.X)), model.X)
 
 
 def test_train_writes_a_complete_run(small_set, tmp_path):
@@ -102,10 +113,19 @@ def test_train_writes_a_complete_run(small_set, tmp_path):
     assert err == pytest.approx(m["train_reconstruction"]["mean_radii"], rel=1e-6)
     assert (var >= 0).all() and ((lik > 0) & (lik <= 1)).all()
     img = Image.open(out / "manifold.png")
-    assert img.size == (512, 512) and model.manifold["size"] == 512
-    # brightness is the likelihood: the pixel under a training point is brighter than the darkest pixel
+    assert img.size == (512, 512) and model.manifold.size == 512
+    assert json.loads((out / "model.json").read_text())["manifold"] == model.manifold.as_dict()
+    # brightness is the likelihood: next to each training point (its marker is red) the image is
+    # brighter than the window's darkest corner region, and matches the likelihood there
     px = np.asarray(img.convert("L"), float)
-    assert px.max() > px.min()
+    rgb = np.asarray(img.convert("RGB")).astype(int)
+    grey = (rgb[..., 0] == rgb[..., 1]) & (rgb[..., 1] == rgb[..., 2])  # not a marker or a label
+    for u, v in model.manifold.to_pixel(model.X):
+        near = np.zeros_like(grey)
+        near[max(0, int(v) - 12):int(v) + 13, max(0, int(u) - 12):int(u) + 13] = True
+        assert px[near & grey].max() > np.percentile(px[grey], 5) + 40
+    corner = model.manifold.to_latent([[0.5, 0.5]])
+    assert px[0, 0] == pytest.approx(255 * model.predict(corner)[2][0], abs=1.0)
 
 
 def test_model_file_round_trip(small_set, tmp_path):
@@ -142,9 +162,15 @@ def test_scalp_mean_falls_back_onto_the_scalp(small_set):
     far = model.predict(np.full((1, 2), 1e3))[0][0]  # (S, P, 3), far from every training point
     dist = np.linalg.norm(far - ds.scalp_center, axis=-1)
     np.testing.assert_allclose(dist, ds.scalp_radius * 1.05, rtol=1e-3)
-    data_mean_model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, fast_config())
-    far_data = data_mean_model.predict(np.full((1, 2), 1e3))[0][0]
-    np.testing.assert_allclose(far_data, ds.strands.mean(0), atol=1e-4)
+    # the data mean: far away, the mean of the training features (in world points: the mean strands)
+    for rep in ("world", "root_frame"):
+        m, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names,
+                           fast_config(representation=rep))
+        far_data = m.predict(np.full((1, 2), 1e3))[0][0]
+        mean_style = m.representation.decode(m.representation.encode(ds.strands).mean(0)[None])[0]
+        np.testing.assert_allclose(far_data, mean_style, atol=1e-4)
+        if rep == "world":
+            np.testing.assert_allclose(far_data, ds.strands.mean(0), atol=1e-4)
 
 
 def test_loo_groups_keep_mirrors_together():

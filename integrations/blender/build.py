@@ -3,7 +3,7 @@
     python integrations/blender/build.py [--out dist] [--platform linux-x64 ...] [--no-wheels]
 
 The zip holds artcg_hair/ plus a copy of artcg/runtime.py, cards.py and
-scalp.py and scalp_repair.py (numpy + onnxruntime only) as artcg_hair/_artcg, so the extension
+scalp.py, scalp_repair.py and manifold.py (numpy + onnxruntime only) as artcg_hair/_artcg, so the extension
 needs no artcg install. Unless --no-wheels, ``pip download`` fetches the
 onnxruntime wheels for Blender's Python (3.11) on each platform into wheels/
 and the manifest lists them, so Blender installs onnxruntime with the
@@ -27,7 +27,7 @@ PLATFORMS = {  # Blender platform name -> pip platform tag
     "windows-x64": "win_amd64",
     "macos-arm64": "macosx_13_0_arm64",
 }
-VENDORED = ("runtime.py", "cards.py", "scalp.py", "scalp_repair.py")
+VENDORED = ("runtime.py", "manifold.py", "cards.py", "scalp.py", "scalp_repair.py")
 
 
 def build(out, platforms, wheels=True, onnxruntime="1.32.0"):

@@ -1,0 +1,188 @@
+"""How the GP-LVM sees strands: world points, or segments in each root's scalp frame.
+
+A GP's predictive mean is a weighted sum of training outputs, so the output
+representation decides what a blend of two hairstyles looks like. In world
+coordinates (``"world"``) the half-way point between a strand hanging left and
+one hanging right is a strand through the middle, often through the head.
+
+``"root_frame"`` describes a strand (P points) at root s by
+
+* ``offset`` (3): its first point minus the grid root, in the root's local
+  frame (tangent, bitangent, normal; :func:`artcg.scalp.root_frames`);
+* per segment k (P - 1 of them): its ``length`` l_k and its direction u_k as a
+  rotation away from that segment's *typical direction* d_sk (the normalised
+  mean of the training directions there; the root's outward normal where no
+  training strand reaches): the sphere's log map at d_sk,
+  v_k = theta_k * (u.e1, u.e2) / |(u.e1, u.e2)|, theta_k the angle between u
+  and d_sk, (e1, e2, d_sk) an orthonormal frame (``axes``). v_k is multiplied
+  by ``reach`` (S, P-1), the mean training length of that segment, so every
+  coordinate is a length (a direction change of dtheta moves a segment's end
+  by about reach * dtheta).
+
+So a blend of two strands rotates one toward the other and mixes their
+lengths. The log map is singular only at -d_sk, a direction opposite to every
+training strand there (measured against the root's normal instead, hair
+falling from the crown down the back sits near that singularity, and blends
+turned into birds' nests). Strands with no hair (length 0) take the typical
+direction (v = 0), so blending toward "no hair" gives shorter hair of the same
+lie, never spikes. The map is exact both ways for P >= 2 and lengths > 0;
+decoding clamps negative lengths (a GP can extrapolate there) to 0.
+
+Feature layout per strand: ``[offset (3), lengths (P-1), reach * v (P-1, 2)]``,
+3 P values, the same count as world points, so ``d = S * P * 3`` either way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .scalp import root_frames
+
+KINDS = ("world", "root_frame")
+MIN_REACH = 1e-3  # scalp radii: roots bald in every training style keep a (tiny) direction weight
+
+
+class Representation:
+    """Strands (m, S, P, 3) <-> features (m, S * P * 3), both ways, for one root grid.
+
+    Parameters
+    ----------
+    kind : "world" or "root_frame"
+    roots : (S, 3) grid roots, mesh units
+    scalp_center : (3,)
+    scalp_radius : float, mesh units
+    axes : (S, P-1, 3, 3) array, optional
+        Per segment the frame (e1, e2, typical direction) of its log map
+        (``root_frame``); default: from ``strands`` in :meth:`fit`.
+    reach : (S, P-1) array, optional, mesh units
+    """
+
+    def __init__(self, kind, roots, scalp_center, scalp_radius, axes=None, reach=None):
+        if kind not in KINDS:
+            raise ValueError(f"unknown representation {kind!r}; use one of {', '.join(KINDS)}")
+        self.kind = kind
+        self.roots = np.asarray(roots, np.float64)
+        self.center = np.asarray(scalp_center, np.float64)
+        self.radius = float(scalp_radius)
+        self.frames = root_frames(self.roots - self.center)            # (S, 3, 3) rows t, b, n
+        self.axes = None if axes is None else np.asarray(axes, np.float64)
+        self.reach = None if reach is None else np.asarray(reach, np.float64)
+
+    # -------------------------------------------------------------- fitting
+
+    def fit(self, strands):
+        """Take ``axes`` and ``reach`` from training strands (m, S, P, 3); returns self."""
+        if self.kind == "root_frame":
+            e = np.diff(np.asarray(strands, np.float64), axis=2)               # (m, S, P-1, 3) world
+            lengths = np.linalg.norm(e, axis=-1)
+            real = lengths > self.radius * 1e-9
+            u = np.where(real[..., None], e / np.maximum(lengths, 1e-300)[..., None], 0.0)
+            self.axes = segment_axes(u.sum(0), self.frames)
+            count = np.maximum(real.sum(0), 1)
+            self.reach = np.maximum((lengths * real).sum(0) / count, MIN_REACH * self.radius)
+        return self
+
+    def arrays(self):
+        """What the model file must store to rebuild this representation (name -> array)."""
+        if self.kind == "world":
+            return {}
+        return {"representation.axes": self.axes, "representation.reach": self.reach}
+
+    # -------------------------------------------------------------- strands -> features
+
+    def _segments(self, strands):
+        """Segment lengths (m, S, P-1) and log-map directions (m, S, P-1, 2); v = 0 for zero segments."""
+        s = np.asarray(strands, np.float64)
+        e = np.einsum("skij,mskj->mski", self.axes, np.diff(s, axis=2))  # (e1, e2, typical) coordinates
+        lengths = np.linalg.norm(e, axis=-1)
+        u = e / np.maximum(lengths, 1e-300)[..., None]
+        theta = np.arccos(np.clip(u[..., 2], -1.0, 1.0))
+        side = np.linalg.norm(u[..., :2], axis=-1)
+        v = u[..., :2] * (theta / np.maximum(side, 1e-300))[..., None]
+        v = np.where((side > 1e-12)[..., None], v, 0.0)  # along the typical direction (or exactly against it)
+        return lengths, np.where((lengths > self.radius * 1e-9)[..., None], v, 0.0)
+
+    def encode(self, strands):
+        """Features (m, S * P * 3) of strands (m, S, P, 3) in mesh units."""
+        s = np.asarray(strands, np.float64)
+        m = len(s)
+        if self.kind == "world":
+            return s.reshape(m, -1)
+        if self.axes is None:
+            raise ValueError("the root-frame representation is not fitted; call fit(training strands) first")
+        lengths, v = self._segments(s)
+        offset = np.einsum("sij,msj->msi", self.frames, s[:, :, 0] - self.roots)
+        feats = np.concatenate([offset, lengths, (v * self.reach[..., None]).reshape(m, len(self.roots), -1)],
+                               axis=-1)
+        return feats.reshape(m, -1)
+
+    # -------------------------------------------------------------- features -> strands
+
+    def decoder(self, dtype=torch.float64):
+        """A torch module: features (B, d) -> strands (B, S, P, 3); the one decoding implementation."""
+        return FeatureDecoder(self, dtype)
+
+    def decode(self, feats):
+        """Strands (m, S, P, 3) of features (m, d), numpy in and out."""
+        with torch.no_grad():
+            return self.decoder()(torch.as_tensor(np.asarray(feats, np.float64))).numpy()
+
+
+def segment_axes(direction_sum, root_frames_):
+    """Per segment the log-map frame (S, P-1, 3, 3): rows e1, e2 and the typical direction.
+
+    Parameters
+    ----------
+    direction_sum : (S, P-1, 3) sum of the unit directions of the real training segments
+    root_frames_ : (S, 3, 3) rows tangent, bitangent, normal of each root
+    """
+    t, b, n = (np.broadcast_to(root_frames_[:, None, i], direction_sum.shape) for i in range(3))
+    norm = np.linalg.norm(direction_sum, axis=-1, keepdims=True)
+    d = np.where(norm > 1e-9, direction_sum / np.maximum(norm, 1e-300), n)   # no hair reaches: the normal
+    # e1: the root tangent made perpendicular to d (the bitangent where the tangent is parallel to it)
+    e1 = t - (t * d).sum(-1, keepdims=True) * d
+    alt = b - (b * d).sum(-1, keepdims=True) * d
+    e1 = np.where(np.linalg.norm(e1, axis=-1, keepdims=True) > 1e-6, e1, alt)
+    e1 = e1 / np.linalg.norm(e1, axis=-1, keepdims=True)
+    return np.stack([e1, np.cross(d, e1), d], axis=-2)
+
+
+class FeatureDecoder(torch.nn.Module):
+    """features (B, S * P * 3) -> world strands (B, S, P, 3), with the frames as graph constants.
+
+    Plain ONNX ops: element-wise maths, Relu, Sin, Cos and two matrix products
+    (the cumulative sum along a strand is a product with a triangular matrix).
+    """
+
+    def __init__(self, rep, dtype=torch.float64):
+        super().__init__()
+        S = len(rep.roots)
+        self.kind = rep.kind
+        self.S = S
+        self.register_buffer("roots", torch.as_tensor(rep.roots, dtype=dtype))
+        if rep.kind == "root_frame":
+            P = rep.reach.shape[1] + 1
+            self.P = P
+            self.register_buffer("frames", torch.as_tensor(rep.frames, dtype=dtype))          # (S, 3, 3)
+            self.register_buffer("axes", torch.as_tensor(rep.axes, dtype=dtype))              # (S, P-1, 3, 3)
+            self.register_buffer("inv_reach", torch.as_tensor(1.0 / rep.reach, dtype=dtype))  # (S, P-1)
+            # cumsum[k] = sum_{j < k} segment_j, k = 0 .. P-1 (point 0 is the root offset)
+            self.register_buffer("cumulate", torch.tril(torch.ones(P, P - 1, dtype=dtype), diagonal=-1))
+
+    def forward(self, feats):
+        B = feats.shape[0]
+        if self.kind == "world":
+            return feats.reshape(B, self.S, -1, 3)
+        P = self.P
+        f = feats.reshape(B, self.S, 3 * P)
+        offset, lengths = f[..., :3], torch.relu(f[..., 3:P + 2])
+        v = f[..., P + 2:].reshape(B, self.S, P - 1, 2) * self.inv_reach[..., None]
+        theta = torch.sqrt((v * v).sum(-1).clamp_min(1e-12))  # > 0: sin(theta) / theta stays finite (an added
+        # epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
+        # exp map at the typical direction: u = (v / theta * sin theta, cos theta) in (e1, e2, d)
+        side = v * (torch.sin(theta) / theta)[..., None]
+        local = torch.cat([side, torch.cos(theta)[..., None]], dim=-1) * lengths[..., None]   # (B, S, P-1, 3)
+        segments = torch.einsum("skij,bski->bskj", self.axes, local)                          # world
+        start = torch.einsum("sij,bsi->bsj", self.frames, offset) + self.roots               # first points
+        return start[:, :, None, :] + self.cumulate @ segments                               # (B, S, P, 3)
