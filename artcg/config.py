@@ -19,7 +19,7 @@ DEFAULTS = {
     "augment": {"mirror": False},
     # the GP-LVM (train.py); command-line options override these
     "train": {"model": "gplvm", "inducing": 10, "x_variance": 0.1, "kernel": "rbf", "latent_dim": 2, "ard": True, "mean": "data", "scalp_lift": 0.05,
-              "prior": False, "noise": "pca", "noise_floor": 1e-6, "noise_max": 1e-3, "lengthscale_min": 1.0,
+              "prior": False, "noise": "pca", "noise_floor": 1e-6, "noise_max": 1e-3, "lengthscale_min": 1.5,
               "representation": "root_frame", "init": "mds", "adam_iters": 100, "adam_lr": 0.05,
               "lbfgs_iters": 500, "restarts": "auto", "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)

@@ -98,7 +98,15 @@ class Decoder(nn.Module):
         with torch.no_grad():
             self.kernel = frozen_kernel(post.kernel).to(dtype)
             self.register_buffer("X", post.inputs.to(dtype))                              # X or inducing Z
-            self.register_buffer("alpha", (post.alpha * model.scale).to(dtype))          # (n, d)
+            # the GP-LVM's mean as (k(x, X) L^-T)(L^-1 Y): the first factor is the variance's w, bounded
+            # by sqrt(k(x, x)), so float32 keeps its precision where K^-1 Y (a small noise makes it
+            # large and alternating) would cancel; the sparse model keeps its alpha
+            self.whitened = model.gplvm.kind == "gplvm"
+            if self.whitened:
+                alpha = post.factor.T @ model.gplvm.Y * model.scale                       # (n, d) L^-1 Y
+            else:
+                alpha = post.alpha * model.scale
+            self.register_buffer("alpha", alpha.to(dtype))                                # (n, d)
             self.register_buffer("mean", torch.from_numpy(np.asarray(model.mean)).to(dtype))  # (d,)
             self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
             self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
@@ -107,8 +115,8 @@ class Decoder(nn.Module):
 
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
-        strands = self.to_strands(Ks @ self.alpha + self.mean)             # (B, S, P, 3)
         w = Ks @ self.factor                                               # (B, r)
+        strands = self.to_strands((w if self.whitened else Ks) @ self.alpha + self.mean)   # (B, S, P, 3)
         prior = self.kernel.diag(latent)
         v = (prior - (w * w).sum(-1)).clamp_min(0.0)
         return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0)

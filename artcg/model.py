@@ -199,10 +199,15 @@ def save_model(model, folder):
         "model": gp.kind, "representation": model.representation.kind,
         "latent_dim": model.latent_dim, "ard": model.config["train"]["ard"], "prior": gp.prior,
         "noise_floor": gp.noise_floor, "noise_max": gp.noise_max, "standardise": getattr(gp, "standardise", False),
-        "lengthscale_min": model.config["train"]["lengthscale_min"], "scale": model.scale, "roots": S, "points": P,
+        "lengthscale_min": lengthscale_min(gp.kernel), "scale": model.scale, "roots": S, "points": P,
         "scalp_radius": model.scalp_radius, "names": model.names, "manifold": model.manifold.as_dict(),
         "hyperparameters": model.hyperparameters(), "config": json.loads(config_json(model.config)),
     })
+
+
+def lengthscale_min(kernel):
+    """The lengthscale floor of a kernel's stationary parts (latent units; 0 without any)."""
+    return max([m.lengthscale_min for m in kernel.modules() if hasattr(m, "lengthscale_min")], default=0.0)
 
 
 def _build(meta, arrays, kernel):

@@ -151,8 +151,7 @@ def segment_axes(direction_sum, root_frames_):
 class FeatureDecoder(torch.nn.Module):
     """features (B, S * P * 3) -> world strands (B, S, P, 3), with the frames as graph constants.
 
-    Plain ONNX ops: element-wise maths, Relu, Sin, Cos and two matrix products
-    (the cumulative sum along a strand is a product with a triangular matrix).
+    Plain ONNX ops: element-wise maths, Relu, Sin, Cos and a CumSum along each strand.
     """
 
     def __init__(self, rep, dtype=torch.float64):
@@ -164,11 +163,17 @@ class FeatureDecoder(torch.nn.Module):
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
-            self.register_buffer("frames", torch.as_tensor(rep.frames, dtype=dtype))          # (S, 3, 3)
-            self.register_buffer("axes", torch.as_tensor(rep.axes, dtype=dtype))              # (S, P-1, 3, 3)
+            # every constant per component, (S, 1) or (S, P-1): the graph then only multiplies tensors of
+            # one shape (or broadcast over the batch), which onnxruntime runs far faster than products
+            # broadcast along a last axis of 3
+            f = torch.as_tensor(rep.frames, dtype=dtype)                      # (S, 3 axes, 3 components)
+            a = torch.as_tensor(rep.axes, dtype=dtype)                        # (S, P-1, 3 axes, 3 components)
+            roots = torch.as_tensor(rep.roots, dtype=dtype)
+            for c in range(3):
+                self.register_buffer(f"frame{c}", f[:, :, c].T.contiguous()[:, :, None])    # (3, S, 1)
+                self.register_buffer(f"axes{c}", a[:, :, :, c].permute(2, 0, 1).contiguous())  # (3, S, P-1)
+                self.register_buffer(f"root{c}", roots[:, c:c + 1].contiguous())          # (S, 1)
             self.register_buffer("inv_reach", torch.as_tensor(1.0 / rep.reach, dtype=dtype))  # (S, P-1)
-            # cumsum[k] = sum_{j < k} segment_j, k = 0 .. P-1 (point 0 is the root offset)
-            self.register_buffer("cumulate", torch.tril(torch.ones(P, P - 1, dtype=dtype), diagonal=-1))
 
     def forward(self, feats):
         B = feats.shape[0]
@@ -176,13 +181,19 @@ class FeatureDecoder(torch.nn.Module):
             return feats.reshape(B, self.S, -1, 3)
         P = self.P
         f = feats.reshape(B, self.S, 3 * P)
-        offset, lengths = f[..., :3], torch.relu(f[..., 3:P + 2])
-        v = f[..., P + 2:].reshape(B, self.S, P - 1, 2) * self.inv_reach[..., None]
-        theta = torch.sqrt((v * v).sum(-1).clamp_min(1e-12))  # > 0: sin(theta) / theta stays finite (an added
-        # epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
+        o0, o1, o2 = f[..., 0:1], f[..., 1:2], f[..., 2:3]                     # offset (B, S, 1) each
+        lengths = torch.relu(f[..., 3:P + 2])                                   # (B, S, P-1)
+        v0 = f[..., P + 2::2] * self.inv_reach
+        v1 = f[..., P + 3::2] * self.inv_reach
+        theta = torch.sqrt((v0 * v0 + v1 * v1).clamp_min(1e-12))  # > 0: sin(theta) / theta stays finite (an
+        # added epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
         # exp map at the typical direction: u = (v / theta * sin theta, cos theta) in (e1, e2, d)
-        side = v * (torch.sin(theta) / theta)[..., None]
-        local = torch.cat([side, torch.cos(theta)[..., None]], dim=-1) * lengths[..., None]   # (B, S, P-1, 3)
-        segments = torch.einsum("skij,bski->bskj", self.axes, local)                          # world
-        start = torch.einsum("sij,bsi->bsj", self.frames, offset) + self.roots               # first points
-        return start[:, :, None, :] + self.cumulate @ segments                               # (B, S, P, 3)
+        k = torch.sin(theta) / theta * lengths
+        s0, s1, s2 = v0 * k, v1 * k, torch.cos(theta) * lengths
+        out = []
+        for c in range(3):
+            a, fr = getattr(self, f"axes{c}"), getattr(self, f"frame{c}")
+            seg = s0 * a[0] + s1 * a[1] + s2 * a[2]                              # (B, S, P-1) world component c
+            start = o0 * fr[0] + o1 * fr[1] + o2 * fr[2] + getattr(self, f"root{c}")   # (B, S, 1)
+            out.append(torch.cat([start, start + torch.cumsum(seg, dim=2)], dim=2))    # (B, S, P)
+        return torch.stack(out, dim=-1)                                          # (B, S, P, 3)

@@ -46,6 +46,17 @@ def mds_latent(Y, X_start):
     return X / np.where(std > 0, std, 1.0)
 
 
+def lengthscale_floor(X0, spacings):
+    """The lengthscale floor (latent units): ``spacings`` x the median nearest-neighbour distance of
+    the standardised starting layout X0 (n, q), so neighbouring styles stay correlated whatever the
+    number of styles (8 styles lie about 0.9 standard deviations apart, 30 about 0.4)."""
+    if not spacings or len(X0) < 2:
+        return 0.0
+    Z = (X0 - X0.mean(0)) / np.maximum(X0.std(0), 1e-12)
+    D = np.sqrt(((Z[:, None] - Z[None]) ** 2).sum(-1)) + np.diag(np.full(len(Z), np.inf))
+    return float(spacings * np.median(D.min(1)))
+
+
 def check_training_data(strands, latent_dim, source="dataset"):
     """Refuse data the GP-LVM cannot train on, saying what to do instead."""
     n = len(strands)
@@ -146,6 +157,7 @@ def train_model(strands, roots, scalp_center, scalp_radius, names, config, progr
     # start 0: L-BFGS straight from PCA (GPy's path); start 1: Adam then L-BFGS
     # from PCA; later starts: Adam then L-BFGS from perturbed PCA points. The
     # objective is multi-modal and the best optimum is kept.
+    floor = lengthscale_floor(X0, t["lengthscale_min"])
     restarts = starts_after_the_first(t)
     rng = np.random.default_rng(t["seed"])
     best = None
@@ -154,7 +166,7 @@ def train_model(strands, roots, scalp_center, scalp_radius, names, config, progr
         torch.manual_seed(t["seed"] + r)
         X = X0 if r < 2 else X0 + 0.3 * rng.standard_normal(X0.shape)
         adam_iters = 0 if r == 0 else t["adam_iters"]
-        gp = build_gplvm(t, Y, X, make_kernel(t["kernel"], q, t["ard"], t["lengthscale_min"]), noise, signal)
+        gp = build_gplvm(t, Y, X, make_kernel(t["kernel"], q, t["ard"], floor), noise, signal)
         try:
             hist = fit(gp, adam_iters, t["adam_lr"], t["lbfgs_iters"], progress=progress,
                        desc=desc if not restarts else f"{desc} {r + 1}/{restarts + 1}")

@@ -14,8 +14,8 @@ that change the model itself, set to GPy's model (GPY_EQUIVALENT: world
 points, PCA start, unbounded noise, no lengthscale floor), so both optimise
 the same objective. artcg is timed end to end including normalisation and PCA
 (GPy gets those for free). "to GPy obj" is the time our fit first reached
-GPy's final objective (seconds from the start of the fit; "-" if it never
-did). Times are medians over --repeats runs, after a warm-up fit of each. GPy
+GPy's final objective, to 1e-6 of it (seconds from the start of the fit;
+"-" if it never did). Times are medians over --repeats runs, after a warm-up fit of each. GPy
 is a benchmark-only dependency: pip install -e ".[bench]".
 
 Last line: ``fit_vs_gpy: min_speedup=<x> max_loglik_gap_pct=<y>`` where the gap
@@ -72,10 +72,14 @@ def ours(strands, ds, cfg):
     return -h["final_loss"], h["lbfgs_evals"], (h["losses"], h["seconds"])
 
 
+REACH = 1e-6  # "reached GPy's objective": within this fraction of it (GPy's own convergence tolerance)
+
+
 def time_to(objective, trace):
-    """Seconds from the start of our fit until its objective (nll) first reached -``objective``, or None."""
+    """Seconds from the start of our fit until its objective (nll) first came within REACH of
+    GPy's final -``objective``, or None."""
     losses, stamps = trace
-    hit = [t for loss, t in zip(losses, stamps) if loss <= -objective]
+    hit = [t for loss, t in zip(losses, stamps) if loss <= -objective + REACH * abs(objective)]
     return hit[0] if hit else None
 
 

@@ -174,10 +174,18 @@ def test_bounded_noise_makes_training_styles_decode_to_themselves(styles):
 
 def test_lengthscale_floor_holds_and_blends_stay_likely(styles):
     ds, cfg = styles
-    cfg["train"].update(noise_max=1e-3, lengthscale_min=1.0, adam_iters=30, lbfgs_iters=200)
+    from artcg.model import lengthscale_min
+    from artcg.training import lengthscale_floor
+    cfg["train"].update(noise_max=1e-3, lengthscale_min=1.5, adam_iters=30, lbfgs_iters=200)
     model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
     ls = np.asarray(model.hyperparameters()["kernel"]["lengthscale"])
-    assert (ls >= 1.0 - 1e-12).all()
+    floor = lengthscale_min(model.gplvm.kernel)
+    assert floor > 0 and (ls >= floor - 1e-12).all()
+    # the floor is 1.5 nearest-neighbour spacings of the standardised layout: points 2 apart on a line
+    # (standard deviation sqrt(5)) are 2 / sqrt(5) apart standardised
+    line = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [6.0, 0.0]])
+    assert lengthscale_floor(line, 1.5) == pytest.approx(1.5 * 2 / np.sqrt(5), rel=1e-9)
+    assert lengthscale_floor(line, 0.0) == 0.0
     X = model.X
     np.testing.assert_allclose(X.std(0), 1.0, rtol=1e-6)  # the GP-LVM sees its layout standardised
     # half-way between a style and its nearest neighbour the model is still sure of itself
