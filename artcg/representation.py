@@ -163,16 +163,13 @@ class FeatureDecoder(torch.nn.Module):
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
-            # every constant per component, (S, 1) or (S, P-1): the graph then only multiplies tensors of
-            # one shape (or broadcast over the batch), which onnxruntime runs far faster than products
-            # broadcast along a last axis of 3
+            # constants laid out (axis, component, S, ...): each product broadcasts over the batch and the
+            # component, never along a last axis of 3, which onnxruntime runs slowly
             f = torch.as_tensor(rep.frames, dtype=dtype)                      # (S, 3 axes, 3 components)
             a = torch.as_tensor(rep.axes, dtype=dtype)                        # (S, P-1, 3 axes, 3 components)
-            roots = torch.as_tensor(rep.roots, dtype=dtype)
-            for c in range(3):
-                self.register_buffer(f"frame{c}", f[:, :, c].T.contiguous()[:, :, None])    # (3, S, 1)
-                self.register_buffer(f"axes{c}", a[:, :, :, c].permute(2, 0, 1).contiguous())  # (3, S, P-1)
-                self.register_buffer(f"root{c}", roots[:, c:c + 1].contiguous())          # (S, 1)
+            self.register_buffer("frame", f.permute(1, 2, 0).contiguous()[..., None])      # (3, 3, S, 1)
+            self.register_buffer("axes", a.permute(2, 3, 0, 1).contiguous())               # (3, 3, S, P-1)
+            self.register_buffer("root", torch.as_tensor(rep.roots, dtype=dtype).T.contiguous()[..., None])  # (3, S, 1)
             self.register_buffer("inv_reach", torch.as_tensor(1.0 / rep.reach, dtype=dtype))  # (S, P-1)
 
     def forward(self, feats):
@@ -190,10 +187,9 @@ class FeatureDecoder(torch.nn.Module):
         # exp map at the typical direction: u = (v / theta * sin theta, cos theta) in (e1, e2, d)
         k = torch.sin(theta) / theta * lengths
         s0, s1, s2 = v0 * k, v1 * k, torch.cos(theta) * lengths
-        out = []
-        for c in range(3):
-            a, fr = getattr(self, f"axes{c}"), getattr(self, f"frame{c}")
-            seg = s0 * a[0] + s1 * a[1] + s2 * a[2]                              # (B, S, P-1) world component c
-            start = o0 * fr[0] + o1 * fr[1] + o2 * fr[2] + getattr(self, f"root{c}")   # (B, S, 1)
-            out.append(torch.cat([start, start + torch.cumsum(seg, dim=2)], dim=2))    # (B, S, P)
-        return torch.stack(out, dim=-1)                                          # (B, S, P, 3)
+        seg = (s0[:, None] * self.axes[0] + s1[:, None] * self.axes[1]
+               + s2[:, None] * self.axes[2])                                     # (B, 3, S, P-1) world components
+        start = (o0[:, None] * self.frame[0] + o1[:, None] * self.frame[1]
+                 + o2[:, None] * self.frame[2]) + self.root                      # (B, 3, S, 1)
+        points = torch.cat([start, start + torch.cumsum(seg, dim=3)], dim=3)     # (B, 3, S, P)
+        return points.permute(0, 2, 3, 1)                                        # (B, S, P, 3)
