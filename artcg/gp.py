@@ -135,8 +135,6 @@ class LatentGP(nn.Module):
             noise_max = None  # train.noise_max = inf: unbounded
         self.noise_max = None if noise_max is None else float(noise_max)
         self.noise_transform = Positive(noise_floor) if noise_max is None else Bounded(noise_floor, noise_max)
-        if noise_max is not None:  # start inside the bounds
-            noise = min(max(noise, noise_floor + 0.01 * (noise_max - noise_floor)), noise_floor + 0.5 * (noise_max - noise_floor))
         self.raw_noise = nn.Parameter(self.noise_transform.inverse(noise).reshape(()))
 
     @property

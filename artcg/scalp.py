@@ -70,9 +70,9 @@ class Scalp:
         neck, or far under the chin, the nearest sample is on the rim and its
         normal says nothing.
         """
-        return self._height_and_normal(points)[0]
+        return self.height_and_normal(points)[0]
 
-    def _height_and_normal(self, points):
+    def height_and_normal(self, points):
         """(height (N,), outward normal (N, 3)) with one nearest-sample query."""
         p = np.asarray(points, np.float64).reshape(-1, 3)
         if self._tree is None:
@@ -105,7 +105,7 @@ class Scalp:
         ``margin``; points above it are returned unchanged. The move goes to 0 as a point's height
         reaches the margin, so repair is continuous in the points."""
         p = np.asarray(points, np.float64).reshape(-1, 3)
-        h, normal = self._height_and_normal(p)
+        h, normal = self.height_and_normal(p)
         low = h < margin
         out = p.copy()
         out[low] = p[low] + (margin - h[low])[:, None] * normal[low]

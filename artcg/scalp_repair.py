@@ -2,7 +2,7 @@
 
 numpy only, so hosts (the Blender add-on vendors this file) repair strands the
 same way as ``artcg generate``. ``scalp`` is an :class:`artcg.scalp.Scalp` (or
-anything with its ``height``, ``_height_and_normal``, ``inside``, ``outward``, ``center``, ``radius``
+anything with its ``height``, ``height_and_normal``, ``inside``, ``outward``, ``center``, ``radius``
 and ``head``).
 """
 
@@ -79,7 +79,7 @@ def _raise(points, scalp, m):
     move grows from 0 with the depth, so repair is continuous in the strands.
     """
     p = np.asarray(points, np.float64).reshape(-1, 3)
-    h, normal = scalp._height_and_normal(p)
+    h, normal = scalp.height_and_normal(p)
     low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
     out = p.copy()
     target = np.minimum(m, -RISE * h[low])
@@ -148,7 +148,7 @@ def _lift_segments(x, scalp, m):
         q = pts[bad]
         target = np.minimum(0.5 * m, -RISE * h[bad])
         if n_pass < NEAREST_PASSES:  # along the nearest normal first (the smallest lift)
-            lifted = q + (target - h[bad])[:, None] * scalp._height_and_normal(q)[1]
+            lifted = q + (target - h[bad])[:, None] * scalp.height_and_normal(q)[1]
         else:  # then radially, which cannot be pushed back and forth between two sides of a nose or an ear
             lifted = _radial_exit(q, scalp) + target[:, None] * scalp.outward(q)
         push[bad] = lifted - q
