@@ -106,17 +106,20 @@ class Decoder(nn.Module):
                 alpha = post.factor.T @ model.gplvm.Y * model.scale                       # (n, d) L^-1 Y
             else:
                 alpha = post.alpha * model.scale
-            self.register_buffer("alpha", alpha.to(dtype))                                # (n, d)
-            self.register_buffer("mean", torch.from_numpy(np.asarray(model.mean)).to(dtype))  # (d,)
+            # the representation's linear part is applied here, once, to the mean and to alpha's rows,
+            # so the product below yields lifted values and the graph runs only its non-linear finish
+            lift = model.representation.decoder(torch.float64).lift
+            self.register_buffer("alpha", lift(alpha.double(), offset=False).to(dtype))   # (n, lifted)
+            mean = torch.from_numpy(np.asarray(model.mean, np.float64))
+            self.register_buffer("mean", lift(mean).to(dtype))                           # (lifted,)
             self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
             self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
-            # features -> world strands (root frames, reach, rest as constants)
-            self.to_strands = model.representation.decoder(dtype)
+            self.to_strands = model.representation.decoder(dtype)                        # its finish: lifted -> world
 
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
         w = Ks @ self.factor                                               # (B, r)
-        strands = self.to_strands((w if self.whitened else Ks) @ self.alpha + self.mean)   # (B, S, P, 3)
+        strands = self.to_strands.finish((w if self.whitened else Ks) @ self.alpha + self.mean)      # (B, S, P, 3)
         prior = self.kernel.diag(latent)
         v = (prior - (w * w).sum(-1)).clamp_min(0.0)
         return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0)

@@ -151,7 +151,12 @@ def segment_axes(direction_sum, root_frames_):
 class FeatureDecoder(torch.nn.Module):
     """features (B, S * P * 3) -> world strands (B, S, P, 3), with the frames as graph constants.
 
-    Plain ONNX ops: element-wise maths, Relu, Sin, Cos and a CumSum along each strand.
+    Decoding is a linear part, :meth:`lift`, then a non-linear :meth:`finish`.
+    ``lift`` takes features to the start points and the log-map vectors in world
+    coordinates; the exported decoder applies it once to its constants (the
+    mean and the rows of alpha), so the graph's matrix product yields lifted
+    values directly. ``finish`` is plain ONNX: element-wise maths, Relu, Sin,
+    Cos and one CumSum along each strand.
     """
 
     def __init__(self, rep, dtype=torch.float64):
@@ -163,33 +168,52 @@ class FeatureDecoder(torch.nn.Module):
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
-            # constants laid out (axis, component, S, ...): each product broadcasts over the batch and the
+            # lifted values are laid out (component, S, ...): each product broadcasts over the batch or the
             # component, never along a last axis of 3, which onnxruntime runs slowly
-            f = torch.as_tensor(rep.frames, dtype=dtype)                      # (S, 3 axes, 3 components)
-            a = torch.as_tensor(rep.axes, dtype=dtype)                        # (S, P-1, 3 axes, 3 components)
-            self.register_buffer("frame", f.permute(1, 2, 0).contiguous()[..., None])      # (3, 3, S, 1)
-            self.register_buffer("axes", a.permute(2, 3, 0, 1).contiguous())               # (3, 3, S, P-1)
-            self.register_buffer("root", torch.as_tensor(rep.roots, dtype=dtype).T.contiguous()[..., None])  # (3, S, 1)
-            self.register_buffer("inv_reach", torch.as_tensor(1.0 / rep.reach, dtype=dtype))  # (S, P-1)
+            self.register_buffer("frame", torch.as_tensor(rep.frames, dtype=dtype))          # (S, 3 axes, 3 comp)
+            a = torch.as_tensor(rep.axes, dtype=dtype)                                        # (S, P-1, 3 axes, 3 comp)
+            self.register_buffer("tangent", a[:, :, :2] / torch.as_tensor(rep.reach, dtype=dtype)[..., None, None])
+            self.register_buffer("typical", a[:, :, 2].permute(2, 0, 1).contiguous())        # (3, S, P-1)
+
+    def lifted_size(self):
+        """Length of a lifted vector: start (3, S), tangent vector (3, S, P-1), lengths (S, P-1)."""
+        return self.S * 3 if self.kind == "world" else self.S * (3 + 4 * (self.P - 1))
+
+    def lift(self, feats, offset=True):
+        """The linear part: features (..., S * P * 3) -> lifted (..., lifted_size()).
+
+        ``offset=False`` leaves out the roots, for lifting the columns of a
+        linear map (alpha) rather than a point.
+        """
+        if self.kind == "world":
+            return feats
+        S, P = self.S, self.P
+        f = feats.reshape(*feats.shape[:-1], S, 3 * P)
+        start = torch.einsum("...sa,sac->...cs", f[..., 0:3], self.frame)                  # (..., 3, S) world
+        if offset:
+            start = start + self.roots.T
+        v = f[..., P + 2:].reshape(*f.shape[:-1], P - 1, 2)                                 # reach * log map
+        t = torch.einsum("...ska,skac->...csk", v, self.tangent)                            # (..., 3, S, P-1)
+        lead = feats.shape[:-1]
+        return torch.cat([start.reshape(*lead, -1), t.reshape(*lead, -1), f[..., 3:P + 2].reshape(*lead, -1)], -1)
+
+    def finish(self, lifted):
+        """The non-linear part: lifted (B, lifted_size()) -> strands (B, S, P, 3)."""
+        B = lifted.shape[0]
+        if self.kind == "world":
+            return lifted.reshape(B, self.S, -1, 3)
+        S, P = self.S, self.P
+        M = S * (P - 1)
+        start = lifted[:, :3 * S].reshape(B, 3, S, 1)
+        t = lifted[:, 3 * S:3 * S + 3 * M].reshape(B, 3, S, P - 1)          # log map, world components
+        lengths = torch.relu(lifted[:, 3 * S + 3 * M:]).reshape(B, 1, S, P - 1)
+        # |t| is the angle theta: the tangent axes are orthonormal. Clamped > 0, so sin(theta) / theta
+        # stays finite (an added epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
+        theta = torch.sqrt((t * t).sum(1, keepdim=True).clamp_min(1e-12))
+        # exp map at the typical direction d: u = t / theta * sin theta + d cos theta
+        seg = t * (torch.sin(theta) / theta * lengths) + (torch.cos(theta) * lengths) * self.typical
+        points = torch.cumsum(torch.cat([start, seg], dim=3), dim=3)                       # (B, 3, S, P)
+        return points.permute(0, 2, 3, 1)                                                    # (B, S, P, 3)
 
     def forward(self, feats):
-        B = feats.shape[0]
-        if self.kind == "world":
-            return feats.reshape(B, self.S, -1, 3)
-        P = self.P
-        f = feats.reshape(B, self.S, 3 * P)
-        o0, o1, o2 = f[..., 0:1], f[..., 1:2], f[..., 2:3]                     # offset (B, S, 1) each
-        lengths = torch.relu(f[..., 3:P + 2])                                   # (B, S, P-1)
-        v0 = f[..., P + 2::2] * self.inv_reach
-        v1 = f[..., P + 3::2] * self.inv_reach
-        theta = torch.sqrt((v0 * v0 + v1 * v1).clamp_min(1e-12))  # > 0: sin(theta) / theta stays finite (an
-        # added epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
-        # exp map at the typical direction: u = (v / theta * sin theta, cos theta) in (e1, e2, d)
-        k = torch.sin(theta) / theta * lengths
-        s0, s1, s2 = v0 * k, v1 * k, torch.cos(theta) * lengths
-        seg = (s0[:, None] * self.axes[0] + s1[:, None] * self.axes[1]
-               + s2[:, None] * self.axes[2])                                     # (B, 3, S, P-1) world components
-        start = (o0[:, None] * self.frame[0] + o1[:, None] * self.frame[1]
-                 + o2[:, None] * self.frame[2]) + self.root                      # (B, 3, S, 1)
-        points = torch.cat([start, start + torch.cumsum(seg, dim=3)], dim=3)     # (B, 3, S, P)
-        return points.permute(0, 2, 3, 1)                                        # (B, S, P, 3)
+        return self.finish(self.lift(feats))

@@ -20,6 +20,9 @@ import onnxruntime as ort
 
 from .manifold import Window
 
+# latents per session.run in a batch: the decoder's intermediates then stay in cache (measured by
+# benchmarks/decode.py: 32 rows per run decode a 4,096 batch about 1.3x faster than one run)
+BATCH_CHUNK = 32
 _JSON_KEYS = ("roots", "scalp_center", "training_names", "training_latent", "manifold", "config")
 
 
@@ -81,8 +84,22 @@ class Runtime:
         z = np.ascontiguousarray(z, dtype=self.dtype)
         if not np.isfinite(z).all():
             raise ValueError("latent contains NaN or infinite values")
-        strands, variance, likelihood = self.session.run(None, {self._input: z})
+        if len(z) <= BATCH_CHUNK:
+            return self._run(z)
+        parts = [self._run(z[i:i + BATCH_CHUNK]) for i in range(0, len(z), BATCH_CHUNK)]
+        strands, variance, likelihood = (np.concatenate(o) for o in zip(*parts))
         return strands, variance, likelihood
+
+    def _run(self, z):
+        """One session.run, its outputs checked against the metadata's S and P."""
+        out = self.session.run(None, {self._input: z})
+        B, (S, P) = len(z), self.shape
+        got = [np.shape(o) for o in out[:3]]
+        if len(out) < 3 or got != [(B, S, P, 3), (B,), (B,)]:
+            raise ValueError(f"{self.path}: the graph returned outputs of shapes {got}, but its metadata "
+                             f"says strands (B, {S}, {P}, 3), variance (B,), likelihood (B,); the file is "
+                             "damaged or not from this export, re-export it with python export.py RUN_DIR")
+        return out[0], out[1], out[2]
 
     def pixel_to_latent(self, u, v):
         """Latent point (q,) at image coordinates (u, v) of the manifold image.

@@ -12,7 +12,7 @@ import numpy as np
 
 
 SEGMENT_SAMPLES = 8   # points tested inside each segment (t = 1/9 .. 8/9)
-SEGMENT_PASSES = 30   # lifts of segments that still cut through the head (most need 1-3)
+SEGMENT_PASSES = 60   # lifts of segments that still cut through the head (most need 1-3)
 RISE = 10.0           # a point at depth h inside rises to min(margin, RISE * h) above the surface
 SOFT_POWER = 4        # soft maximum of lifts: weights |lift|^(2 * SOFT_POWER)
 NEAREST_PASSES = 6    # ... the first of them along the nearest normal, the rest radially
@@ -34,7 +34,10 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     (only the far end for a strand's first segment, whose root stays), along
     the normal, then radially from the scalp centre if that has not converged
     after ``NEAREST_PASSES``, until no sample is inside or ``SEGMENT_PASSES``
-    runs out.
+    runs out. A strand that still cuts through then (a decode lying deep in
+    the face, where lifts of neighbouring segments push each other back) ends
+    at the near end of its first such segment: shorter hair, never hair
+    through the head.
 
     Every move shrinks to 0 as a point reaches the height it is moved to, so
     the repair is continuous in the strands: a latent point moved a little
@@ -48,8 +51,9 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     Returns
     -------
     (repaired strands, same shape; report dict with ``inside_before`` and
-    ``inside_after`` (fractions of all points inside the head) and
-    ``segments_inside_after`` (fraction of all segments with a sample inside))
+    ``inside_after`` (fractions of all points inside the head),
+    ``segments_inside_after`` (fraction of all segments with a sample inside)
+    and ``strands_shortened`` (fraction of strands ended early, the last resort))
     """
     x = np.array(strands, np.float64)
     shape = x.shape
@@ -66,10 +70,22 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
         y[:, 1:-1] += 0.5 * weight * (mid - y[:, 1:-1])
         y = _raise(y.reshape(-1, 3), scalp, m).reshape(y.shape)
     x = y
-    cut = _lift_segments(x, scalp, m) if x.shape[1] > 1 else np.zeros(x.shape[:2], bool)
+    shortened = np.zeros(len(x), bool)
+    if x.shape[1] > 1:
+        cut = _lift_segments(x, scalp, m)
+        # the last resort: a strand still cutting through ends where its first cut segment starts
+        shortened = cut.any(1)
+        for i in np.flatnonzero(shortened):
+            k = int(np.argmax(cut[i]))
+            x[i, k + 1:] = x[i, k]
+        pts, _ = _segment_samples(x)
+        cut = scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+    else:
+        cut = np.zeros(x.shape[:2], bool)
     after = float(scalp.inside(x.reshape(-1, 3)).mean()) if x.size else 0.0
     segments = float(cut.mean()) if cut.size else 0.0
-    return x.reshape(shape), {"inside_before": before, "inside_after": after, "segments_inside_after": segments}
+    return x.reshape(shape), {"inside_before": before, "inside_after": after, "segments_inside_after": segments,
+                              "strands_shortened": float(shortened.mean()) if len(x) else 0.0}
 
 
 def _raise(points, scalp, m):

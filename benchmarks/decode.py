@@ -9,9 +9,13 @@ latency is the median over --calls individual calls of one latent point
 input checks included, and the bare session.run), measured in --processes
 fresh child processes that import numpy and onnxruntime only, as a host
 application would; the median over processes is reported (single-call
-latency is bimodal from process to process here, ~35 or ~65 us, which looks
-like where the 1.2 MB alpha lands in the cache). Batch throughput is the
-median over 7 runs of --batch random latents in the manifold window. GPy's
+latency varies from process to process and from day to day on this shared
+machine, so compare rows of one run, not runs). Batch throughput is the
+median over 7 runs of --batch random latents in the manifold window
+(artcg.runtime decodes them BATCH_CHUNK rows per session.run). The anchor
+row is the same data trained with ``train.representation = "world"``: its
+graph is the kernel, one matrix product and a reshape, the floor under the
+default root-frame decoder's non-linear finish (Sin, Cos, CumSum). GPy's
 predict runs on a GPy GPLVM holding the same X, normalised Y and
 hyperparameters (pip install -e ".[bench]").
 
@@ -57,14 +61,17 @@ def per_batch(f, batch, runs=7):
     return batch / median_seconds(f, runs, 1)
 
 
-def prepared_model():
+def prepared_model(representation):
     """Train and export the default benchmark model in a child process; returns its folder.
+
+    ``representation``: the default "root_frame", or "world" for the anchor (a graph that is only
+    the kernel, one matrix product and a reshape: the floor any representation's decode sits on).
 
     The folder holds model.npz / model.json, decoder.onnx and decoder_manifold.png.
     A child process keeps torch (and its idle thread pool) out of the measuring process.
     """
     folder = tempfile.mkdtemp()
-    subprocess.run([sys.executable, os.path.abspath(__file__), "--prepare", folder], check=True)
+    subprocess.run([sys.executable, os.path.abspath(__file__), "--prepare", folder, representation], check=True)
     return folder
 
 
@@ -100,7 +107,7 @@ def main():
     ap.add_argument("--batch", type=int, default=4096)
     ap.add_argument("--processes", type=int, default=5, help="fresh host processes; the median is reported")
     ap.add_argument("--host", nargs=3, metavar=("ONNX", "LO", "HI"), help=argparse.SUPPRESS)
-    ap.add_argument("--prepare", metavar="DIR", help=argparse.SUPPRESS)
+    ap.add_argument("--prepare", nargs=2, metavar=("DIR", "REPRESENTATION"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.host:  # child process 2: the host's view, no torch imported
         path, lo, hi = args.host[0], json.loads(args.host[1]), json.loads(args.host[2])
@@ -114,34 +121,42 @@ def main():
         from artcg.decoder import export
         from artcg.model import save_model
         from artcg.training import train_model
+        folder, representation = args.prepare
         cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
+        cfg["train"]["representation"] = representation
         ds, _ = synthetic_dataset(os.path.join(ROOT, "data"), 30, 0, cfg)
         model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
-        save_model(model, args.prepare)
-        export(model, os.path.join(args.prepare, "decoder.onnx"), "float32")
+        save_model(model, folder)
+        export(model, os.path.join(folder, "decoder.onnx"), "float32")
         return
 
-    tmp = prepared_model()
+    def hosted(path, processes):
+        meta = Runtime(path).training_latent
+        lo, hi = meta.min(0), meta.max(0)
+        hosts = []
+        for _ in range(processes):
+            child = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--batch", str(args.batch),
+                                    "--host", path, json.dumps(lo.tolist()), json.dumps(hi.tolist())],
+                                   capture_output=True, text=True, check=True)
+            hosts.append(json.loads(child.stdout.strip().splitlines()[-1]))
+        return hosts, {k: statistics.median(x[k] for x in hosts) for k in hosts[0]}
+
+    tmp = prepared_model("root_frame")
     path = os.path.join(tmp, "decoder.onnx")
-    meta = Runtime(path).training_latent
-    lo, hi = meta.min(0), meta.max(0)
-    hosts = []
-    for _ in range(args.processes):
-        child = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--batch", str(args.batch),
-                                "--host", path, json.dumps(lo.tolist()), json.dumps(hi.tolist())],
-                               capture_output=True, text=True, check=True)
-        hosts.append(json.loads(child.stdout.strip().splitlines()[-1]))
-    h = {k: statistics.median(x[k] for x in hosts) for k in hosts[0]}
+    hosts, h = hosted(path, args.processes)
     print("onnxruntime single-latent medians per process, us: "
           + ", ".join(f"{x['single_rt'] * 1e6:.1f}" for x in hosts))
+    _, anchor = hosted(os.path.join(prepared_model("world"), "decoder.onnx"), args.processes)
 
     import torch
 
     from artcg.model import load_model
     model = load_model(tmp)
     n, (S, P) = len(model.names), model.shape
+    import onnx
+    biggest = max(np.prod(t.dims) for t in onnx.load(path).graph.initializer) * 4
     print(f"model: rbf, n={n}, S={S}, P={P} ({S * P * 3:,} values), decoder {os.path.getsize(path) / 1e6:.2f} MB "
-          f"(alpha alone {n * S * P * 3 * 4 / 1e6:.2f} MB float32)")
+          f"(alpha alone {biggest / 1e6:.2f} MB float32)")
     rng = np.random.default_rng(0)
     lo, hi = model.X.min(0), model.X.max(0)
     one32 = rng.uniform(lo, hi, (1, model.latent_dim)).astype(np.float32)
@@ -151,7 +166,9 @@ def main():
     single_rt, batch_rt = h["single_rt"], h["batch_rt"]
     rows = [("onnxruntime, artcg.runtime.decode", single_rt, batch_rt),
             ("onnxruntime, bare session.run", h["single_run"], None),
-            (f"onnxruntime, {os.cpu_count()} threads (batch)", None, h["batch_rt_all"])]
+            (f"onnxruntime, {os.cpu_count()} threads (batch)", None, h["batch_rt_all"]),
+            ("anchor: world-representation decoder, rt", anchor["single_rt"],
+             max(anchor["batch_rt"], anchor["batch_rt_all"]))]
     batch_rt_all = h["batch_rt_all"]
 
     torch.set_num_threads(1)

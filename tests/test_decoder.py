@@ -15,7 +15,7 @@ from artcg.dataset import synthetic_dataset
 from artcg.decoder import FORBIDDEN_OPS, OPSET, ExportError, export
 from artcg.model import save_model
 from artcg.training import train_model
-from artcg.runtime import Runtime
+from artcg.runtime import BATCH_CHUNK, Runtime
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -119,6 +119,41 @@ def test_runtime_rejects_bad_input(exported, tmp_path):
     junk.write_bytes(b"not a graph")
     with pytest.raises(ValueError, match="cannot load"):
         Runtime(junk)
+
+
+def test_runtime_batches_in_chunks_without_seams(exported):
+    path, _ = exported
+    rt = Runtime(path)
+    z = np.random.default_rng(3).normal(0, 1, (2 * BATCH_CHUNK + 3, 3))
+    strands, variance, likelihood = rt.decode(z)
+    for i in (0, BATCH_CHUNK - 1, BATCH_CHUNK, 2 * BATCH_CHUNK + 2):
+        one = rt.decode(z[i])
+        np.testing.assert_allclose(strands[i], one[0][0], rtol=1e-6, atol=1e-6)
+        assert variance[i] == pytest.approx(one[1][0], rel=1e-5) and likelihood[i] == pytest.approx(one[2][0], abs=1e-6)
+
+
+def test_runtime_refuses_outputs_that_disagree_with_the_metadata(exported, tmp_path):
+    """A graph whose outputs are not (B, S, P, 3), (B,), (B,) is refused, naming the file."""
+    from onnx import TensorProto, helper
+
+    path, _ = exported
+    real = onnx.load(path)
+    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1])
+    graph = helper.make_graph(
+        [helper.make_node("Identity", ["latent"], ["strands"]),
+         helper.make_node("ReduceSum", ["latent", "axes"], ["variance"], keepdims=0),
+         helper.make_node("ReduceSum", ["latent", "axes"], ["likelihood"], keepdims=0)],
+        "wrong", [helper.make_tensor_value_info("latent", TensorProto.FLOAT, ["B", 3])],
+        [helper.make_tensor_value_info(n, TensorProto.FLOAT, None) for n in ("strands", "variance", "likelihood")],
+        initializer=[axes])
+    bad = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)])
+    bad.ir_version = real.ir_version
+    for entry in real.metadata_props:
+        bad.metadata_props.add(key=entry.key, value=entry.value)
+    target = tmp_path / "wrong.onnx"
+    target.write_bytes(bad.SerializeToString())
+    with pytest.raises(ValueError, match=r"wrong\.onnx: the graph returned outputs of shapes"):
+        Runtime(target).decode(np.zeros(3))
 
 
 def test_runtime_imports_no_torch(exported):

@@ -111,6 +111,30 @@ def test_segment_repair_leaves_no_segment_through_the_head():
     np.testing.assert_array_equal(same, out)
 
 
+def test_a_strand_the_lifts_cannot_clear_ends_before_the_head(monkeypatch):
+    """The last resort: with no lift passes left, a cutting strand ends at its first cut segment's start."""
+    import artcg.scalp_repair as repair
+
+    monkeypatch.setattr(repair, "SEGMENT_PASSES", 0)
+    scalp = Scalp(C, R)
+    up, side = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    root = C + R * up
+    # straight out along the surface from the crown and then across the sphere: segment 2 is a deep chord
+    pts = [root, root + 0.3 * R * side + 0.05 * R * up, C + R * (1.02 * np.array([0.8, 0.62, 0.0])),
+           C + R * 1.02 * np.array([-0.8, 0.62, 0.0]), C + R * 1.02 * np.array([-0.95, 0.35, 0.0])]
+    strand = np.array(pts)[None]
+    fixed, report = push_outside(strand, scalp, margin=0.02, smooth=0)
+    sub, _ = _segment_samples(fixed)
+    assert not scalp.inside(sub.reshape(-1, 3)).any() and report["segments_inside_after"] == 0.0
+    assert report["strands_shortened"] == 1.0
+    np.testing.assert_allclose(fixed[0, 3:], np.repeat(fixed[0, 2:3], 2, axis=0))  # ends where segment 2 starts
+    np.testing.assert_allclose(fixed[0, 0], root)
+    # with the passes back, the same strand is bent around the head, not shortened
+    monkeypatch.setattr(repair, "SEGMENT_PASSES", 60)
+    bent, report = push_outside(strand, scalp, margin=0.02, smooth=0)
+    assert report["strands_shortened"] == 0.0 and report["segments_inside_after"] == 0.0
+
+
 def test_window_maps_latent_and_pixels_both_ways():
     X = np.array([[0.0, 0.0, 5.0], [2.0, 1.0, 5.0], [1.0, 3.0, 5.0]])
     w = Window.around(X, relevance=np.array([1.0, 3.0, 0.1]), size=100, margin=0.1)
