@@ -5,7 +5,11 @@ direction is ``tangent x radial``: perpendicular to the strand and to the
 direction from the scalp centre, so the card lies tangent to the scalp (the
 dissertation's proposed improvement over Blender's bevelled curves, section
 3.5), and its sign is kept consistent along the strand, so cards never twist.
-UVs: u across the card (0 .. 1), v along it from 0 at the root to 1 at the tip.
+UVs: u across the card (0 .. 1), v along it by arc length from 0 at the root
+(to 1 at the tip, or scaled by card length for constant texel density).
+Widths are limited by strand length and curvature so cards never fold into
+bow-ties, and vertex normals come from the quads' winding. The material
+(texture, alpha) is :mod:`artcg.material`.
 """
 
 from __future__ import annotations
@@ -16,6 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 PROFILES = ("linear", "quadratic", "constant")
+V_SCALES = ("card", "longest")
+TANGENT_BLEND = 0.3     # |tangent x radial| below this: the side is partly carried along from the previous point
+WIDTH_PER_LENGTH = 0.5  # a card is at most this many times as wide as its strand is long
+CURL = 0.5              # half-width x turn of the side (radians) <= CURL x quad length: no bow-ties
+NORMAL_PASSES = 2       # perceptron steps that turn a vertex normal toward the triangles it faces away from
+FOLD_PASSES = 10        # last resort: halve the width at quads that still fold, this many times
 
 
 @dataclass
@@ -42,13 +52,15 @@ class Cards:
         tris[0::2], tris[1::2] = q[:, [0, 1, 2]], q[:, [0, 2, 3]]
         return tris
 
-    def to_trimesh(self):
-        """A ``trimesh.Trimesh`` with UVs (triangulated: trimesh holds triangles)."""
+    def to_trimesh(self, material=None):
+        """A ``trimesh.Trimesh`` with UVs (triangulated: trimesh holds triangles), and the hair
+        material's PBR settings when ``material`` (:class:`artcg.material.HairMaterial`) is given."""
         import trimesh
         from trimesh.visual import TextureVisuals
 
+        visual = TextureVisuals(uv=self.uv, material=None if material is None else material.pbr())
         return trimesh.Trimesh(self.vertices, self.triangles, vertex_normals=self.normals,
-                               visual=TextureVisuals(uv=self.uv), process=False)
+                               visual=visual, process=False)
 
 
 def arclength_fraction(strands, seg=None):
@@ -88,33 +100,70 @@ def _unit(v):
 def ribbon_frames(strands, scalp_center):
     """Per-point tangent, side and normal directions (each (S, K, 3)) of ribbons on the scalp.
 
-    side = tangent x radial (tangent to the scalp), its sign propagated along the
-    strand so consecutive sides agree (no twist); normal = side x tangent
-    (pointing away from the head).
+    The side lies tangent to the scalp, ``tangent x radial``, where that is
+    well defined. Where a strand heads nearly straight out of the scalp
+    (tangent close to radial) it is the previous point's side carried along
+    the strand (projected off the new tangent), blended in continuously as
+    ``|tangent x radial|`` falls, and its sign always follows its predecessor:
+    sides stay consistent through turns and cards never twist. normal = side x
+    tangent, pointing away from the head.
     """
     t = _unit(np.gradient(strands, axis=1))
     radial = _unit(strands - np.asarray(scalp_center))
-    side = np.cross(t, radial)
-    n = _norm(side)
-    weak = n[..., 0] < 1e-9
-    if weak.any():
-        # a strand heading straight out of the scalp has no defined side: borrow a horizontal one
-        alt = np.cross(t[weak], [0.0, 1.0, 0.0])
-        alt_n = _norm(alt)
-        side[weak] = np.where(alt_n > 1e-9, alt, [1.0, 0.0, 0.0])
-        n[weak] = np.where(alt_n > 1e-9, alt_n, 1.0)
-    side = side / n
-    # no twist: flip any side pointing against its predecessor (cumulative, vectorised)
-    agree = np.sign(np.einsum("skc,skc->sk", side[:, 1:], side[:, :-1]))
-    agree[agree == 0] = 1.0
-    flips = np.concatenate([np.ones((len(side), 1)), np.cumprod(agree, axis=1)], axis=1)
-    side *= flips[..., None]
+    on_scalp = np.cross(t, radial)
+    strength = np.clip(_norm(on_scalp)[..., 0] / TANGENT_BLEND, 0.0, 1.0)         # (S, K)
+    on_scalp = _unit(on_scalp)
+    side = np.empty_like(t)
+    # the first point: tangent to the scalp, or a horizontal side for a root heading straight out
+    first = np.cross(t[:, 0], [0.0, 1.0, 0.0])
+    first = np.where(_norm(first) > 1e-9, _unit(first), [1.0, 0.0, 0.0])
+    side[:, 0] = _unit(strength[:, :1] * on_scalp[:, 0] + (1.0 - strength[:, :1]) * first)
+    for k in range(1, t.shape[1]):  # along the strand, vectorised over strands (K is small)
+        carried = side[:, k - 1] - np.einsum("sc,sc->s", side[:, k - 1], t[:, k])[:, None] * t[:, k]
+        carried = np.where(_norm(carried) > 1e-9, _unit(carried), side[:, k - 1])
+        sign = np.where(np.einsum("sc,sc->s", on_scalp[:, k], carried) < 0, -1.0, 1.0)[:, None]
+        w = strength[:, k:k + 1]
+        side[:, k] = _unit(w * sign * on_scalp[:, k] + (1.0 - w) * carried)
     normal = _unit(np.cross(side, t))
     # normals away from the head: flip the whole card (and its side, keeping handedness) if needed
     out = np.sign(np.einsum("skc,skc->s", normal, radial))
     out[out == 0] = 1.0
     out = out[:, None, None]
     return t, side * out, normal * out
+
+
+def card_widths(strands, across, width, seg):
+    """Widths (n, K) limited so a card never folds: by its strand's length, and by how fast it turns.
+
+    ``width`` (n, K) is the tapered width asked for; ``across`` (n, K, 3) the
+    unit vectors the card spans; ``seg`` (n, K-1) the segment lengths. A card
+    is at most ``WIDTH_PER_LENGTH`` times as wide as its strand is long (a
+    stub is not wider than long), and at each quad the half-width times the
+    turn of ``across`` stays under ``CURL`` times the quad's length, so a tight
+    curl narrows the card instead of crossing its own edges.
+    """
+    total = seg.sum(1, keepdims=True)
+    w = width * np.minimum(1.0, WIDTH_PER_LENGTH * total / np.maximum(width[:, :1], 1e-300))
+    turn = _norm(np.diff(across, axis=1))[..., 0]                                   # (n, K-1) ~ angle
+    cap = 2.0 * CURL * seg / np.maximum(turn, 1e-12)                                 # full width per quad
+    point_cap = np.minimum(np.concatenate([cap, cap[:, -1:]], 1), np.concatenate([cap[:, :1], cap], 1))
+    # points with no length on either side (a collapsed tail, e.g. a strand scalp repair ended early)
+    # get no width: their quads shrink to nothing instead of folding about a point
+    empty = seg <= 1e-9 * np.maximum(total, 1e-300)
+    pad = np.ones((len(seg), 1), bool)
+    lone = np.concatenate([empty, pad], 1) & np.concatenate([pad, empty], 1)
+    return np.where(lone, 0.0, np.minimum(w, point_cap))
+
+
+def _folded(left, right):
+    """Quads (left_j, right_j, right_j+1, left_j+1) of ribbons (n, k, 3) that fold: (n, k-1) bool whose
+    two triangles face opposite ways, and (n, k-2) bool rows where two neighbouring quads do."""
+    a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
+    n1 = np.cross(b - a, c - a)
+    n2 = np.cross(c - a, d - a)
+    quad = n1 + n2
+    return (np.einsum("nkc,nkc->nk", n1, n2) < 0,
+            np.einsum("nkc,nkc->nk", quad[:, :-1], quad[:, 1:]) < 0)
 
 
 def taper(v, profile="linear", tip=0.25):
@@ -129,7 +178,7 @@ def taper(v, profile="linear", tip=0.25):
 
 
 def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profile="linear",
-               segments=None, crossed=False, min_length=0.08):
+               segments=None, crossed=False, min_length=0.08, v_scale="card"):
     """Hair-card geometry for one hairstyle.
 
     Parameters
@@ -148,6 +197,13 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         Add a second ribbon at 90 degrees around each strand (volume seen edge-on).
     min_length : float
         Strands shorter than this (scalp radii) are "no hair" (collapsed) and get no card.
+    v_scale : "card" or "longest"
+        v along a card follows arc length: 0 .. 1 on every card ("card"), or arc
+        length over the longest card's, so texel density is the same on every
+        card ("longest").
+
+    Widths are limited so cards never fold (:func:`card_widths`); where a quad
+    still folds, its width is halved, up to ``FOLD_PASSES`` times.
 
     Returns
     -------
@@ -172,45 +228,169 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     if n == 0:
         return empty
     _, side, normal = ribbon_frames(s, scalp_center)
-    v = arclength_fraction(s, seg_all[real] if segments is None else None)        # (n, k) 0 at root, 1 at tip
-    w = width * scalp_radius * taper(v, profile, tip)                             # (n, k)
+    seg = _norm(np.diff(s, axis=1))[..., 0]                                       # (n, k-1)
+    v = arclength_fraction(s, seg)                                                # (n, k) 0 at root, 1 at tip
+    if v_scale == "card":
+        tex_v = v
+    elif v_scale == "longest":  # constant texel density: v is arc length over the longest card's
+        arc = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+        tex_v = arc / max(arc[:, -1].max(), 1e-12)
+    else:
+        raise ValueError(f"unknown v_scale {v_scale!r}; use one of {', '.join(V_SCALES)}")
+    asked = width * scalp_radius * taper(v, profile, tip)                         # (n, k)
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
-    verts, norms, uvs, quads, owner = [], [], [], [], []
+    verts, norms, uvs, quads, owner, widths = [], [], [], [], [], []
     base = 0
     strand_ids = np.flatnonzero(real)
     for across, facing in ribbons:
+        w = card_widths(s, across, asked, seg)
+        # a quad whose two ends span opposite ways about its segment folds at any width (a hairpin
+        # turn): it is pinched to a point at its narrower end, which leaves a triangle, never a bow-tie
+        e = np.diff(s, axis=1)
+        pinch = np.einsum("nkc,nkc->nk", np.cross(across[:, :-1], e), np.cross(across[:, 1:], e)) < 0
+        if pinch.any():
+            at_end = w[:, 1:] <= w[:, :-1]
+            w[:, 1:][pinch & at_end] = 0.0
+            w[:, :-1][pinch & ~at_end] = 0.0
+        w, normals = _fold_free(s, across, facing, w)
         half = 0.5 * w[..., None] * across
-        left, right = s - half, s + half                                           # (n, k, 3) each
-        verts.append(np.stack([left, right], axis=2).reshape(-1, 3))               # per strand: k rows x 2
-        norms.append(np.repeat(facing, 2, axis=1).reshape(-1, 3))
-        uvs.append(np.stack([np.stack([np.zeros_like(v), v], -1), np.stack([np.ones_like(v), v], -1)],
+        verts.append(np.stack([s - half, s + half], axis=2).reshape(-1, 3))       # per strand: k rows x 2
+        norms.append(normals.reshape(-1, 3))
+        uvs.append(np.stack([np.stack([np.zeros_like(tex_v), tex_v], -1), np.stack([np.ones_like(tex_v), tex_v], -1)],
                             axis=2).reshape(-1, 2))
         i = base + (np.arange(n)[:, None] * k + np.arange(k - 1)[None, :]) * 2      # (n, k-1) left vertex
         # (left_j, right_j, right_j+1, left_j+1): its normal is across x tangent = ``facing``
         quads.append(np.stack([i, i + 1, i + 3, i + 2], axis=-1).reshape(-1, 4))
         owner.append(np.repeat(strand_ids, k - 1))
+        widths.append(w)
         base += n * k * 2
     return Cards(np.concatenate(verts), np.concatenate(quads), np.concatenate(uvs), np.concatenate(norms),
-                 np.concatenate(owner), w)
+                 np.concatenate(owner), widths[0])
 
 
-def write_cards(cards, path):
-    """Write cards as OBJ (quads and UVs kept), GLB/glTF or PLY (triangles, via trimesh), atomically."""
+def _fold_free(s, across, facing, w):
+    """Widths (n, k) and vertex normals (n, k, 2, 3) of ribbons with no fold, crease or reversed normal.
+
+    The last resort after :func:`card_widths`, on the few cards that still need
+    it: a quad that folds is narrowed (its widths halved); a row where two
+    neighbouring quads face opposite ways (a hairpin seen edge-on), or where a
+    vertex normal cannot face all its triangles, is pinched to a point. Up to
+    ``FOLD_PASSES`` rounds.
+    """
+    w = w.copy()
+    normals = np.empty(s.shape[:2] + (2, 3))
+    live = np.arange(len(s))
+    for n_pass in range(FOLD_PASSES + 1):
+        half = 0.5 * w[live, :, None] * across[live]
+        left, right = s[live] - half, s[live] + half
+        normals[live], against = _vertex_normals(left, right, facing[live])
+        bad, crease = _folded(left, right)
+        pinch = against.any(2)
+        pinch[:, 1:-1] |= crease
+        pinch &= w[live] > 0  # a row pinched already is a point: its quads are triangles that share nothing
+        trouble = bad.any(1) | pinch.any(1)
+        if not trouble.any() or n_pass == FOLD_PASSES:
+            break
+        sub = w[live]
+        shrink = np.ones_like(sub)
+        shrink[:, :-1][bad] = 0.5
+        shrink[:, 1:][bad] = 0.5
+        w[live] = np.where(pinch, 0.0, sub * shrink)
+        live = live[trouble]
+    return w, normals
+
+
+def _vertex_normals(left, right, facing):
+    """Vertex normals (n, k, 2, 3) that agree with the winding of the triangles they touch, and (n, k, 2)
+    bool: vertices where one touching triangle still faces away.
+
+    Each vertex starts from the sum of its quads' winding normals (both
+    triangles of each); where a triangle touching it faces away from it (a
+    sharp turn of the ribbon), that triangle's normal is added again, up to
+    ``NORMAL_PASSES`` times (a perceptron step: it converges when the triangles
+    at the vertex lie within a half-space). A vertex whose triangles have no
+    area (zero width) takes the frame normal ``facing``.
+    """
+    a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
+    t1 = _unit(np.cross(b - a, c - a))                    # triangle (left_j, right_j, right_j+1)
+    t2 = _unit(np.cross(c - a, d - a))                    # triangle (left_j, right_j+1, left_j+1)
+    # (row offset, side) of the quad corners each triangle touches
+    touch = [((0, 0), t1), ((0, 1), t1), ((1, 1), t1), ((0, 0), t2), ((1, 1), t2), ((1, 0), t2)]
+    out = np.zeros(left.shape[:2] + (2, 3))
+    quad = t1 + t2
+    for row in (0, 1):
+        out[:, row:out.shape[1] - 1 + row] += quad[:, :, None]
+    area = [_norm(t1)[..., 0] > 0.5, _norm(t2)[..., 0] > 0.5]    # unit normals: 0 where no area
+    for n_pass in range(NORMAL_PASSES + 1):
+        against = np.zeros(out.shape[:3], bool)
+        for (row, side), tri in touch:
+            view = out[:, row:out.shape[1] - 1 + row, side]
+            wrong = ((view * tri).sum(-1) <= 0) & area[tri is t2]
+            if wrong.any():
+                against[:, row:out.shape[1] - 1 + row, side] |= wrong
+                if n_pass < NORMAL_PASSES:
+                    view[wrong] += 2.0 * tri[wrong]
+        if not against.any():
+            break
+    n = _norm(out)
+    return np.where(n > 1e-9, out / np.maximum(n, 1e-300), facing[:, :, None]), against
+
+
+def write_cards(cards, path, material=None):
+    """Write cards, atomically, with the hair material when given (:class:`artcg.material.HairMaterial`).
+
+    * ``.glb`` / ``.gltf``: a glTF PBR material (base colour texture with alpha,
+      ``alphaMode`` MASK or BLEND, double-sided); a ``.gltf`` is one file with
+      its buffers and texture embedded.
+    * ``.obj``: quads, UVs and normals kept; with a material also ``<stem>.mtl``
+      and the texture ``<stem>_hair.png`` beside it (written first, so the OBJ
+      never names a file that is not there yet).
+    * ``.ply``: triangles with UVs (s, t) and vertex normals.
+    """
     from .files import atomic_write
 
-    ext = os.path.splitext(os.fspath(path))[1].lower()
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".obj", ".glb", ".gltf", ".ply"):
+        raise ValueError(f"{path}: unknown card format {ext!r}; use .obj, .glb, .gltf or .ply")
     if ext == ".obj":
+        stem = os.path.splitext(os.path.basename(path))[0]
+        head = b"# artcg hair cards\n"
+        if material is not None:
+            folder = os.path.dirname(os.path.abspath(path))
+            png, mtl = f"{stem}_hair.png", f"{stem}.mtl"
+            atomic_write(os.path.join(folder, png), lambda f: material.texture.save(f, format="PNG"), ".png")
+            atomic_write(os.path.join(folder, mtl), lambda f: f.write(_mtl(material, png).encode()), ".mtl")
+            head += f"mtllib {mtl}\nusemtl artcg_hair\n".encode()
+
         def write(f):
-            f.write(b"# artcg hair cards\n")
+            f.write(head)
             f.write("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in cards.vertices).encode())
             f.write("".join(f"vt {u:.6f} {v:.6f}\n" for u, v in cards.uv).encode())
             f.write("".join(f"vn {x:.5f} {y:.5f} {z:.5f}\n" for x, y, z in cards.normals).encode())
             f.write("".join("f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in q) + "\n"
                             for q in cards.quads).encode())
         atomic_write(path, write, ext)
-    elif ext in (".glb", ".gltf", ".ply"):
-        mesh = cards.to_trimesh()
-        data = mesh.export(file_type=ext[1:])
-        atomic_write(path, lambda f: f.write(data if isinstance(data, bytes) else data.encode()), ext)
+        return
+    mesh = cards.to_trimesh(material)
+    if ext == ".gltf":
+        import trimesh
+
+        # one self-contained file (buffers and texture as data URIs): one atomic write, nothing beside it
+        data = trimesh.exchange.gltf.export_gltf(trimesh.Scene(mesh), include_normals=True,
+                                                 embed_buffers=True)["model.gltf"]
+    elif ext == ".glb":
+        data = mesh.export(file_type="glb", include_normals=True)
     else:
-        raise ValueError(f"{path}: unknown card format {ext!r}; use .obj, .glb, .gltf or .ply")
+        data = mesh.export(file_type="ply", vertex_normal=True)
+    atomic_write(path, lambda f: f.write(data if isinstance(data, bytes) else data.encode()), ext)
+
+
+def _mtl(material, png):
+    """A Wavefront material: diffuse colour and map with the texture's alpha as dissolve (``map_d``)."""
+    r, g, b = (0.5 * (x + y) for x, y in zip(material.color, material.tip_color))
+    return (f"# artcg hair material ({material.alpha_mode} alpha, cutoff {material.alpha_cutoff:g}; "
+            "double-sided: turn off back-face culling)\n"
+            f"newmtl artcg_hair\nKa 0 0 0\nKd {r:.4f} {g:.4f} {b:.4f}\nKs 0.04 0.04 0.04\n"
+            f"Ns {max(1.0, (1.0 - material.roughness) * 200):.1f}\nd 1\nillum 2\n"
+            f"map_Kd {png}\nmap_d {png}\n")

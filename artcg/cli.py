@@ -48,10 +48,12 @@ def _config(source, args):
 def cmd_generate(args):
     from .cards import write_cards
     from .generate import Source, generate
+    from .material import hair_material
 
     source = Source(args.model)
-    hair = generate(source, args.latent, _head(args.head), args.min_likelihood, _config(source, args))
-    write_cards(hair.cards, args.out)
+    cfg = _config(source, args)
+    hair = generate(source, args.latent, _head(args.head), args.min_likelihood, cfg)
+    write_cards(hair.cards, args.out, hair_material(cfg["cards"]))
     if args.strands:
         from .files import atomic_savez
         atomic_savez(args.strands, strands=hair.strands.astype(np.float32), latent=hair.latent,

@@ -23,7 +23,9 @@ DEFAULTS = {
               "representation": "root_frame", "init": "mds", "adam_iters": 100, "adam_lr": 0.05,
               "lbfgs_iters": 500, "restarts": "auto", "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)
-    "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False},
+    "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False,
+              "v_scale": "card", "color": "#3b2619", "tip_color": "#8c6a48", "alpha_mode": "MASK",
+              "alpha_cutoff": 0.4, "roughness": 0.65},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
     "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0},
 }
@@ -112,6 +114,21 @@ def _check(cfg, source):
         fail(f"cards.profile must be 'linear', 'quadratic' or 'constant', got {c['profile']!r}")
     if not isinstance(c["segments"], int) or c["segments"] < 0:
         fail(f"cards.segments must be 0 (one quad per strand segment) or a positive integer, got {c['segments']!r}")
+    if c["v_scale"] not in ("card", "longest"):
+        fail(f"cards.v_scale must be 'card' (v 0..1 on every card) or 'longest' (constant texel density), "
+             f"got {c['v_scale']!r}")
+    from .material import ALPHA_MODES, parse_color
+    for key in ("color", "tip_color"):
+        try:
+            parse_color(c[key], f"cards.{key}")
+        except ValueError as exc:
+            fail(str(exc))
+    if c["alpha_mode"] not in ALPHA_MODES:
+        fail(f"cards.alpha_mode must be 'MASK' (alpha test) or 'BLEND', got {c['alpha_mode']!r}")
+    for key, lo, hi in (("alpha_cutoff", 0.0, 1.0), ("roughness", 0.0, 1.0)):
+        v = c[key]
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not lo <= v <= hi:  # NaN fails too
+            fail(f"cards.{key} must be a number in [{lo:g}, {hi:g}], got {v!r}")
     g = cfg["generate"]
     if not isinstance(g["smooth"], int) or g["smooth"] < 0:
         fail(f"generate.smooth must be a non-negative integer, got {g['smooth']!r}")
@@ -124,6 +141,15 @@ def _check(cfg, source):
         fail("scalp.center and scalp.radius go together: give both, or neither to fit the sphere to --head")
     if sc["center"] is not None and (len(sc["center"]) != 3 or not sc["radius"] > 0):
         fail(f"scalp.center must be 3 numbers and scalp.radius positive, got {sc['center']}, {sc['radius']}")
+
+
+def resolved(config):
+    """A model's stored config completed with today's defaults (older runs lack newer tables and keys)."""
+    cfg = copy.deepcopy(DEFAULTS)
+    for table, values in (config or {}).items():
+        if table in cfg and isinstance(values, dict):
+            cfg[table].update(values)
+    return cfg
 
 
 def load_config(path=None, overrides=None):

@@ -217,7 +217,10 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     tolerance : float
         Maximum allowed |onnxruntime - torch| of strands, in scalp radii.
     manifold_png : bool
-        Also write the manifold image beside the ONNX file as ``<stem>_manifold.png``.
+        Also write the manifold image beside the ONNX file as ``<stem>_manifold.png``, and the
+        hair texture of the config's ``cards`` table as ``<stem>_hair.png`` (metadata
+        ``manifold_image`` and ``hair_texture`` name them). Both are written before the
+        decoder, so a decoder never names an image that is not there.
 
     Returns
     -------
@@ -230,15 +233,20 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     """
     import onnxruntime as ort
 
-    from .plots import manifold_image
+    from .config import resolved
     from .files import save_png
+    from .material import hair_material
+    from .plots import manifold_image
 
     path = os.fspath(path)
     stem = os.path.splitext(os.path.basename(path))[0]
     png_name = f"{stem}_manifold.png" if manifold_png else None
+    hair_name = f"{stem}_hair.png" if manifold_png else None
     image = manifold_image(model) if manifold_png else None
     proto = to_onnx(model, dtype)
-    for key, value in metadata(model, dtype, png_name).items():
+    meta = metadata(model, dtype, png_name)
+    meta["hair_texture"] = hair_name or ""
+    for key, value in meta.items():
         entry = proto.metadata_props.add()
         entry.key, entry.value = key, value
     ops = check_graph(proto)
@@ -263,8 +271,11 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
         raise ExportError(f"parity check failed: onnxruntime strands differ from torch by {err:.3g} mesh units "
                           f"= {err / model.scalp_radius:.3g} scalp radii > {tolerance:g} over {len(latent)} latent "
                           f"points; nothing written (try --dtype float64)")
-    atomic_write(path, lambda f: f.write(data), ".onnx")
+    folder = os.path.dirname(os.path.abspath(path))
     if png_name:
-        save_png(image, os.path.join(os.path.dirname(os.path.abspath(path)), png_name))
+        save_png(image, os.path.join(folder, png_name))
+        texture = hair_material(resolved(model.config)["cards"]).texture
+        atomic_write(os.path.join(folder, hair_name), lambda f: texture.save(f, format="PNG"), ".png")
+    atomic_write(path, lambda f: f.write(data), ".onnx")
     report["path"] = path
     return report

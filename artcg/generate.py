@@ -15,22 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cards import Cards, hair_cards
-from .config import DEFAULTS
+from .config import resolved
 from .scalp import Scalp
 from .scalp_repair import push_outside
 
 
 class LikelihoodError(ValueError):
     """A latent point is outside what the model learned (likelihood below the threshold)."""
-
-
-def resolved(config):
-    """A model's stored config completed with today's defaults (older runs lack newer tables)."""
-    cfg = copy.deepcopy(DEFAULTS)
-    for table, values in (config or {}).items():
-        if table in cfg and isinstance(values, dict):
-            cfg[table].update(values)
-    return cfg
 
 
 class Source:
@@ -135,7 +126,7 @@ def configured_cards(strands, source, cfg):
     """Hair cards for strands (S, P, 3) with the ``cards`` table of a resolved config."""
     c = cfg["cards"]
     return hair_cards(strands, source.scalp_center, source.scalp_radius, c["width"], c["tip"], c["profile"],
-                      c["segments"] or None, c["crossed"], cfg["repair"]["min_length"])
+                      c["segments"] or None, c["crossed"], cfg["repair"]["min_length"], c["v_scale"])
 
 
 def generate(source, latent, head=None, min_likelihood=None, config=None):

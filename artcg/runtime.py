@@ -116,5 +116,12 @@ class Runtime:
 
     def manifold_image_path(self):
         """Path of the manifold image written beside the decoder, or None."""
-        name = self.meta.get("manifold_image")
-        return os.path.join(os.path.dirname(os.path.abspath(self.path)), name) if name else None
+        return self._beside("manifold_image")
+
+    def hair_texture_path(self):
+        """Path of the hair-card texture written beside the decoder (cards.color .. tip_color), or None."""
+        return self._beside("hair_texture")
+
+    def _beside(self, key):
+        name = self.meta.get(key)
+        return os.path.join(os.path.dirname(os.path.abspath(self.path)), os.path.basename(name)) if name else None

@@ -102,6 +102,9 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
     png = rt.manifold_image_path()
     if not png or not os.path.isfile(png):
         raise ServeError(f"{onnx}: manifold image {png!r} is missing; re-run export.py")
+    hair = rt.hair_texture_path()
+    if not hair or not os.path.isfile(hair):
+        raise ServeError(f"{onnx}: hair texture {hair!r} is missing; re-run export.py")
     meta = {k: v for k, v in rt.meta.items()}
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
@@ -113,6 +116,7 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
         "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
         "/model/decoder.onnx": (onnx, TYPES[".onnx"]),
         "/model/manifold.png": (png, TYPES[".png"]),
+        "/model/hair.png": (hair, TYPES[".png"]),
         "/model/meta.json": (meta_bytes, TYPES[".json"]),
         "/model/head.json": (head_bytes, TYPES[".json"]),
     }

@@ -130,3 +130,24 @@ def test_built_extension_runs_on_its_bundled_modules(blender_run, tmp_path):
     res = subprocess.run([exe, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip().splitlines()[-1] == str(len(geo["strands"]))
+
+
+def test_generated_glb_opens_in_blender_with_the_hair_material(blender_run, tmp_path):
+    """`artcg generate` -> GLB -> Blender 5.0's glTF importer: the texture's colour and alpha drive the BSDF."""
+    from artcg.cli import main as artcg_main
+
+    _, _, decoder = blender_run
+    exe, _ = blender_python()
+    rt = Runtime(decoder)
+    glb = tmp_path / "hair.glb"
+    assert artcg_main(["generate", str(decoder), "--latent", *map(str, rt.training_latent[0]),
+                       "--out", str(glb)]) == 0
+    res = subprocess.run([exe, os.path.join(ROOT, "tests", "blender_glb.py"), str(glb), str(tmp_path / "glb.json")],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    r = json.loads((tmp_path / "glb.json").read_text())
+    assert r["import"] == ["FINISHED"] and r["meshes"] == 1 and r["material"] == "artcg_hair"
+    assert r["images"] == [[256, 1024]]
+    assert "TEX_IMAGE" in r["base_color_from"] and "TEX_IMAGE" in r["alpha_from"]  # alpha from the texture
+    assert r["render_method"] in ("DITHERED", "BLENDED") and r["backface_culling"] is False  # double-sided
+    assert r["roughness"] == pytest.approx(0.65, abs=1e-3) and r["uv_layers"] == 1 and r["faces"] > 0

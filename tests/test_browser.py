@@ -137,3 +137,52 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     assert (tmp_path / "hair.glb").read_bytes()[:4] == b"glTF"
     med = float(np.median(st["stats"]["total_ms"]))
     print(f"decode + draw per mouse move (median of {len(st['stats']['total_ms'])}): {med:.2f} ms")
+
+
+def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
+    """`artcg generate` -> GLB -> three.js GLTFLoader in headless Chromium: textured, alpha-tested, double-sided."""
+    missing = browser_prereqs()
+    if missing:
+        pytest.skip("browser test needs " + ", ".join(missing) + "; bash .ci/extras installs them")
+    from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+    from functools import partial
+
+    from PIL import Image
+
+    from artcg.cli import main as artcg_main
+
+    rt = Runtime(run_dir / "decoder.onnx")
+    site = tmp_path / "site"
+    site.mkdir()
+    assert artcg_main(["generate", str(run_dir / "decoder.onnx"), "--latent", *map(str, rt.training_latent[0]),
+                       "--out", str(site / "hair.glb")]) == 0
+    shutil.copy(os.path.join(ROOT, "tests", "browser", "glb_view.html"), site / "view.html")
+    os.symlink(os.path.join(ROOT, "web", "node_modules", "three"), site / "three")
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), partial(SimpleHTTPRequestHandler, directory=str(site)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{httpd.server_address[1]}/view.html?glb=/hair.glb"
+        res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "glb.mjs"), url, str(tmp_path)],
+                             capture_output=True, text=True, timeout=300)
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+    out = json.loads((tmp_path / "glb.json").read_text()) if (tmp_path / "glb.json").exists() else {}
+    assert res.returncode == 0, (res.stderr[-2000:], out.get("errors"))
+    assert not out["errors"], out["errors"]
+    m = out["view"]["material"]
+    assert m["map"] and m["mapSize"] == [256, 1024] and m["doubleSided"] and m["uv"] and m["normals"]
+    assert m["alphaTest"] == pytest.approx(0.4) and not m["transparent"] and m["metalness"] == 0
+    os.makedirs(ARTIFACTS, exist_ok=True)
+    shutil.copy(tmp_path / "glb.png", os.path.join(ARTIFACTS, "glb.png"))
+    img = np.asarray(Image.open(tmp_path / "glb.png").convert("RGB"), float)
+    background = np.abs(img - [32, 96, 160]).sum(-1) < 30
+    hair = img[~background]
+    assert len(hair) > 0.02 * background.size  # the hair is there
+    # not one flat grey: coloured (red over blue, as the brown texture is) and varied (strands, shading)
+    assert (hair[:, 0] - hair[:, 2]).mean() > 10
+    assert hair.std(0).mean() > 8 and len(np.unique(hair.astype(int), axis=0)) > 200
+    # the alpha texture is visible: background shows between the strands inside the hair's outline
+    ys, xs = np.nonzero(~background)
+    inner = background[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
+    assert 0.05 < inner.mean() < 0.95

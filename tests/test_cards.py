@@ -1,10 +1,15 @@
 """Hair cards: counts, UVs, taper, no twist, lying on the scalp, formats; scalp repair."""
 
+import dataclasses
+import json
+import struct
+
 import numpy as np
 import pytest
 import trimesh
 
-from artcg.cards import hair_cards, resample_arclength, ribbon_frames, taper, write_cards
+from artcg.cards import TANGENT_BLEND, hair_cards, resample_arclength, ribbon_frames, taper, write_cards
+from artcg.material import HairMaterial, hair_material, hair_texture
 from artcg.scalp import Scalp
 from artcg.scalp_repair import push_outside
 
@@ -68,7 +73,9 @@ def test_ribbons_lie_on_the_scalp_without_twist():
     s[:, :, 0] += 0.004 * np.sin(np.linspace(0, 12, 16))  # wiggles that tempt the frame to flip
     t, side, normal = ribbon_frames(s, C)
     radial = (s - C) / np.linalg.norm(s - C, axis=-1, keepdims=True)
-    assert np.abs(np.einsum("skc,skc->sk", side, radial)).max() < 1e-9   # tangent to the scalp
+    steep = np.linalg.norm(np.cross(t, radial), axis=-1) < TANGENT_BLEND  # nearly radial: side carried along
+    assert steep.any() and not steep.all()  # the test covers both
+    assert np.abs(np.einsum("skc,skc->sk", side, radial))[~steep].max() < 1e-9   # tangent to the scalp
     assert np.abs(np.einsum("skc,skc->sk", side, t)).max() < 1e-9        # across the strand
     assert (np.einsum("skc,skc->sk", normal[:, 1:], normal[:, :-1]) > 0).all()  # no twist
     assert (np.einsum("skc,skc->s", normal, radial) > 0).all()           # facing away from the head
@@ -88,7 +95,19 @@ def test_degenerate_radial_strand_still_gets_a_card():
     assert np.isfinite(cards.vertices).all() and len(cards.quads) == 9
 
 
-@pytest.mark.parametrize("ext", [".obj", ".glb", ".ply"])
+MATERIAL = HairMaterial((0.2, 0.1, 0.05), (0.8, 0.6, 0.4), "MASK", 0.4, 0.65)
+
+
+def _gltf_json(path):
+    """The JSON of a .glb (its first chunk) or .gltf file."""
+    data = path.read_bytes()
+    if path.suffix == ".glb":
+        length = struct.unpack_from("<I", data, 12)[0]
+        return json.loads(data[20:20 + length])
+    return json.loads(data)
+
+
+@pytest.mark.parametrize("ext", [".obj", ".glb", ".gltf", ".ply"])
 def test_formats(tmp_path, ext):
     cards = hair_cards(hanging_strands(), C, R)
     path = tmp_path / f"hair{ext}"
@@ -99,11 +118,154 @@ def test_formats(tmp_path, ext):
     if ext == ".obj":
         assert sum(line.startswith("f ") and line.count(" ") == 4 for line in path.read_text().splitlines()) \
             == len(cards.quads)  # quads kept
-    if ext == ".glb":
+    if ext in (".glb", ".gltf", ".ply"):  # UVs kept
         assert mesh.visual.uv is not None and mesh.visual.uv.shape == (len(mesh.vertices), 2)
+        np.testing.assert_allclose(np.sort(mesh.visual.uv[:, 1]), np.sort(cards.uv[:, 1]), atol=1e-6)
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temp files left
     with pytest.raises(ValueError, match="unknown card format"):
         write_cards(cards, tmp_path / "hair.fbx")
+
+
+@pytest.mark.parametrize("ext", [".glb", ".gltf"])
+@pytest.mark.parametrize("mode", ["MASK", "BLEND"])
+def test_gltf_carries_the_hair_material(tmp_path, ext, mode):
+    cards = hair_cards(hanging_strands(), C, R)
+    path = tmp_path / f"hair{ext}"
+    write_cards(cards, path, dataclasses.replace(MATERIAL, alpha_mode=mode))
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # a .gltf is self-contained too
+    doc = _gltf_json(path)
+    (mat,) = doc["materials"]
+    assert mat["doubleSided"] is True and mat["alphaMode"] == mode
+    assert mat.get("alphaCutoff") == (0.4 if mode == "MASK" else None)
+    pbr = mat["pbrMetallicRoughness"]
+    assert pbr["roughnessFactor"] == pytest.approx(0.65) and pbr["metallicFactor"] == 0.0
+    assert doc["images"] and doc["textures"] and pbr["baseColorTexture"]["index"] == 0
+    loaded = trimesh.load(path, force="mesh", process=False)
+    tex = loaded.visual.material.baseColorTexture
+    assert tex.mode == "RGBA" and tex.size == MATERIAL.texture.size
+    np.testing.assert_array_equal(np.asarray(tex), np.asarray(MATERIAL.texture))
+
+
+def test_obj_gets_an_mtl_and_the_texture_beside_it(tmp_path):
+    cards = hair_cards(hanging_strands(), C, R)
+    path = tmp_path / "bob.obj"
+    write_cards(cards, path, MATERIAL)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bob.mtl", "bob.obj", "bob_hair.png"]
+    text = path.read_text().splitlines()
+    assert "mtllib bob.mtl" in text and "usemtl artcg_hair" in text
+    mtl = (tmp_path / "bob.mtl").read_text()
+    assert "map_Kd bob_hair.png" in mtl and "map_d bob_hair.png" in mtl
+    loaded = trimesh.load(path, force="mesh", process=False)
+    assert np.asarray(loaded.visual.material.image).shape[:2] == MATERIAL.texture.size[::-1]
+
+
+def test_the_strand_texture_has_strands_with_alpha_and_the_root_to_tip_colours():
+    tex = np.asarray(MATERIAL.texture, float) / 255
+    h, w, _ = tex.shape
+    alpha = tex[..., 3]
+    assert 0.15 < (alpha > 0.5).mean() < 0.85  # strands with gaps between them
+    assert set(np.unique(alpha)) == {0.0, 1.0}
+    root, tip = tex[-h // 10:], tex[:h // 10]  # v = 0 (the root) is the bottom row
+    opaque = lambda part: part[part[..., 3] > 0.5][:, :3].mean(0)  # noqa: E731
+    assert np.abs(opaque(root) - MATERIAL.color).max() < 0.08
+    assert np.abs(opaque(tip) - MATERIAL.tip_color).max() < 0.15
+    assert alpha[-h // 10:].mean() > alpha[:h // 10].mean()  # strands end at different heights: a ragged tip
+    # transparent texels keep their row's colour (no dark fringe when filtered)
+    clear = tex[-1][tex[-1, :, 3] == 0][:, :3]
+    assert np.abs(clear - MATERIAL.color).max() < 0.02
+    assert np.array_equal(np.asarray(hair_texture(MATERIAL.color, MATERIAL.tip_color)), np.asarray(MATERIAL.texture))
+    other = np.asarray(hair_texture((0.9, 0.9, 0.1), (1.0, 1.0, 1.0)), float)[..., :3]
+    assert np.abs(other - tex[..., :3]).max() > 0.5  # the colour comes from the arguments
+
+
+def test_hair_material_reads_the_config():
+    from artcg.config import ConfigError, load_config
+
+    cfg = load_config(overrides={"cards": {"color": "#102030", "tip_color": [1.0, 0.5, 0.0],
+                                           "alpha_mode": "BLEND"}})
+    m = hair_material(cfg["cards"])
+    assert m.color == pytest.approx((16 / 255, 32 / 255, 48 / 255)) and m.tip_color == (1.0, 0.5, 0.0)
+    assert m.alpha_mode == "BLEND" and m.settings()["double_sided"] is True
+    for bad, match in (({"color": "brown"}, "cards.color must be a colour"),
+                       ({"tip_color": [1, 2, 3]}, "cards.tip_color must be a colour"),
+                       ({"alpha_mode": "OPAQUE"}, "cards.alpha_mode"),
+                       ({"alpha_cutoff": float("nan")}, "cards.alpha_cutoff"),
+                       ({"roughness": 2}, "cards.roughness"),
+                       ({"v_scale": "metres"}, "cards.v_scale")):
+        with pytest.raises(ConfigError, match=match):
+            load_config(overrides={"cards": bad})
+
+
+def test_v_scale_longest_keeps_texel_density_constant():
+    s = hanging_strands()
+    s[2] = s[2, 0] + 0.3 * (s[2] - s[2, 0])  # a short strand
+    cards = hair_cards(s, C, R, v_scale="longest")
+    n, k = len(s), s.shape[1]
+    v = cards.uv[:, 1].reshape(n, k, 2)[..., 0]
+    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(s, axis=1), axis=-1), 1)], 1)
+    ratio = v[:, 1:] / arc[:, 1:]
+    np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-9)  # one v per unit length on every card
+    assert v.max() == pytest.approx(1.0) and v[2, -1] < 0.5
+    with pytest.raises(ValueError, match="unknown v_scale"):
+        hair_cards(s, C, R, v_scale="metres")
+
+
+def _folds_and_reversed_normals(cards):
+    q = cards.vertices[cards.quads]
+    n1 = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    n2 = np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])
+    tri = cards.triangles
+    p = cards.vertices[tri]
+    face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    has_area = np.linalg.norm(face, axis=1) > 1e-12 * R * R
+    against = (np.einsum("tc,tkc->tk", face, cards.normals[tri]) <= 0).any(1) & has_area
+    return int((np.einsum("ij,ij->i", n1, n2) < 0).sum()), int(against.sum())
+
+
+def test_curls_and_stubs_narrow_their_cards_instead_of_folding():
+    P = 24
+    a = np.linspace(0, 6 * np.pi, P)
+    root = C + R * np.array([0.0, 0.0, 1.0])
+    # a tight curl (radius 0.03 r) standing off the forehead, and a stub 0.1 r long
+    curl = root + R * np.stack([0.03 * np.cos(a) - 0.03, 0.03 * np.sin(a), np.linspace(0.0, 0.6, P)], 1)
+    stub = root + R * np.stack([np.zeros(P), -np.linspace(0, 0.1, P), np.linspace(0, 0.02, P)], 1)
+    cards = hair_cards(np.stack([curl, stub]), C, R, width=0.15, min_length=0.01)
+    assert _folds_and_reversed_normals(cards) == (0, 0)
+    w = cards.width / R
+    assert np.median(w[0]) < 0.15 * 0.5  # the curl's card is narrower than asked
+    length = np.linalg.norm(np.diff(stub, axis=0), axis=1).sum() / R
+    assert w[1].max() == pytest.approx(0.5 * length)  # a card is at most half as wide as its strand is long
+    # the same curl with the limits off would fold: the test has something to catch
+    import artcg.cards as cardmod
+    left = curl - 0.075 * R * ribbon_frames(curl[None], C)[1][0]
+    right = curl + 0.075 * R * ribbon_frames(curl[None], C)[1][0]
+    assert cardmod._folded(left[None], right[None])[0].any()
+
+
+def test_decoded_hair_has_no_folded_cards_and_no_reversed_normals(tmp_path_factory):
+    """Many latents of a trained model, far ones included: every card quad flat-facing, every normal with its winding."""
+    from artcg.config import load_config
+    from artcg.dataset import synthetic_dataset
+    from artcg.model import save_model
+    from artcg.generate import Source, configured_cards
+    from artcg.training import train_model
+
+    cfg = load_config()
+    ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 12, 3, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    run = tmp_path_factory.mktemp("run")
+    save_model(model, run)
+    src = Source(run)
+    window = src.manifold
+    latents = np.concatenate([window.grid(10), 4.0 * window.grid(4)])
+    strands = src.decode(latents)[0]
+    repaired, _ = push_outside(strands, Scalp(src.scalp_center, src.scalp_radius), 0.02)
+    folds = reversed_ = quads = 0
+    for x in repaired:
+        cards = configured_cards(x, src, src.config)
+        f, r = _folds_and_reversed_normals(cards)
+        folds, reversed_, quads = folds + f, reversed_ + r, quads + len(cards.quads)
+    assert quads > 10000 and folds == 0 and reversed_ == 0
 
 
 def test_bad_strands():

@@ -140,8 +140,13 @@ scene.add(headMesh);
 const hair = new THREE.Group();
 hair.name = "artcg hair";
 scene.add(hair);
-const cardMesh = new THREE.Mesh(new THREE.BufferGeometry(),
-  new THREE.MeshStandardMaterial({ color: 0x6b4226, roughness: 0.7, side: THREE.DoubleSide }));
+// the hair material (artcg.material): the texture export.py wrote beside the decoder, alpha as the config says
+const hairTexture = await new THREE.TextureLoader().loadAsync("/model/hair.png");
+hairTexture.colorSpace = THREE.SRGBColorSpace; // v = 0 (the root) is the image's bottom row, as three.js's flipY reads it
+const blend = cardsCfg.alpha_mode === "BLEND";
+const cardMesh = new THREE.Mesh(new THREE.BufferGeometry(), new THREE.MeshStandardMaterial({
+  map: hairTexture, roughness: cardsCfg.roughness ?? 0.65, metalness: 0, side: THREE.DoubleSide,
+  alphaTest: blend ? 0 : (cardsCfg.alpha_cutoff ?? 0.4), transparent: blend, depthWrite: !blend }));
 cardMesh.name = "cards";
 const strandLines = new THREE.LineSegments(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0x2b1a10 }));
 strandLines.name = "strands";

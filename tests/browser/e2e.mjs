@@ -2,21 +2,15 @@
 //   node tests/browser/e2e.mjs URL OUT_DIR [MOVES]
 // Loads the page, moves the mouse across the manifold image, reads what the page decoded,
 // clicks to keep (the page POSTs the activity log), saves a screenshot; writes OUT_DIR/e2e.json.
-import { createRequire } from "node:module";
 import { writeFileSync } from "node:fs";
 import { join } from "node:path";
-import { fileURLToPath } from "node:url";
 
-const require = createRequire(join(fileURLToPath(import.meta.url), "..", "..", "..", "web", "package.json"));
-const { chromium } = require("playwright-core");
+import { launch } from "./chromium.mjs";
+
 const [url, out, movesArg] = process.argv.slice(2);
 const moves = parseInt(movesArg || "60", 10);
 
-const browser = await chromium.launch({
-  executablePath: "/usr/bin/chromium",
-  args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--disable-quic", "--no-first-run"],
-});
+const browser = await launch();
 const result = { console: [], errors: [] };
 try {
   const page = await browser.newPage({ viewport: { width: 1200, height: 640 } });
