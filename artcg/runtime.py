@@ -81,9 +81,11 @@ class Runtime:
             z = z[None, :]
         if z.ndim != 2 or z.shape[1] != self.latent_dim or z.shape[0] == 0:
             raise ValueError(f"latent must be (B, {self.latent_dim}) with B >= 1, got shape {np.shape(latent)}")
-        z = np.ascontiguousarray(z, dtype=self.dtype)
         if not np.isfinite(z).all():
             raise ValueError("latent contains NaN or infinite values")
+        if np.abs(z).max() > np.finfo(self.dtype).max:
+            raise ValueError(f"latent values beyond the {self.dtype} range of this decoder")
+        z = np.ascontiguousarray(z, dtype=self.dtype)
         if len(z) <= BATCH_CHUNK:
             return self._run(z)
         parts = [self._run(z[i:i + BATCH_CHUNK]) for i in range(0, len(z), BATCH_CHUNK)]

@@ -2,8 +2,11 @@
 
 The server only hands out a fixed set of files — the page, the vendored
 front-end libraries, the model's decoder.onnx and manifold image, its metadata
-as JSON, the head mesh — and takes activity-log posts, which it validates and
-appends to ``activity.jsonl`` in the run directory. No request path is ever
+as JSON, the head mesh and the hair texture — and takes activity-log posts: the
+page sends what it knows of a selection (the cursor path, the chosen latent and
+pixel, the times), and the server writes the record of the one schema
+(:mod:`artcg.activity`) with the decode and the scalp repair of ``artcg
+generate``, appended to ``activity.jsonl`` in the run directory. No request path is ever
 joined onto the file system: routes are a fixed table, so there is nothing to
 traverse. Bodies are bounded; a malformed log is rejected with 400 and nothing
 is appended.
@@ -24,11 +27,12 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import numpy as np
 
+from . import activity
+
 WEB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "web")
 VENDOR = os.path.join(WEB, "static", "vendor")
-MAX_LOG_BYTES = 8 * 1024 * 1024   # a log holds the strands: 342 x 10 x 3 numbers fit many times over
-LOG_FIELDS = {"model": str, "started": str, "seconds": (int, float), "cursor_path": list, "distance": (int, float),
-              "likelihood": (int, float), "latent": list, "outputs": list}
+MAX_LOG_BYTES = 1024 * 1024   # a selection post: a cursor path of ~30,000 points fits
+SELECTION_FIELDS = ("started", "seconds", "cursor_path", "latent", "pixel")
 TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
          ".mjs": "text/javascript; charset=utf-8", ".wasm": "application/wasm", ".png": "image/png",
          ".json": "application/json", ".onnx": "application/octet-stream"}
@@ -51,45 +55,44 @@ def resolve_model(path):
     raise ServeError(f"{path}: not a run directory or a .onnx decoder")
 
 
-def check_log(record, latent_dim, shape):
-    """Validate an activity-log record (dissertation table 4.3); returns an error message or None."""
-    if not isinstance(record, dict):
-        return "the log must be a JSON object"
-    for key, kind in LOG_FIELDS.items():
-        if key not in record:
-            return f"missing field {key!r}"
-        if not isinstance(record[key], kind) or isinstance(record[key], bool):
-            return f"field {key!r} has the wrong type"
-    nums = [record["seconds"], record["distance"], record["likelihood"]]
-    try:
-        path = np.asarray(record["cursor_path"], np.float64)
-        latent = np.asarray(record["latent"], np.float64)
-        outputs = np.asarray(record["outputs"], np.float64)
-    except (TypeError, ValueError):
-        return "cursor_path, latent and outputs must be numeric arrays"
-    if path.ndim != 2 or path.shape[1] != 2 or len(path) == 0:
-        return "cursor_path must be a non-empty list of [u, v] pairs"
-    if latent.shape != (latent_dim,):
-        return f"latent must have {latent_dim} numbers"
-    if outputs.shape != (*shape, 3):
-        return f"outputs must be {shape[0]} x {shape[1]} x 3 strand points"
-    if not all(math.isfinite(x) for x in nums) or not (np.isfinite(path).all() and np.isfinite(latent).all()
-                                                      and np.isfinite(outputs).all()):
-        return "numbers must be finite"
+def check_selection(post, latent_dim):
+    """Validate the page's selection post; returns an error message or None.
+
+    A post is ``{started, seconds, cursor_path, latent, pixel}`` (optionally
+    ``target_latent`` and ``target_pixel``); the server adds the rest of the record.
+    """
+    if not isinstance(post, dict):
+        return "the selection must be a JSON object"
+    missing = [k for k in SELECTION_FIELDS if k not in post]
+    if missing:
+        return f"missing field{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
+    unknown = sorted(set(post) - set(SELECTION_FIELDS) - {"target_latent", "target_pixel"})
+    if unknown:
+        return f"unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
+    if not isinstance(post["started"], str):
+        return "started must be a string"
+    s = post["seconds"]
+    if not isinstance(s, (int, float)) or isinstance(s, bool) or not math.isfinite(s) or s < 0:
+        return "seconds must be a finite number >= 0"
+    for key, shape in (("cursor_path", (None, 2)), ("latent", (latent_dim,)), ("pixel", (2,)),
+                       ("target_latent", (latent_dim,)), ("target_pixel", (2,))):
+        if key in post and not activity._numbers(post[key], shape):
+            return f"{key} must be {'a non-empty list of [u, v] pairs' if key == 'cursor_path' else 'finite numbers'}"
     return None
 
 
-def head_json(head_path, up="y"):
-    """The reference head as {vertices, faces} in artcg's frame (for the page)."""
-    from .scalp import load_head
-    head = load_head(head_path, up)
+def head_json(head):
+    """The reference head (a trimesh in artcg's frame) as {vertices, faces}, for the page."""
     return {"vertices": np.asarray(head.vertices, np.float32).round(6).ravel().tolist(),
             "faces": np.asarray(head.faces, np.int32).ravel().tolist()}
 
 
 def make_server(model, host="127.0.0.1", port=8000, head=None):
     """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever()."""
+    from .config import resolved
     from .runtime import Runtime
+    from .scalp import Scalp, load_head
+    from .scalp_repair import push_outside
 
     # the model first: a missing decoder is the user's error whatever the install
     onnx, run_dir = resolve_model(model)
@@ -109,8 +112,9 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
     meta_bytes = json.dumps(meta).encode()
-    head_bytes = json.dumps(head_json(head, rt.meta.get("config", {}).get("mesh", {}).get("up", "y"))
-                            if head else None).encode()
+    cfg = resolved(rt.meta.get("config"))
+    head_mesh = load_head(head, cfg["mesh"]["up"]) if head else None
+    head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
     routes = {  # path -> (file on disk or bytes, content type)
         "/": (os.path.join(WEB, "index.html"), TYPES[".html"]),
         "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
@@ -125,6 +129,17 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
                                                                           "application/octet-stream"))
     log_path = os.path.join(run_dir, "activity.jsonl")
     lock = threading.Lock()
+    scalp = Scalp(rt.scalp_center, rt.scalp_radius, head_mesh)
+
+    def selection_record(post):
+        """The schema's record of a selection: decoded and repaired as ``artcg generate`` does."""
+        strands, variance, likelihood = rt.decode(np.asarray([post["latent"]], np.float64))
+        repaired, _ = push_outside(strands[0], scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
+        return activity.record(host="browser", model=os.path.basename(run_dir), model_file=os.path.basename(onnx),
+                               started=post["started"], seconds=post["seconds"], cursor_path=post["cursor_path"],
+                               pixel=post["pixel"], latent=post["latent"], likelihood=likelihood[0],
+                               variance=variance[0], strands=repaired, target_latent=post.get("target_latent"),
+                               target_pixel=post.get("target_pixel"))
 
     class Handler(BaseHTTPRequestHandler):
         server_version = "artcg"
@@ -167,18 +182,25 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
                 return self._send(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, b"log too large")
             body = self.rfile.read(length)
             try:
-                record = json.loads(body)
+                post = json.loads(body)
             except (UnicodeDecodeError, json.JSONDecodeError):
                 return self._send(HTTPStatus.BAD_REQUEST, b"not JSON")
-            problem = check_log(record, rt.latent_dim, rt.shape)
+            problem = check_selection(post, rt.latent_dim)
             if problem:
+                return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
+            try:
+                record = selection_record(post)
+            except ValueError as exc:  # e.g. a latent beyond float32: the decoder refuses it
+                return self._send(HTTPStatus.BAD_REQUEST, str(exc).encode())
+            problem = activity.validate(record, rt.latent_dim, rt.shape)
+            if problem:  # e.g. a latent so far out that the decode is not finite
                 return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
             line = json.dumps(record, separators=(",", ":")) + "\n"
             with lock, open(log_path, "a") as f:  # one write per record: lines never interleave
                 f.write(line)
                 f.flush()
                 os.fsync(f.fileno())
-            return self._send(HTTPStatus.OK, b'{"ok": true}', TYPES[".json"])
+            return self._send(HTTPStatus.OK, json.dumps({"ok": True, "record": record}).encode(), TYPES[".json"])
 
     server = ThreadingHTTPServer((host, port), Handler)
     server.log_path = log_path

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import small_decoder
+from artcg import activity
 from artcg.cards import hair_cards
 from artcg.runtime import Runtime
 from artcg.scalp import Scalp
@@ -71,13 +72,13 @@ def test_curves_and_mesh_match_the_decoder(blender_run):
     assert (np.diff(geo["radius"], axis=1) <= 1e-9).all()  # tapered curves
 
 
-def test_activity_log_has_every_field(blender_run):
-    result, geo, _ = blender_run
+def test_activity_log_is_the_one_schema(blender_run):
+    result, geo, decoder = blender_run
     log = result["log"]
     assert len(result["logs"]) == 1 and log is not None
-    for key in ("model", "started", "seconds", "cursor_path", "path_length_px", "likelihood", "latent",
-                "generative_input"):
-        assert key in log, key
+    rt = Runtime(decoder)
+    assert activity.validate(log, rt.latent_dim, rt.shape) is None and log["host"] == "blender"
+    assert log["host_stats"]["updates"] > 0
     path = np.array(log["cursor_path"])
     np.testing.assert_allclose(path, geo["path"])
     assert log["path_length_px"] == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())

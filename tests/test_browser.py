@@ -17,7 +17,10 @@ import pytest
 
 from conftest import small_decoder
 from artcg.runtime import Runtime
-from artcg.serve import VENDOR, ServeError, check_log, make_server
+from artcg import activity
+from artcg.scalp import Scalp
+from artcg.scalp_repair import push_outside
+from artcg.serve import VENDOR, ServeError, check_selection, make_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
@@ -50,11 +53,10 @@ def request(srv, method, path, body=None, headers=None):
     return res.status, data
 
 
-def good_record(rt):
-    S, P = rt.shape
-    return {"model": "run", "started": "2026-12-14T00:00:00Z", "seconds": 1.5, "cursor_path": [[1, 2], [3, 4]],
-            "distance": 2.83, "likelihood": 0.5, "latent": [0.0] * rt.latent_dim,
-            "outputs": np.zeros((S, P, 3)).tolist()}
+def good_selection(rt):
+    """What the page posts when the artist clicks: the server writes the record."""
+    return {"started": "2026-12-14T00:00:00Z", "seconds": 1.5, "cursor_path": [[1, 2], [3, 4]],
+            "latent": rt.training_latent[0].tolist(), "pixel": [3, 4]}
 
 
 def log_lines(srv):
@@ -76,23 +78,34 @@ def test_serves_only_its_files(server):
 def test_log_posts_are_validated(server, run_dir):
     rt = Runtime(run_dir / "decoder.onnx")
     before = len(log_lines(server))
-    rec = good_record(rt)
-    bad_bodies = [b"{not json", b'"a string"', json.dumps({**rec, "latent": [1.0]}).encode(),
-                  json.dumps({k: v for k, v in rec.items() if k != "cursor_path"}).encode(),
-                  json.dumps({**rec, "likelihood": "high"}).encode(),
-                  json.dumps({**rec, "outputs": [[1, 2, 3]]}).encode(), b"\xff\xfe"]
+    sel = good_selection(rt)
+    bad_bodies = [b"{not json", b'"a string"', json.dumps({**sel, "latent": [1.0]}).encode(),
+                  json.dumps({k: v for k, v in sel.items() if k != "cursor_path"}).encode(),
+                  json.dumps({**sel, "seconds": "long"}).encode(), json.dumps({**sel, "seconds": -1}).encode(),
+                  json.dumps({**sel, "cursor_path": [[1, 2, 3]]}).encode(),
+                  json.dumps({**sel, "outputs": [[1, 2, 3]]}).encode(), b"\xff\xfe",
+                  json.dumps({**sel, "latent": [1e308, 1e308]}).encode()]
     for body in bad_bodies:
         assert request(server, "POST", "/log", body, {"Content-Type": "application/json"})[0] == 400, body[:40]
     assert request(server, "POST", "/log", b"x" * 10, {"Content-Length": str(10 ** 9)})[0] == 413
-    assert request(server, "POST", "/elsewhere", json.dumps(rec).encode())[0] == 404
+    assert request(server, "POST", "/elsewhere", json.dumps(sel).encode())[0] == 404
     assert len(log_lines(server)) == before  # nothing appended
-    assert request(server, "POST", "/log", json.dumps(rec).encode(), {"Content-Type": "application/json"})[0] == 200
+    status, body = request(server, "POST", "/log", json.dumps(sel).encode(), {"Content-Type": "application/json"})
+    assert status == 200
     lines = log_lines(server)
-    assert len(lines) == before + 1 and json.loads(lines[-1])["latent"] == rec["latent"]
+    assert len(lines) == before + 1
+    rec = json.loads(lines[-1])
+    assert rec == json.loads(body)["record"] and rec["latent"] == sel["latent"] and rec["host"] == "browser"
+    assert activity.validate(rec, rt.latent_dim, rt.shape) is None
+    # the record's strands are the decode repaired as artcg generate repairs it
+    strands = rt.decode(np.array([sel["latent"]]))[0][0]
+    repaired, _ = push_outside(strands, Scalp(rt.scalp_center, rt.scalp_radius), 0.02, 3)
+    np.testing.assert_allclose(rec["generative_input"], repaired, atol=2e-6)
+    assert rec["path_length_px"] == pytest.approx(2 * np.sqrt(2))
 
 
-def test_check_log_and_missing_model(tmp_path):
-    assert check_log([], 2, (3, 2)) == "the log must be a JSON object"
+def test_check_selection_and_missing_model(tmp_path):
+    assert check_selection([], 2) == "the selection must be a JSON object"
     with pytest.raises(ServeError, match="no decoder.onnx"):
         make_server(tmp_path)
 
@@ -132,7 +145,7 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     lines = log_lines(server)
     assert len(lines) == before + 1
     rec = json.loads(lines[-1])
-    assert check_log(rec, rt.latent_dim, rt.shape) is None
+    assert activity.validate(rec, rt.latent_dim, rt.shape) is None and rec["host"] == "browser"
     assert rec["latent"] == out["kept_latent"] and len(rec["cursor_path"]) >= 60
     assert (tmp_path / "hair.glb").read_bytes()[:4] == b"glTF"
     med = float(np.median(st["stats"]["total_ms"]))

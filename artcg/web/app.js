@@ -219,32 +219,18 @@ img.addEventListener("mousemove", (e) => {
   pump();
 });
 
-function pathLength(path) {
-  let L = 0;
-  for (let i = 1; i < path.length; i++) L += Math.hypot(path[i][0] - path[i - 1][0], path[i][1] - path[i - 1][1]);
-  return L;
-}
-function nested(flat) {
-  const out = [];
-  for (let s = 0; s < S; s++) {
-    const strand = [];
-    for (let k = 0; k < P; k++) strand.push(Array.from(flat.subarray((s * P + k) * 3, (s * P + k) * 3 + 3)));
-    out.push(strand);
-  }
-  return out;
-}
 img.addEventListener("click", async () => {
   await pump();
   if (!state.latent) return;
   const thr = parseFloat($("threshold").value) || 0;
   if (state.likelihood < thr) { $("status").textContent = "not kept: likelihood below the threshold"; return; }
-  const record = { model: meta.name, model_file: "decoder.onnx", started: state.started,
-    seconds: (performance.now() - state.t0) / 1000, cursor_path: state.path, distance: pathLength(state.path),
-    likelihood: state.likelihood, variance: state.variance, latent: state.latent, outputs: nested(state.strands) };
-  state.records.push(record);
+  // the selection; the server writes the activity record (artcg.activity) with the repaired strands
+  const selection = { started: state.started, seconds: (performance.now() - state.t0) / 1000,
+    cursor_path: state.path, latent: state.latent, pixel: state.path[state.path.length - 1] };
   const res = await fetch("/log", { method: "POST", headers: { "Content-Type": "application/json" },
-                                   body: JSON.stringify(record) });
+                                   body: JSON.stringify(selection) });
   state.posts.push(res.status);
+  if (res.ok) state.records.push((await res.json()).record);
   $("status").textContent = res.ok ? `kept and logged (${state.records.length})` : `log refused: ${await res.text()}`;
   state.path = []; state.started = null;
 });

@@ -14,6 +14,7 @@ from datetime import datetime, timezone
 import bpy
 import numpy as np
 
+from ._deps import activity
 from ._deps import cards as cardlib
 from ._deps import runtime as rtlib
 from ._deps import scalp as scalplib
@@ -286,16 +287,13 @@ class Session:
             restore(self.scene, self.previous)
             self.scene.artcg.status = f"not kept: likelihood {lik:.3f} below the threshold {self.threshold:.3f}"
             return {"state": "rejected", "likelihood": lik}
-        p = np.asarray(self.path)
-        record = {
-            "model": os.path.basename(self.rt.path), "model_path": self.rt.path, "started": self.started,
-            "seconds": time.perf_counter() - self.t0, "cursor_path": self.path,
-            "path_length_px": float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0,
-            "likelihood": lik, "latent": self.last["latent"].tolist(), "variance": self.last["variance"],
-            "updates": self.updates, "updates_per_second": self.rate(),
-            "generative_input": self.last["strands"].round(6).tolist(),
-            "roots": len(self.last["strands"]), "points_per_strand": self.last["strands"].shape[1],
-        }
+        record = activity.record(
+            host="blender", model=os.path.basename(os.path.dirname(os.path.abspath(self.rt.path))),
+            model_file=os.path.basename(self.rt.path), started=self.started, seconds=time.perf_counter() - self.t0,
+            cursor_path=self.path, pixel=self.path[-1] if self.path else self.rt.latent_to_pixel(self.last["latent"]),
+            latent=self.last["latent"], likelihood=lik, variance=self.last["variance"],
+            strands=self.last["strands"])
+        record["host_stats"] = {"updates": self.updates, "updates_per_second": self.rate()}
         log = write_log(self.log_dir or os.path.join(tempfile.gettempdir(), "artcg_logs"), record)
         for obj in hair_objects(self.scene, create=False):
             if obj is not None:
