@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -68,71 +67,29 @@ def cmd_generate(args):
     return 0
 
 
-def preview_points(source, k, at, grid=128):
-    """k*k latent points and their image coordinates (u, v) on the manifold image.
-
-    ``grid``: the centres of a k x k grid over the window; ``peaks``: the k*k
-    highest local maxima of the likelihood (the dissertation's suggested previews).
-    """
-    window = source.manifold
-    size = window.size
-    if at == "grid":
-        cells = (np.arange(k) + 0.5) / k * size
-        uu, vv = np.meshgrid(cells, cells)
-        uv = np.stack([uu.ravel(), vv.ravel()], 1)
-    else:
-        from scipy.ndimage import maximum_filter
-        lik = source.likelihood_grid(grid)
-        peak = lik == maximum_filter(lik, size=max(3, grid // (2 * k)), mode="nearest")
-        rows, cols = np.nonzero(peak)
-        order = np.argsort(-lik[rows, cols], kind="stable")[: k * k]
-        uv = np.stack([cols[order] + 0.5, rows[order] + 0.5], 1) * (size / grid)
-    return window.to_latent(uv), uv
-
-
 def cmd_preview(args):
-    from PIL import Image, ImageDraw
-
     from .files import save_png
     from .generate import Source, configured_cards
-    from .plots import _font
-    from .render import fit_extent, render
+    from .preview import preview_points, preview_sheet
     from .scalp import Scalp
     from .scalp_repair import push_outside
 
     source = Source(args.model)
     cfg = _config(source, args)
-    image = source.manifold_image()
     latent, uv = preview_points(source, args.grid, args.at)
+    wanted = args.grid * args.grid
+    if len(latent) < wanted:
+        print(f"the likelihood has {len(latent)} separate peaks, fewer than the {wanted} asked for: "
+              f"previewing all {len(latent)}", file=sys.stderr)
     strands, _, likelihood = source.decode(latent)
     scalp = Scalp(source.scalp_center, source.scalp_radius, _head(args.head))
     strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
-    c, r = source.scalp_center, source.scalp_radius
     cards = [configured_cards(s, source, cfg) for s in strands]
-    thumb = args.thumb
-    k = args.grid
-    side = image.size[0]
-    sheet = Image.new("RGB", (side + k * 2 * thumb, max(side, k * thumb)), "white")
-    marked = image.copy()
-    draw_m = ImageDraw.Draw(marked)
-    font = _font(max(10, thumb // 10))
-    for i, (u, v) in enumerate(uv):
-        draw_m.ellipse([u - 7, v - 7, u + 7, v + 7], outline=(30, 90, 220), width=2)
-        draw_m.text((u + 8, v - 8), str(i + 1), fill=(30, 90, 220), font=font, stroke_width=1, stroke_fill="white")
-    sheet.paste(marked, (0, 0))
-    head = scalp.head
-    for i, card in enumerate(cards):
-        # each thumbnail framed on the head and its own hair, its scale stated (pixels per
-        # scalp radius), so a short style is not a speck beside the longest one
-        extent = fit_extent(c, r, cards=card)
-        img = render(c, r, cards=card, head=head, size=thumb, extent=extent)
-        d = ImageDraw.Draw(img)
-        d.text((4, 2), f"{i + 1}  L={likelihood[i]:.2f}", fill=(30, 90, 220), font=font)
-        d.text((4, thumb - font.size - 4), f"r = {thumb * r / (2 * extent):.0f} px", fill=(90, 90, 90), font=font)
-        sheet.paste(img, (side + (i % k) * 2 * thumb, (i // k) * thumb))
+    sheet, _ = preview_sheet(source, source.manifold_image(), uv, likelihood, cards, scalp.head, args.thumb,
+                             args.grid)
     save_png(sheet, args.out)
-    print(f"wrote {args.out}: manifold ({side} px) and {len(cards)} previews at the {args.at} points, "
-          f"likelihood {likelihood.min():.2f} .. {likelihood.max():.2f}")
+    print(f"wrote {args.out}: manifold ({source.manifold.size} px) and {len(cards)} previews at the {args.at} "
+          f"points, likelihood {likelihood.min():.2f} .. {likelihood.max():.2f}")
     return 0
 
 
@@ -194,7 +151,7 @@ def main(argv=None):
     p.add_argument("--grid", type=int, default=4, help="k: k x k thumbnails")
     p.add_argument("--at", choices=("grid", "peaks"), default="grid",
                    help="thumbnails at a grid over the window, or at the brightest likelihood peaks")
-    p.add_argument("--thumb", type=int, default=128, help="thumbnail view size, pixels")
+    p.add_argument("--thumb", type=int, default=192, help="thumbnail view size, pixels")
     p.add_argument("--head", help="reference head mesh (silhouette and scalp repair)")
     _card_options(p)
     p.set_defaults(run=cmd_preview)

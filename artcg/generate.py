@@ -7,7 +7,6 @@ interface, so the ``artcg`` command and hosts work with either.
 
 from __future__ import annotations
 
-import copy
 import os
 import time
 from dataclasses import dataclass

@@ -43,16 +43,86 @@ def manifold_image(model):
     lik = manifold_likelihood(model)
     grey = np.clip(np.round(lik * 255), 0, 255).astype(np.uint8)
     img = Image.fromarray(np.repeat(grey[:, :, None], 3, axis=2), "RGB")
-    draw = ImageDraw.Draw(img)
-    font = _font(max(9, window.size // 40))
-    radius = max(2, window.size // 120)
-    points = window.to_pixel(model.X)
-    for (cx, cy), name in zip(points, model.names):
-        draw.text((cx + radius + 2, cy - radius - 2), name, fill=(200, 0, 0), font=font,
-                  stroke_width=1, stroke_fill=(255, 255, 255))
-    for cx, cy in points:  # markers last: a neighbour's label never hides a training point
-        draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], fill=(220, 30, 30), outline=(0, 0, 0))
+    draw_training_labels(img, window.to_pixel(model.X), model.names)
     return img
+
+
+def training_label_font(size):
+    """The font of the training-style names on a ``size`` pixel manifold image."""
+    return _font(max(9, size // 40))
+
+
+def marker_radius(size):
+    return max(2, size // 120)
+
+
+def draw_training_labels(img, points, names):
+    """Red markers at the training points (N, 2) and their names, placed so no two labels overlap.
+
+    Returns the label layout (:func:`label_layout`).
+    """
+    size = img.size[0]
+    font, radius = training_label_font(size), marker_radius(size)
+    draw = ImageDraw.Draw(img)
+    layout = label_layout(points, [str(n) for n in names], font, img.size, radius)
+    for (cx, cy), (box, _, leader) in zip(points, layout):
+        if leader:  # the label sits away from its point: a thin line ties them
+            draw.line([(cx, cy), _nearest_on_box(box, (cx, cy))], fill=(200, 0, 0), width=1)
+    for (_, origin, _), name in zip(layout, names):
+        draw.text(origin, str(name), fill=(200, 0, 0), font=font, stroke_width=1, stroke_fill=(255, 255, 255))
+    for cx, cy in points:  # markers last: a neighbour's label or leader never hides a training point
+        draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], fill=(220, 30, 30), outline=(0, 0, 0))
+    return layout
+
+
+def _nearest_on_box(box, p):
+    return (min(max(p[0], box[0]), box[2]), min(max(p[1], box[1]), box[3]))
+
+
+def _overlaps(a, b, gap=1.0):
+    return not (a[2] + gap <= b[0] or b[2] + gap <= a[0] or a[3] + gap <= b[1] or b[3] + gap <= a[1])
+
+
+def label_layout(points, texts, font, image_size, radius=3, avoid=()):
+    """Where to put each text next to its point (N, 2) so no two labels overlap:
+    [(ink box (x0, y0, x1, y1), text origin for ``ImageDraw.text``, leader), ...].
+
+    Greedy, in order of the points: each label takes the first free spot
+    among 8 directions on rings of growing distance from its point (the
+    nearest ring first), inside the image, clear of every placed label, every
+    point's marker and the ``avoid`` boxes (x0, y0, x1, y1). ``leader`` is True
+    when the label sits beyond the first ring, so a line should tie it to its
+    point. Where no spot is free even far away, the label goes to its first
+    spot (and may overlap): the caller's test can see it.
+    """
+    width, height = image_size
+    draw = ImageDraw.Draw(Image.new("L", (1, 1)))
+    markers = [(x - radius - 1, y - radius - 1, x + radius + 1, y + radius + 1) for x, y in points]
+    placed, out = list(avoid), []
+    directions = [(1, -1), (1, 1), (-1, -1), (-1, 1), (1, 0), (-1, 0), (0, -1), (0, 1)]
+    rings = [radius + 2, radius + 12, radius + 26, radius + 44, radius + 70, radius + 110, radius + 160]
+    for (x, y), text in zip(points, texts):
+        l, t, r, b = draw.textbbox((0, 0), text, font=font, stroke_width=1)
+        w, h = r - l, b - t
+        choice = None
+        for k, d in enumerate(rings):
+            for dx, dy in directions:
+                # the label's near corner (or edge centre) at distance d from the point
+                x0 = x + dx * d - (w if dx < 0 else 0) - (w / 2 if dx == 0 else 0)
+                y0 = y + dy * d - (h if dy < 0 else 0) - (h / 2 if dy == 0 else 0)
+                box = (x0, y0, x0 + w, y0 + h)
+                inside = box[0] >= 0 and box[1] >= 0 and box[2] <= width and box[3] <= height
+                if inside and not any(_overlaps(box, o) for o in placed + markers):
+                    choice = (box, k > 0)
+                    break
+            if choice:
+                break
+        if choice is None:
+            choice = ((x + radius + 2, y - radius - 2 - h, x + radius + 2 + w, y - radius - 2), False)
+        placed.append(choice[0])
+        box = tuple(float(v) for v in choice[0])
+        out.append((box, (box[0] - l, box[1] - t), choice[1]))  # ink box, text origin, leader
+    return out
 
 
 def loss_image(history, width=640, height=400):

@@ -1,9 +1,10 @@
 """Pictures of hair with Pillow: cards or strands seen from the front and the side, with the head.
 
-Orthographic views, painter's algorithm (far to near). The head is its
-silhouette (the convex hull of the head mesh's projection, or the scalp
-circle) placed at the head centre's depth: hair behind the centre is drawn
-before it, hair in front after it, which is what reads at thumbnail size.
+Orthographic views: hair (cards, or strands as thin ribbons) and the head
+(its mesh, or the scalp sphere) as Lambert-shaded triangles in depth order
+(painter's algorithm, far to near), each view framed on the head and the hair
+it shows. One renderer for ``artcg preview`` and the fidelity benchmark's
+contact sheets.
 
 Views: ``front`` looks at the face (from +Z: x to the right, y up); ``side``
 looks from the model's left (+X: z to the right, so the face points right).
@@ -38,90 +39,112 @@ VIEWS = {
 }
 
 
-def _head_outline(head, center, radius, ax, ay):
+def sphere_mesh(center, radius, rings=16, segments=32):
+    """A UV sphere (vertices (V, 3), triangles (F, 3)): the head when no head mesh is given."""
+    theta = np.linspace(0, np.pi, rings + 1)[1:-1]
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    ring = np.stack([np.sin(t) * np.sin(p), np.cos(t), np.sin(t) * np.cos(p)], -1).reshape(-1, 3)
+    v = np.concatenate([[[0, 1.0, 0]], ring, [[0, -1.0, 0]]]) * radius + np.asarray(center, np.float64)
+    idx = 1 + np.arange((rings - 1) * segments).reshape(rings - 1, segments)
+    nxt = np.roll(idx, -1, axis=1)
+    faces = [np.stack([np.zeros(segments, int), nxt[0], idx[0]], 1)]
+    faces.append(np.stack([idx[:-1], nxt[:-1], nxt[1:]], -1).reshape(-1, 3))
+    faces.append(np.stack([idx[:-1], nxt[1:], idx[1:]], -1).reshape(-1, 3))
+    faces.append(np.stack([np.full(segments, len(v) - 1), idx[-1], nxt[-1]], 1))
+    return v, np.concatenate(faces)
+
+
+def head_layer(head, center, radius):
+    """The head as a closed :func:`render_meshes` layer: the head mesh, or the scalp sphere."""
     if head is None:
-        t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-        return np.stack([radius * np.cos(t), radius * np.sin(t)], 1) + [center @ ax, center @ ay]
-    from scipy.spatial import ConvexHull
-    p = np.stack([np.asarray(head.vertices) @ ax, np.asarray(head.vertices) @ ay], 1)
-    return p[ConvexHull(p).vertices]
+        v, f = sphere_mesh(center, radius)
+        return v, f, HEAD, True
+    return np.asarray(head.vertices), np.asarray(head.faces), HEAD, True
 
 
-def fit_extent(scalp_center, scalp_radius, cards=None, strands=None):
-    """Half-width (mesh units) of a square window around the scalp centre holding all the geometry."""
-    pts = cards.vertices if cards is not None and len(cards.vertices) else (
-        np.asarray(strands).reshape(-1, 3) if strands is not None else np.zeros((0, 3)))
-    reach = np.abs(pts - scalp_center).max() if len(pts) else 0.0
-    return max(1.6 * scalp_radius, 1.05 * reach)
+def hair_colour(along):
+    """(N, 3) RGB of hair at fractions ``along`` (N,) of a strand: root colour to tip colour."""
+    a = np.clip(np.asarray(along, np.float64), 0, 1)[:, None]
+    return HAIR[None] * (1 - a) + HAIR_TIP[None] * a
 
 
-def render_view(view, scalp_center, scalp_radius, cards=None, strands=None, head=None, size=256, extent=None):
-    """One view as a ``size`` x ``size`` RGB image.
+def hair_layer(view, cards=None, strands=None, width=None):
+    """The hair as an open :func:`render_meshes` layer: card triangles, or strands as ribbons facing the
+    viewer ``width`` mesh units wide; coloured root to tip. None when there is nothing to draw."""
+    if cards is not None:
+        if not len(cards.quads):
+            return None
+        tri = cards.triangles
+        return cards.vertices, tri, hair_colour(cards.uv[tri, 1].mean(1) / max(cards.uv[:, 1].max(), 1e-12)), False
+    if strands is None:
+        return None
+    s = np.asarray(strands, np.float64)
+    S, P, _ = s.shape
+    t = np.gradient(s, axis=1)
+    side = np.cross(t, VIEWS[view][2])
+    side /= np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
+    verts = np.stack([s - 0.5 * width * side, s + 0.5 * width * side], 2).reshape(-1, 3)
+    i = (np.arange(S)[:, None] * P + np.arange(P - 1)[None]) * 2
+    faces = np.concatenate([np.stack([i, i + 1, i + 3], -1), np.stack([i, i + 3, i + 2], -1)], 1).reshape(-1, 3)
+    along = np.repeat(np.broadcast_to(np.linspace(0, 1, P - 1), (S, P - 1)), 2, axis=1).ravel()
+    return verts, faces, hair_colour(along), False
+
+
+def framing_window(view, scalp_center, scalp_radius, cards=None, strands=None, head=None, pad=1.1, min_head=None):
+    """The square view window (:func:`view_window`) around the head and this hair: every thumbnail is
+    framed on its own style, whatever the longest style of a model.
+
+    ``min_head``: the head's height must fill at least this fraction of the window.
+    Where the hair reaches further (long hair hanging far below), the window
+    keeps the top of the hair and the head, centred on the head, and crops
+    the rest: the head stays readable and the scale bar says how big it is.
+    """
+    head_pts = head_layer(head, scalp_center, scalp_radius)[0]
+    pts = [head_pts]
+    if cards is not None and len(cards.vertices):
+        pts.append(cards.vertices)
+    elif strands is not None:
+        pts.append(np.asarray(strands, np.float64).reshape(-1, 3))
+    u0, v0, side = view_window(np.concatenate(pts), view, pad)
+    if min_head:
+        ax, ay, _ = VIEWS[view]
+        hu, hv = head_pts @ ax, head_pts @ ay
+        most = np.ptp(hv) / min_head
+        if side > most:
+            top = v0 + side - 0.5 * (side - side / pad)   # the top of the hair, with its share of the pad
+            top = max(top, hv.max() + 0.05 * most)
+            u0, v0, side = float((hu.min() + hu.max()) / 2 - most / 2), float(top - most), float(most)
+    return u0, v0, side
+
+
+def render_view(view, scalp_center, scalp_radius, cards=None, strands=None, head=None, size=256, window=None):
+    """One view as a ``size`` x ``size`` RGB image: hair and head Lambert-shaded in depth order.
 
     Parameters
     ----------
-    view : "front" or "side"
-    cards : artcg.cards.Cards, optional (drawn as shaded quads)
-    strands : (S, P, 3) array, optional (drawn as polylines when no cards are given)
-    head : trimesh.Trimesh, optional
-    extent : float, optional
-        Half-width of the square world window around the scalp centre, mesh units
-        (default: fit the geometry, at least 1.6 scalp radii).
+    view : a key of VIEWS
+    cards : artcg.cards.Cards, optional
+    strands : (S, P, 3) array, optional (drawn as thin ribbons when no cards are given)
+    head : trimesh.Trimesh, optional (default: the scalp sphere)
+    window : (u0, v0, side) view coordinates, optional (default :func:`framing_window`)
     """
-    ax, ay, toward = VIEWS[view]
-    c = np.asarray(scalp_center, np.float64)
-    half = extent or fit_extent(c, scalp_radius, cards, strands)
-    scale = size / (2 * half)
-    cx, cy = c @ ax, c @ ay
-
-    def screen(p):
-        return np.stack([(p @ ax - cx) * scale + size / 2, size / 2 - (p @ ay - cy) * scale], -1)
-
-    img = Image.new("RGB", (size, size), BACKGROUND)
-    draw = ImageDraw.Draw(img)
-    prims = []  # (depth, kind, data)
-    if cards is not None and len(cards.quads):
-        quads = cards.quads
-        corners = cards.vertices[quads]                                     # (F, 4, 3)
-        depth = (corners @ toward).mean(1)
-        pts = screen(corners)
-        v = cards.uv[quads, 1].mean(1)
-        facing = np.abs((cards.normals[quads].mean(1)) @ toward)
-        shade = 0.55 + 0.45 * facing
-        colour = ((HAIR[None] * (1 - v[:, None]) + HAIR_TIP[None] * v[:, None]) * shade[:, None]).clip(0, 255)
-        for i in range(len(quads)):
-            prims.append((depth[i], "poly", (pts[i].ravel().tolist(), tuple(int(x) for x in colour[i]))))
-    elif strands is not None:
-        s = np.asarray(strands, np.float64)
-        seg_a, seg_b = s[:, :-1], s[:, 1:]
-        depth = ((seg_a + seg_b) / 2 @ toward).ravel()
-        a, b = screen(seg_a).reshape(-1, 2), screen(seg_b).reshape(-1, 2)
-        v = np.broadcast_to(np.linspace(0, 1, s.shape[1] - 1)[None], seg_a.shape[:2]).ravel()
-        colour = (HAIR[None] * (1 - v[:, None]) + HAIR_TIP[None] * v[:, None]).clip(0, 255)
-        width = max(1, size // 200)
-        for i in range(len(a)):
-            prims.append((depth[i], "line", ((*a[i], *b[i]), tuple(int(x) for x in colour[i]), width)))
-    outline = _head_outline(head, c, scalp_radius, ax, ay)
-    screen_outline = np.stack([(outline[:, 0] - cx) * scale + size / 2, size / 2 - (outline[:, 1] - cy) * scale], 1)
-    prims.append((c @ toward, "head", screen_outline.ravel().tolist()))
-    prims.sort(key=lambda p: p[0])
-    for _, kind, data in prims:
-        if kind == "poly":
-            draw.polygon(data[0], fill=data[1])
-        elif kind == "line":
-            draw.line(data[0], fill=data[1], width=data[2])
-        else:
-            draw.polygon(data, fill=HEAD, outline=(170, 150, 135))
-    return img
+    window = window or framing_window(view, scalp_center, scalp_radius, cards, strands, head)
+    layers = [hair_layer(view, cards, strands, width=2.0 * window[2] / size),
+              head_layer(head, scalp_center, scalp_radius)]
+    return render_meshes(view, [layer for layer in layers if layer is not None], window, size)
 
 
 def render(scalp_center, scalp_radius, cards=None, strands=None, head=None, size=256, views=("front", "side"),
-           extent=None):
-    """Views side by side: an RGB image ``size * len(views)`` wide and ``size`` high (one scale for all)."""
-    extent = extent or fit_extent(np.asarray(scalp_center, np.float64), scalp_radius, cards, strands)
+           windows=None):
+    """Views side by side: an RGB image ``size * len(views)`` wide and ``size`` high.
+
+    ``windows``: {view: (u0, v0, side)}, default :func:`framing_window` per view.
+    """
     out = Image.new("RGB", (size * len(views), size), BACKGROUND)
     for k, view in enumerate(views):
-        out.paste(render_view(view, scalp_center, scalp_radius, cards, strands, head, size, extent), (k * size, 0))
+        window = (windows or {}).get(view)
+        out.paste(render_view(view, scalp_center, scalp_radius, cards, strands, head, size, window), (k * size, 0))
     return out
 
 

@@ -46,7 +46,7 @@ def main():
     print(f"{len(st['total_ms']) - 1} mouse moves, 342 roots x 10 points, medians:")
     for k in ("decode_ms", "draw_ms", "total_ms"):
         print(f"  {k:<10} {med[k]:8.2f} ms")
-    print(f"  dissertation add-on: 100 ms per update (about ten a second)")
+    print("  dissertation add-on: 100 ms per update (about ten a second)")
     print(f"browser: decode_ms={med['decode_ms']:.2f} draw_ms={med['draw_ms']:.2f} total_ms={med['total_ms']:.2f} "
           f"updates_per_s={1000 / med['total_ms']:.0f}")
 

@@ -16,7 +16,6 @@ Last line: ``cards: decode_cards_ms=<a> with_repair_ms=<b> speedup_vs_dissertati
 import argparse
 import os
 import statistics
-import subprocess
 import sys
 import time
 

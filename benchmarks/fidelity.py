@@ -105,7 +105,7 @@ import trimesh  # noqa: E402
 from PIL import Image, ImageDraw  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-from artcg.render import HAIR, HAIR_TIP, HEAD, mask_view, render_meshes, view_window  # noqa: E402
+from artcg.render import HAIR, hair_colour, head_layer, mask_view, render_meshes, view_window  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 IOU_VIEWS = ("front", "back", "left", "right", "top")
@@ -772,19 +772,10 @@ def interpolation_sheet(source, scalp, pairs, head, steps=5, thumb=176, views=("
             draw.text((x + 4, y + 4), f"{a} -> {b}  t={t[j]:.2f}  L={lik[j]:.2f}", fill=(20, 20, 20), font=font)
             for v, view in enumerate(views):
                 mesh = cards_mesh(k)
-                img = render_meshes(view, [(mesh.vertices, mesh.faces, HAIR, False), _head_layer(head)],
-                                    windows[view], thumb)
+                layers = [(mesh.vertices, mesh.faces, HAIR, False), head_layer(head, scalp.center, scalp.radius)]
+                img = render_meshes(view, layers, windows[view], thumb)
                 sheet.paste(img, (x + v * thumb, y + label_h))
     return sheet, figures
-
-
-def _gradient(along):
-    a = np.asarray(along, np.float64)[:, None]
-    return HAIR[None] * (1 - a) + HAIR_TIP[None] * a
-
-
-def _head_layer(head):
-    return (head.vertices, head.faces, HEAD, True)
 
 
 def contact_sheet(items, head, center, radius, views=SHEET_VIEWS, thumb=176, with_model=False):
@@ -816,12 +807,12 @@ def contact_sheet(items, head, center, radius, views=SHEET_VIEWS, thumb=176, wit
             draw.text((6, y + 8 + 18 * k), line, fill=(20, 20, 20), font=font if k == 0 else small)
         mesh = it["mesh"]
         rv, rf, ra = ribbon_arrays(it["strands"][real_mask(it["strands"], radius)], center, radius)
-        groups = [[(mesh.vertices, mesh.faces, SOURCE_COLOUR, False)], [(rv, rf, _gradient(ra), False)]]
+        groups = [[(mesh.vertices, mesh.faces, SOURCE_COLOUR, False)], [(rv, rf, hair_colour(ra), False)]]
         if with_model:
             d = it.get("recon_strands")
             if d is not None:
                 dv, df, da = ribbon_arrays(d[real_mask(d, radius, DECODED_REAL)], center, radius)
-                groups.append([(dv, df, _gradient(da), False)])
+                groups.append([(dv, df, hair_colour(da), False)])
             else:
                 groups.append(None)
         for j, layers in enumerate(groups):
@@ -833,7 +824,7 @@ def contact_sheet(items, head, center, radius, views=SHEET_VIEWS, thumb=176, wit
                     img = Image.new("RGB", (thumb, thumb), (235, 235, 235))
                     ImageDraw.Draw(img).text((8, thumb // 2 - 8), "(not decoded)", fill=(120, 120, 120), font=small)
                 else:
-                    img = render_meshes(view, layers + [_head_layer(head)], window, thumb)
+                    img = render_meshes(view, layers + [head_layer(head, center, radius)], window, thumb)
                 sheet.paste(img, (x + v * thumb, y))
         draw.line([(0, y), (sheet.size[0], y)], fill=(200, 200, 200))
     return sheet

@@ -16,7 +16,7 @@ from artcg.synth import VERSION
 from artcg.generate import LikelihoodError, Source, generate
 from artcg.model import save_model
 from artcg.training import train_model
-from artcg.render import BACKGROUND, HEAD, render
+from artcg.render import BACKGROUND, render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -161,10 +161,14 @@ def test_render_depth_sorts_hair_and_head():
     # two vertical strands crossing the head's middle: one behind it (z < 0), one in front (x offset)
     behind = np.stack([np.full(10, -0.3), np.linspace(0.5, -0.5, 10), np.full(10, -1.5)], 1)
     front = np.stack([np.full(10, 0.3), np.linspace(0.5, -0.5, 10), np.full(10, 1.5)], 1)
-    img = np.asarray(render(c, r, strands=np.stack([behind, front]), size=200, views=("front",), extent=2.0))
-    scale = 200 / 4.0
-    px = lambda x, y: img[int(100 - y * scale), int(100 + x * scale)]  # noqa: E731
-    assert tuple(px(-0.3, 0.0)) == HEAD               # hidden behind the head
-    assert tuple(px(0.3, 0.0)) not in (HEAD, BACKGROUND)  # drawn over it
+    window = {"front": (-2.0, -2.0, 4.0)}
+    img = np.asarray(render(c, r, strands=np.stack([behind, front]), size=200, views=("front",), windows=window))
+    bare = np.asarray(render(c, r, strands=np.zeros((1, 2, 3)) + [0, 5, 0], size=200, views=("front",),
+                             windows=window))
+    px = lambda a, x, y: a[int(100 - y * 50), int(100 + x * 50)]  # noqa: E731
+    assert tuple(px(img, -0.3, 0.0)) == tuple(px(bare, -0.3, 0.0))      # hidden behind the head
+    assert tuple(px(img, 0.3, 0.0)) != tuple(px(bare, 0.3, 0.0))        # drawn over it
+    head = bare[70:130, 70:130].reshape(-1, 3).astype(int)
+    assert len(np.unique(head, axis=0)) > 10 and (head[:, 0] > head[:, 2]).all()  # Lambert-shaded skin
     side = render(c, r, strands=np.stack([behind, front]), size=100)
     assert side.size == (200, 100)
