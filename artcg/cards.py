@@ -336,6 +336,14 @@ def _vertex_normals(left, right, facing):
     return np.where(n > 1e-9, out / np.maximum(n, 1e-300), facing[:, :, None]), against
 
 
+def cards_from_config(strands, scalp_center, scalp_radius, cfg):
+    """Hair cards for strands (S, P, 3) with a resolved config's ``cards`` table and ``repair.min_length``:
+    what ``artcg generate``, the Blender add-on and (ported) the browser page build."""
+    c = cfg["cards"]
+    return hair_cards(strands, scalp_center, scalp_radius, c["width"], c["tip"], c["profile"], c["segments"] or None,
+                      c["crossed"], cfg["repair"]["min_length"], c["v_scale"])
+
+
 def write_cards(cards, path, material=None):
     """Write cards, atomically, with the hair material when given (:class:`artcg.material.HairMaterial`).
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cards import Cards, hair_cards
+from .cards import Cards, cards_from_config
 from .config import resolved
 from .scalp import Scalp
 from .scalp_repair import push_outside
@@ -123,9 +123,7 @@ class Hair:
 
 def configured_cards(strands, source, cfg):
     """Hair cards for strands (S, P, 3) with the ``cards`` table of a resolved config."""
-    c = cfg["cards"]
-    return hair_cards(strands, source.scalp_center, source.scalp_radius, c["width"], c["tip"], c["profile"],
-                      c["segments"] or None, c["crossed"], cfg["repair"]["min_length"], c["v_scale"])
+    return cards_from_config(strands, source.scalp_center, source.scalp_radius, cfg)
 
 
 def generate(source, latent, head=None, min_likelihood=None, config=None):

@@ -109,6 +109,7 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
     if not hair or not os.path.isfile(hair):
         raise ServeError(f"{onnx}: hair texture {hair!r} is missing; re-run export.py")
     meta = {k: v for k, v in rt.meta.items()}
+    meta["config"] = resolved(rt.meta.get("config"))  # complete: the page has no defaults of its own
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
     meta_bytes = json.dumps(meta).encode()
@@ -118,6 +119,7 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
     routes = {  # path -> (file on disk or bytes, content type)
         "/": (os.path.join(WEB, "index.html"), TYPES[".html"]),
         "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
+        "/hair.js": (os.path.join(WEB, "hair.js"), TYPES[".js"]),
         "/model/decoder.onnx": (onnx, TYPES[".onnx"]),
         "/model/manifold.png": (png, TYPES[".png"]),
         "/model/hair.png": (hair, TYPES[".png"]),
@@ -129,7 +131,8 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
                                                                           "application/octet-stream"))
     log_path = os.path.join(run_dir, "activity.jsonl")
     lock = threading.Lock()
-    scalp = Scalp(rt.scalp_center, rt.scalp_radius, head_mesh)
+    # the page repairs against the scalp sphere (hair.js), so its records do too: the log holds what was shown
+    scalp = Scalp(rt.scalp_center, rt.scalp_radius)
 
     def selection_record(post):
         """The schema's record of a selection: decoded and repaired as ``artcg generate`` does."""

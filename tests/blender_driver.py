@@ -68,6 +68,7 @@ def main():
     W, H = image.size
     out["image"] = [image.name, W, H]
     settings.log_dir = log_dir
+    out["settings_on_load"] = [settings.width, settings.tip, settings.profile, settings.margin]
     settings.width, settings.tip = 0.12, 0.3
 
     # the operator itself, through invoke and modal with synthetic events (no window in background mode)
@@ -96,6 +97,23 @@ def main():
     logs = sorted(os.listdir(log_dir)) if os.path.isdir(log_dir) else []
     out["logs"] = logs
     out["log"] = json.load(open(os.path.join(log_dir, logs[-1]))) if logs else None
+    card_obj = bpy.data.objects[core.CARDS]
+    mat = card_obj.data.materials[0] if card_obj.data.materials else None
+    if mat is not None:
+        bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+
+        def upstream(socket):
+            seen, todo = [], [link.from_node for link in socket.links]
+            while todo:
+                node = todo.pop()
+                seen.append(node.type if node.type != "TEX_IMAGE" else f"TEX_IMAGE:{node.image.name}")
+                todo += [link.from_node for sk in node.inputs for link in sk.links]
+            return seen
+        out["material"] = {"name": mat.name, "base_color_from": upstream(bsdf.inputs["Base Color"]),
+                           "alpha_from": upstream(bsdf.inputs["Alpha"]),
+                           "render_method": getattr(mat, "surface_render_method", None),
+                           "backface_culling": mat.use_backface_culling,
+                           "roughness": bsdf.inputs["Roughness"].default_value}
     np.savez(os.path.join(out_dir, "geometry.npz"), latent=last_latent, strands=strands, radius=radius,
              vertices=verts, quads=quads, uv_loops=uv_loops, path=path)
 

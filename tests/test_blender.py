@@ -15,7 +15,8 @@ import pytest
 
 from conftest import small_decoder
 from artcg import activity
-from artcg.cards import hair_cards
+from artcg.cards import cards_from_config
+from artcg.config import resolved
 from artcg.runtime import Runtime
 from artcg.scalp import Scalp
 from artcg.scalp_repair import push_outside
@@ -60,9 +61,11 @@ def test_curves_and_mesh_match_the_decoder(blender_run):
     _, geo, decoder = blender_run
     rt = Runtime(decoder)
     strands, _, _ = rt.decode(geo["latent"][None].astype(np.float32))
-    repaired, _ = push_outside(strands[0], Scalp(rt.scalp_center, rt.scalp_radius), 0.02)
-    cards = hair_cards(repaired, rt.scalp_center, rt.scalp_radius, 0.12, 0.3, "linear",
-                       min_length=rt.meta["config"]["repair"]["min_length"])
+    cfg = resolved(rt.meta["config"])
+    repaired, _ = push_outside(strands[0], Scalp(rt.scalp_center, rt.scalp_radius), cfg["generate"]["margin"],
+                               cfg["generate"]["smooth"])
+    cfg["cards"].update(width=0.12, tip=0.3)  # the driver's panel settings over the decoder's config
+    cards = cards_from_config(repaired, rt.scalp_center, rt.scalp_radius, cfg)
     tol = 1e-5 * rt.scalp_radius + 1e-6  # Blender stores float32 positions
     assert geo["strands"].shape == repaired.shape
     assert np.abs(geo["strands"] - repaired).max() < tol
@@ -152,3 +155,19 @@ def test_generated_glb_opens_in_blender_with_the_hair_material(blender_run, tmp_
     assert "TEX_IMAGE" in r["base_color_from"] and "TEX_IMAGE" in r["alpha_from"]  # alpha from the texture
     assert r["render_method"] in ("DITHERED", "BLENDED") and r["backface_culling"] is False  # double-sided
     assert r["roughness"] == pytest.approx(0.65, abs=1e-3) and r["uv_layers"] == 1 and r["faces"] > 0
+
+
+def test_the_panel_and_the_material_come_from_the_decoder(blender_run):
+    """No defaults of the add-on's own: the decoder's config sets the panel, its texture the card material."""
+    result, _, decoder = blender_run
+    rt = Runtime(decoder)
+    cfg = resolved(rt.meta["config"])
+    width, tip, profile, margin = result["settings_on_load"]
+    assert width == pytest.approx(cfg["cards"]["width"]) and tip == pytest.approx(cfg["cards"]["tip"])
+    assert profile == cfg["cards"]["profile"] and margin == pytest.approx(cfg["generate"]["margin"])
+    m = result["material"]
+    texture = f"TEX_IMAGE:{os.path.basename(rt.hair_texture_path())}"
+    assert m["base_color_from"] == [texture]
+    assert m["alpha_from"] == ["MATH", texture]  # alpha clipped at the cutoff (MASK)
+    assert m["render_method"] == "DITHERED" and m["backface_culling"] is False
+    assert m["roughness"] == pytest.approx(cfg["cards"]["roughness"], abs=1e-6)

@@ -18,6 +18,8 @@ import pytest
 from conftest import small_decoder
 from artcg.runtime import Runtime
 from artcg import activity
+from artcg.config import resolved
+from artcg.generate import Source, configured_cards
 from artcg.scalp import Scalp
 from artcg.scalp_repair import push_outside
 from artcg.serve import VENDOR, ServeError, check_selection, make_server
@@ -140,6 +142,24 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     page = np.asarray(st["strands"], np.float32).reshape(strands.shape)
     assert np.abs(page - strands).max() <= 1e-4 * rt.scalp_radius
     assert st["likelihood"] == pytest.approx(float(lik[0]), abs=1e-5)
+    # the page's scalp repair and cards (hair.js) against Python's, on the page's decoded strands
+    cfg = resolved(rt.meta["config"])
+    r = rt.scalp_radius
+    scalp = Scalp(rt.scalp_center, r)
+    ours, report = push_outside(page.astype(np.float64)[0], scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
+    assert report["inside_before"] > 0  # the repair had something to do at this latent
+    repaired = np.asarray(st["repaired"]).reshape(ours.shape)
+    assert np.abs(repaired - ours).max() <= 1e-4 * r
+    cards = configured_cards(ours, Source(run_dir / "decoder.onnx"), cfg)
+    got = st["card_arrays"]
+    assert np.array_equal(np.asarray(got["quads"]), cards.quads)
+    assert np.abs(np.asarray(got["positions"]).reshape(-1, 3) - cards.vertices).max() <= 1e-4 * r
+    assert np.abs(np.asarray(got["normals"]).reshape(-1, 3) - cards.normals).max() <= 1e-3
+    assert np.abs(np.asarray(got["uv"]).reshape(-1, 2) - cards.uv).max() <= 1e-5
+    # and the comparison catches a port that drifts: a margin 0.01 r off is seen
+    drifted, _ = push_outside(page.astype(np.float64)[0], scalp, cfg["generate"]["margin"] + 0.01,
+                              cfg["generate"]["smooth"])
+    assert np.abs(repaired - drifted).max() > 1e-4 * r
     assert st["path"] == 60 and st["cards"]["quads"] > 0 and st["obj_lines"] > st["cards"]["vertices"]
     assert out["posts"] == [200] and "kept and logged" in out["status"]
     lines = log_lines(server)
@@ -199,3 +219,50 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
     ys, xs = np.nonzero(~background)
     inner = background[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
     assert 0.05 < inner.mean() < 0.95
+
+
+def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
+    """hair.js (the page's repair and cards) in Node against Python: through-head chords, curls, hairpins,
+    stubs; crossed cards, level of detail, taper profiles and constant texel density."""
+    if shutil.which("node") is None:
+        pytest.skip("needs node; bash .ci/extras installs it")
+    from artcg.cards import hair_cards
+
+    rng = np.random.default_rng(4)
+    C, R, S, P = np.array([0.0, 1.6, 0.05]), 0.1, 40, 10
+    d = rng.normal(size=(S, 3))
+    d[:, 1] = np.abs(d[:, 1]) + 0.3
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t = np.linspace(0, 1, P)[None, :, None]
+    hang = C + R * (d[:, None] * (1 + 0.1 * t) + np.array([0, -1.8, 0]) * t + 0.3 * rng.normal(size=(S, 1, 3)) * t)
+    a = np.linspace(0, 5 * np.pi, P)
+    curl = C + R * (d[:5, None] * 1.02 + 0.04 * np.stack([np.cos(a), np.sin(a), 0 * a], -1)[None] * t[0])
+    hang[:5] = curl                                                   # tight curls
+    hang[5, 4:] = hang[5, 3] + (hang[5, 3] - hang[5, 2]) * np.arange(-1, -7, -1)[:, None]  # a hairpin
+    hang[6] = hang[6, 0] + 0.02 * (hang[6] - hang[6, 0])             # a stub
+    hang[7] = hang[7, 0]                                              # no hair
+    cases = [
+        {"margin": 0.02, "smooth": 3, "min_length": 0.08,
+         "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False, "v_scale": "card"}},
+        {"margin": 0.05, "smooth": 0, "min_length": 0.01,
+         "cards": {"width": 0.3, "tip": 0.5, "profile": "quadratic", "segments": 4, "crossed": True,
+                   "v_scale": "longest"}},
+    ]
+    (tmp_path / "in.json").write_text(json.dumps({"S": S, "P": P, "C": C.tolist(), "R": R,
+                                                   "strands": hang.ravel().tolist(), "cases": cases}))
+    res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "hair_parity.mjs"), str(tmp_path / "in.json"),
+                          str(tmp_path / "out.json")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    for case, got in zip(cases, json.loads((tmp_path / "out.json").read_text())):
+        ours, report = push_outside(hang, Scalp(C, R), case["margin"], case["smooth"])
+        assert report["inside_before"] > 0.05
+        assert np.abs(np.asarray(got["repaired"]).reshape(ours.shape) - ours).max() <= 1e-9
+        for key in ("inside_before", "inside_after", "segments_inside_after", "strands_shortened"):
+            assert got["report"][key] == pytest.approx(report[key]), key
+        c = case["cards"]
+        cards = hair_cards(ours, C, R, c["width"], c["tip"], c["profile"], c["segments"] or None, c["crossed"],
+                           case["min_length"], c["v_scale"])
+        assert np.array_equal(np.asarray(got["quads"]), cards.quads)
+        assert np.abs(np.asarray(got["positions"]).reshape(-1, 3) - cards.vertices).max() <= 1e-5 * R  # float32
+        assert np.abs(np.asarray(got["normals"]).reshape(-1, 3) - cards.normals).max() <= 1e-5
+        assert np.abs(np.asarray(got["uv"]).reshape(-1, 2) - cards.uv).max() <= 1e-6

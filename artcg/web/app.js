@@ -1,9 +1,10 @@
 // artcg explorer: decode latent points in the browser (onnxruntime-web, WASM) and draw hair with three.js.
-// Mirrors artcg.runtime (pixel <-> latent), artcg.scalp.push_outside (sphere) and artcg.cards.hair_cards.
+// Mirrors artcg.runtime (pixel <-> latent); scalp repair and cards are ported in hair.js.
 import * as ort from "/vendor/ort.wasm.min.mjs";
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFExporter } from "three/addons/exporters/GLTFExporter.js";
+import { hairCards, pushOutside } from "/hair.js";
 
 ort.env.wasm.wasmPaths = "/vendor/";
 ort.env.wasm.numThreads = 1; // no cross-origin isolation needed
@@ -17,9 +18,8 @@ const head = await (await fetch("/model/head.json")).json();
 const session = await ort.InferenceSession.create("/model/decoder.onnx", { executionProviders: ["wasm"] });
 const S = meta.roots_count, P = meta.points_per_strand, q = meta.latent_dim, R = meta.scalp_radius;
 const C = meta.scalp_center, M = meta.manifold, cfg = meta.config || {};
-const cardsCfg = Object.assign({ width: 0.15, tip: 0.25, profile: "linear" }, cfg.cards || {});
-const gen = Object.assign({ margin: 0.02, smooth: 3, min_likelihood: 0 }, cfg.generate || {});
-const minLength = ((cfg.repair || {}).min_length ?? 0.08) * R;
+// the decoder's config, completed by the server with artcg's defaults: the page has none of its own
+const cardsCfg = cfg.cards, gen = cfg.generate, minLength = cfg.repair.min_length;
 $("threshold").value = gen.min_likelihood;
 
 // ---- latent <-> image (same mapping as artcg.runtime.Runtime.pixel_to_latent)
@@ -35,78 +35,6 @@ async function decode(latent) {
   const data = type === "float64" ? Float64Array.from(latent) : Float32Array.from(latent);
   const out = await session.run({ latent: new ort.Tensor(type, data, [1, q]) });
   return { strands: out.strands.data, variance: out.variance.data[0], likelihood: out.likelihood.data[0] };
-}
-
-// ---- scalp repair on the sphere (artcg.scalp.push_outside)
-function pushOutside(src) {
-  const x = Float64Array.from(src), m = gen.margin * R;
-  const inside = (i) => Math.hypot(x[i] - C[0], x[i + 1] - C[1], x[i + 2] - C[2]) < R * (1 - 1e-9);
-  const lift = (i) => {
-    const d = [x[i] - C[0], x[i + 1] - C[1], x[i + 2] - C[2]], n = Math.max(Math.hypot(...d), 1e-12);
-    for (let c = 0; c < 3; c++) x[i + c] = C[c] + (R + m) * d[c] / n;
-  };
-  for (let s = 0; s < S; s++) {
-    const b = s * P * 3;
-    let touched = false;
-    for (let k = 0; k < P; k++) if (inside(b + 3 * k)) touched = true;
-    if (!touched) continue;
-    for (let it = 0; it <= gen.smooth; it++) {
-      for (let k = 0; k < P; k++) if (inside(b + 3 * k)) lift(b + 3 * k);
-      if (it === gen.smooth) break;
-      const y = x.slice(b, b + P * 3);
-      for (let k = 1; k < P - 1; k++) for (let c = 0; c < 3; c++) {
-        const mid = 0.5 * (y[3 * (k - 1) + c] + y[3 * (k + 1) + c]);
-        x[b + 3 * k + c] = y[3 * k + c] + 0.5 * (mid - y[3 * k + c]);
-      }
-    }
-  }
-  return x;
-}
-
-// ---- hair cards (artcg.cards.hair_cards): ribbons tangent to the scalp, no twist, tapered, UVs
-const sub = (a, b) => [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-const unit = (a) => { const n = Math.max(Math.hypot(...a), 1e-12); return [a[0] / n, a[1] / n, a[2] / n]; };
-const taper = (v) => cardsCfg.profile === "constant" ? 1 : cardsCfg.profile === "quadratic"
-  ? 1 - (1 - cardsCfg.tip) * v * v : 1 - (1 - cardsCfg.tip) * v;
-
-function hairCards(x) {
-  const pos = [], uv = [], quads = [];
-  for (let s = 0; s < S; s++) {
-    const p = [];
-    for (let k = 0; k < P; k++) p.push([x[(s * P + k) * 3], x[(s * P + k) * 3 + 1], x[(s * P + k) * 3 + 2]]);
-    const seg = []; let total = 0;
-    for (let k = 0; k < P - 1; k++) { seg.push(Math.hypot(...sub(p[k + 1], p[k]))); total += seg[k]; }
-    if (total < minLength) continue; // "no hair here"
-    const t = p.map((_, k) => unit(k === 0 ? sub(p[1], p[0]) : k === P - 1 ? sub(p[P - 1], p[P - 2])
-      : sub(p[k + 1], p[k - 1]).map((c) => c / 2)));
-    const radial = p.map((pk) => unit(sub(pk, C)));
-    let side = p.map((_, k) => {
-      let sd = cross(t[k], radial[k]);
-      if (Math.hypot(...sd) < 1e-9) { sd = cross(t[k], [0, 1, 0]); if (Math.hypot(...sd) < 1e-9) sd = [1, 0, 0]; }
-      return unit(sd);
-    });
-    const flips = [1];
-    for (let k = 1; k < P; k++) flips.push(flips[k - 1] * (Math.sign(dot(side[k], side[k - 1])) || 1));
-    side = side.map((sd, k) => sd.map((c) => c * flips[k]));
-    let out = 0;
-    const normal = side.map((sd, k) => unit(cross(sd, t[k])));
-    normal.forEach((n, k) => { out += dot(n, radial[k]); });
-    const o = Math.sign(out) || 1;
-    const base = pos.length / 3;
-    let acc = 0;
-    for (let k = 0; k < P; k++) {
-      const v = k === 0 ? 0 : (acc += seg[k - 1]) / total;
-      const half = 0.5 * cardsCfg.width * R * taper(v);
-      for (const sign of [-1, 1]) {
-        for (let c = 0; c < 3; c++) pos.push(p[k][c] + sign * half * o * side[k][c]);
-        uv.push(sign < 0 ? 0 : 1, v);
-      }
-    }
-    for (let k = 0; k < P - 1; k++) { const i = base + 2 * k; quads.push([i, i + 1, i + 3, i + 2]); }
-  }
-  return { positions: new Float32Array(pos), uv: new Float32Array(uv), quads };
 }
 
 // ---- three.js scene
@@ -160,15 +88,15 @@ controls.addEventListener("change", () => renderer.render(scene, camera));
 resize();
 
 function draw(repaired) {
-  const cards = hairCards(repaired);
+  const cards = hairCards(repaired, S, P, C, R, cardsCfg, minLength);
   state.cards = cards;
   const g = new THREE.BufferGeometry();
   g.setAttribute("position", new THREE.BufferAttribute(cards.positions, 3));
+  g.setAttribute("normal", new THREE.BufferAttribute(cards.normals, 3));
   g.setAttribute("uv", new THREE.BufferAttribute(cards.uv, 2));
   const tri = new Uint32Array(cards.quads.length * 6);
   cards.quads.forEach(([a, b, c, d], i) => tri.set([a, b, c, a, c, d], 6 * i));
   g.setIndex(new THREE.BufferAttribute(tri, 1));
-  g.computeVertexNormals();
   cardMesh.geometry.dispose(); cardMesh.geometry = g;
   const seg = new Float32Array(S * (P - 1) * 6);
   for (let s = 0, j = 0; s < S; s++) for (let k = 0; k < P - 1; k++, j += 6) {
@@ -191,7 +119,7 @@ async function update(u, v) {
   const latent = pixelToLatent(u, v);
   const d = await decode(latent);
   const t1 = performance.now();
-  const repaired = pushOutside(d.strands);
+  const repaired = pushOutside(d.strands, S, P, C, R, gen.margin, gen.smooth).strands;
   draw(repaired);
   const t2 = performance.now();
   Object.assign(state, { latent, strands: d.strands, repaired, likelihood: d.likelihood, variance: d.variance });

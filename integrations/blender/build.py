@@ -27,7 +27,8 @@ PLATFORMS = {  # Blender platform name -> pip platform tag
     "windows-x64": "win_amd64",
     "macos-arm64": "macosx_13_0_arm64",
 }
-VENDORED = ("activity.py", "runtime.py", "manifold.py", "cards.py", "scalp.py", "scalp_repair.py")
+VENDORED = ("activity.py", "config.py", "files.py", "runtime.py", "manifold.py", "cards.py", "scalp.py",
+            "scalp_repair.py")
 
 
 def build(out, platforms, wheels=True, onnxruntime="1.32.0"):

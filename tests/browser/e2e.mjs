@@ -28,6 +28,9 @@ try {
     latent: window.artcg.latent, strands: Array.from(window.artcg.strands), likelihood: window.artcg.likelihood,
     variance: window.artcg.variance, stats: window.artcg.stats, path: window.artcg.path.length,
     cards: { vertices: window.artcg.cards.positions.length / 3, quads: window.artcg.cards.quads.length },
+    repaired: Array.from(window.artcg.repaired),
+    card_arrays: { positions: Array.from(window.artcg.cards.positions), normals: Array.from(window.artcg.cards.normals),
+                   uv: Array.from(window.artcg.cards.uv), quads: window.artcg.cards.quads },
     obj_lines: window.artcg.objText().split("\n").length,
     readout: document.getElementById("readout").textContent,
   }));

@@ -56,6 +56,10 @@ class ARTCG_OT_load_decoder(bpy.types.Operator, ImportHelper):
             self.report({"ERROR"}, f"artcg: {exc}")
             return {"CANCELLED"}
         settings.decoder_path = self.filepath
+        # the panel starts from the decoder's config (cards and scalp margin), not defaults of its own
+        cfg = core.decoder_config(rt)
+        settings.width, settings.tip = cfg["cards"]["width"], cfg["cards"]["tip"]
+        settings.profile, settings.margin = cfg["cards"]["profile"], cfg["generate"]["margin"]
         core.show_image(context, image)
         settings.status = f"loaded {rt.meta['kernel']} model, {rt.latent_dim}-D, {len(rt.names)} styles"
         self.report({"INFO"}, settings.status)

@@ -16,11 +16,14 @@ import numpy as np
 
 from ._deps import activity
 from ._deps import cards as cardlib
+from ._deps import config as configlib
+from ._deps import files
 from ._deps import runtime as rtlib
 from ._deps import scalp as scalplib
 from ._deps import scalp_repair
 
 COLLECTION = "artcg"
+MATERIAL = "artcg hair"
 STRANDS = "artcg strands"
 CARDS = "artcg cards"
 _DECODERS = {}
@@ -198,21 +201,52 @@ def restore(scene, snap):
 
 
 def write_log(folder, record):
-    """One selection's activity log (dissertation table 4.3) as JSON, written atomically; returns its path."""
+    """One selection's activity record (artcg.activity) as JSON, written atomically; returns its path."""
     folder = bpy.path.abspath(folder) if folder.startswith("//") else folder
     os.makedirs(folder, exist_ok=True)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
     path = os.path.join(folder, f"artcg-selection-{stamp}.json")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    files.atomic_write(path, lambda f: f.write(json.dumps(record).encode()), ".json")
     return path
+
+
+def decoder_config(rt):
+    """The decoder's config completed with artcg's defaults: the add-on has none of its own."""
+    return configlib.resolved(rt.meta.get("config"))
+
+
+def hair_material(rt, cfg):
+    """The card material: the hair texture export.py wrote beside the decoder, into a Principled BSDF
+    (colour and alpha), alpha clipped (MASK) or blended (BLEND), double-sided, the config's roughness."""
+    c = cfg["cards"]
+    mat = bpy.data.materials.get(MATERIAL) or bpy.data.materials.new(MATERIAL)
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Roughness"].default_value = float(c["roughness"])
+    bsdf.inputs["Metallic"].default_value = 0.0
+    links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    path = rt.hair_texture_path()
+    if path and os.path.isfile(path):
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image = bpy.data.images.load(path, check_existing=True)
+        links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+        alpha = tex.outputs["Alpha"]
+        if c["alpha_mode"] == "MASK":  # alpha test at the cutoff, as glTF's MASK
+            cut = nodes.new("ShaderNodeMath")
+            cut.operation = "GREATER_THAN"
+            cut.inputs[1].default_value = float(c["alpha_cutoff"])
+            links.new(alpha, cut.inputs[0])
+            alpha = cut.outputs[0]
+        links.new(alpha, bsdf.inputs["Alpha"])
+    mat.use_backface_culling = False
+    if hasattr(mat, "surface_render_method"):  # Blender 4.2+
+        mat.surface_render_method = "DITHERED" if c["alpha_mode"] == "MASK" else "BLENDED"
+    else:
+        mat.blend_method = "CLIP" if c["alpha_mode"] == "MASK" else "BLEND"
+    return mat
 
 
 class Session:
@@ -221,13 +255,19 @@ class Session:
     Parameters come from the scene's ``artcg`` settings (see ``from_context``).
     """
 
-    def __init__(self, scene, rt, image, threshold=0.0, width=0.15, tip=0.25, profile="linear", build="BOTH",
-                 margin=0.02, log_dir=""):
+    def __init__(self, scene, rt, image, threshold=0.0, width=None, tip=None, profile=None, build="BOTH",
+                 margin=None, log_dir=""):
         self.scene, self.rt, self.image = scene, rt, image
-        self.threshold, self.width, self.tip, self.profile = threshold, width, tip, profile
-        self.build, self.margin, self.log_dir = build, margin, log_dir
+        self.threshold, self.build, self.log_dir = threshold, build, log_dir
+        # the decoder's config, with the panel's card and margin settings over it (None: the config's)
+        self.cfg = decoder_config(rt)
+        for key, value in (("width", width), ("tip", tip), ("profile", profile)):
+            if value is not None:
+                self.cfg["cards"][key] = value
+        if margin is not None:
+            self.cfg["generate"]["margin"] = margin
         self.scalp = scalplib.Scalp(rt.scalp_center, rt.scalp_radius)
-        self.min_length = float(rt.meta.get("config", {}).get("repair", {}).get("min_length", 0.08))
+        self.material = hair_material(rt, self.cfg)
         self.last = None
 
     @classmethod
@@ -257,16 +297,19 @@ class Session:
         u, v = min(max(u, 0.0), w), min(max(v, 0.0), h)
         latent = self.rt.pixel_to_latent(u, v)
         strands, variance, likelihood = self.rt.decode(latent[None].astype(self.rt.dtype))
-        repaired, report = scalp_repair.push_outside(strands[0], self.scalp, self.margin)
+        g, c = self.cfg["generate"], self.cfg["cards"]
+        repaired, report = scalp_repair.push_outside(strands[0], self.scalp, g["margin"], g["smooth"])
         r = self.rt.scalp_radius
-        cards = cardlib.hair_cards(repaired, self.rt.scalp_center, r, self.width, self.tip, self.profile,
-                                   min_length=self.min_length)
+        cards = cardlib.cards_from_config(repaired, self.rt.scalp_center, r, self.cfg)
         strand_obj, card_obj = hair_objects(self.scene)
         if self.build in ("CURVES", "BOTH"):
             vv = cardlib.arclength_fraction(repaired)
-            set_strands(strand_obj, repaired, 0.5 * self.width * r * cardlib.taper(vv, self.profile, self.tip))
+            set_strands(strand_obj, repaired, 0.5 * c["width"] * r * cardlib.taper(vv, c["profile"], c["tip"]))
         if self.build in ("CARDS", "BOTH"):
             set_cards(card_obj, cards.vertices, cards.quads, cards.uv)
+            if card_obj.data.materials[:] != [self.material]:
+                card_obj.data.materials.clear()
+                card_obj.data.materials.append(self.material)
         self.path.append([float(u), float(v)])
         self.last = {"latent": latent, "likelihood": float(likelihood[0]), "variance": float(variance[0]),
                      "strands": repaired, "repair": report, "cards": cards}

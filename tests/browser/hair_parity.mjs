@@ -1,0 +1,14 @@
+// Run artcg/web/hair.js (the page's scalp repair and cards) in Node on cases written by tests/test_browser.py.
+//   node tests/browser/hair_parity.mjs IN.json OUT.json
+import { readFileSync, writeFileSync } from "node:fs";
+import { hairCards, pushOutside } from "../../artcg/web/hair.js";
+
+const [input, output] = process.argv.slice(2);
+const { S, P, C, R, strands, cases } = JSON.parse(readFileSync(input, "utf8"));
+const out = cases.map(({ margin, smooth, cards, min_length }) => {
+  const { strands: repaired, report } = pushOutside(Float64Array.from(strands), S, P, C, R, margin, smooth);
+  const c = hairCards(repaired, S, P, C, R, cards, min_length);
+  return { repaired: Array.from(repaired), report, positions: Array.from(c.positions), normals: Array.from(c.normals),
+           uv: Array.from(c.uv), quads: c.quads };
+});
+writeFileSync(output, JSON.stringify(out));
