@@ -60,8 +60,34 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     x = x.reshape(-1, shape[-2], 3)
     m = margin * scalp.radius
     flat = x.reshape(-1, 3)
-    before = float(scalp.inside(flat).mean()) if len(flat) else 0.0
-    y = _raise(flat, scalp, m).reshape(x.shape)
+    inside = scalp.inside(flat).reshape(x.shape[:2]) if len(flat) else np.zeros(x.shape[:2], bool)
+    # against the sphere a strand with every point and every segment outside is left exactly as it is
+    # (each step below would move it by 0), so only the others are repaired
+    todo = np.arange(len(x)) if getattr(scalp, "head", None) is not None else \
+        np.flatnonzero(inside.any(1) | ~_clear_of_sphere(x, scalp))
+    cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
+    shortened = np.zeros(len(x), bool)
+    if len(todo):
+        x[todo], cut[todo], shortened[todo] = _repair(x[todo], scalp, m, smooth)
+    after = float(scalp.inside(x.reshape(-1, 3)).mean()) if x.size else 0.0
+    return x.reshape(shape), {"inside_before": float(inside.mean()) if inside.size else 0.0, "inside_after": after,
+                              "segments_inside_after": float(cut.mean()) if cut.size else 0.0,
+                              "strands_shortened": float(shortened.mean()) if len(x) else 0.0}
+
+
+def _clear_of_sphere(x, scalp):
+    """(N,) bool: every segment of strands (N, P, 3) keeps at least the radius from the sphere's centre."""
+    a = x[:, :-1] - scalp.center
+    e = np.diff(x, axis=1)
+    ee = np.einsum("nkc,nkc->nk", e, e)
+    t = np.clip(-np.einsum("nkc,nkc->nk", a, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+    closest = np.linalg.norm(a + t[..., None] * e, axis=-1)
+    return (closest >= scalp.radius).all(1)
+
+
+def _repair(x, scalp, m, smooth):
+    """The repair of strands (N, P, 3): (repaired, (N, P-1) segments still cut, (N,) shortened)."""
+    y = _raise(x.reshape(-1, 3), scalp, m).reshape(x.shape)
     # smoothing weight per strand: how far it was moved, up to the margin (0 for a strand left alone,
     # so the weight, and the repair, change continuously with the strand)
     weight = np.minimum(1.0, np.linalg.norm(y - x, axis=-1).max(1) / max(m, 1e-300))[:, None, None]
@@ -71,6 +97,7 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
         y = _raise(y.reshape(-1, 3), scalp, m).reshape(y.shape)
     x = y
     shortened = np.zeros(len(x), bool)
+    cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
     if x.shape[1] > 1:
         cut = _lift_segments(x, scalp, m)
         # the last resort: a strand still cutting through ends where its first cut segment starts
@@ -78,14 +105,10 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
         for i in np.flatnonzero(shortened):
             k = int(np.argmax(cut[i]))
             x[i, k + 1:] = x[i, k]
-        pts, _ = _segment_samples(x)
-        cut = scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
-    else:
-        cut = np.zeros(x.shape[:2], bool)
-    after = float(scalp.inside(x.reshape(-1, 3)).mean()) if x.size else 0.0
-    segments = float(cut.mean()) if cut.size else 0.0
-    return x.reshape(shape), {"inside_before": before, "inside_after": after, "segments_inside_after": segments,
-                              "strands_shortened": float(shortened.mean()) if len(x) else 0.0}
+        if shortened.any():  # check them again (the others are unchanged)
+            pts, _ = _segment_samples(x[shortened])
+            cut[shortened] = scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+    return x, cut, shortened
 
 
 def _raise(points, scalp, m):
@@ -150,6 +173,7 @@ def _lift_segments(x, scalp, m):
     """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
     N, P, _ = x.shape
     live = np.arange(N)
+    cut = np.zeros((N, P - 1), bool)
     for n_pass in range(SEGMENT_PASSES + 1):
         y = x[live]
         pts, t = _segment_samples(y)
@@ -159,6 +183,7 @@ def _lift_segments(x, scalp, m):
         bad = h < -scalp.radius * 1e-9
         hit = bad.any(2)
         if not hit.any() or n_pass == SEGMENT_PASSES:
+            cut[live] = hit  # strands that left ``live`` earlier were clear and have not moved since
             break
         push = np.zeros(pts.shape)
         q = pts[bad]
@@ -187,5 +212,4 @@ def _lift_segments(x, scalp, m):
         # a moved end can land low where the head curves: back to the margin
         x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
         live = live[hit.any(1)]
-    pts, _ = _segment_samples(x)  # the final check covers every strand, not only those still moving
-    return scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+    return cut

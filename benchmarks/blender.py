@@ -39,8 +39,8 @@ def main():
     subprocess.run([exe, os.path.join(ROOT, "tests", "blender_driver.py"), os.path.join(tmp, "decoder.onnx"), out,
                     "--moves", str(args.moves)], check=True, capture_output=True)
     r = json.load(open(os.path.join(out, "result.json")))
-    g = r["log"]
-    print(f"Blender {r['blender']}: {g['roots']} roots x {g['points_per_strand']} points, curves + cards rebuilt "
+    S, P = len(r["log"]["generative_input"]), len(r["log"]["generative_input"][0])
+    print(f"Blender {r['blender']}: {S} roots x {P} points, curves + cards rebuilt "
           f"per MOUSEMOVE; median of {args.moves} events")
     print(f"{'artcg add-on (onnxruntime)':<34} {r['update_ms_median']:>8.2f} ms {r['updates_per_second']:>8.0f} /s")
     print(f"{'dissertation add-on (GPy)':<34} {100.0:>8.2f} ms {10:>8.0f} /s")

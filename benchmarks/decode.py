@@ -61,7 +61,7 @@ def per_batch(f, batch, runs=7):
     return batch / median_seconds(f, runs, 1)
 
 
-def prepared_model(representation):
+def prepared_model(representation="root_frame"):
     """Train and export the default benchmark model in a child process; returns its folder.
 
     ``representation``: the default "root_frame", or "world" for the anchor (a graph that is only

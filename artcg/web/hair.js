@@ -84,13 +84,26 @@ function liftSegments(y, C, R, m) {  // _lift_segments for one strand (list of p
   }
 }
 
+function clearOfSphere(x, C, R) {
+  // every point of every segment at least R from the centre (the closest point of each segment), so no
+  // segment sample can be inside: the repair would change nothing
+  for (let k = 0; k < x.length - 1; k++) {
+    const a = sub(x[k], C), e = sub(x[k + 1], x[k]), ee = dot(e, e);
+    const t = ee > 0 ? Math.min(Math.max(-dot(a, e) / ee, 0), 1) : 0;
+    if (norm(add(a, scale(e, t))) < R) return false;
+  }
+  return true;
+}
+
 export function pushOutside(src, S, P, C, R, margin, smooth) {
   const m = margin * R, out = Float64Array.from(src);
   let inside = 0, insideAfter = 0, cutCount = 0, shortened = 0;
   for (let s = 0; s < S; s++) {
     const x = [];
     for (let k = 0; k < P; k++) x.push([src[(s * P + k) * 3], src[(s * P + k) * 3 + 1], src[(s * P + k) * 3 + 2]]);
-    for (const p of x) if (height(p, C, R)[0] < -R * 1e-9) inside++;
+    let any = false;
+    for (const p of x) if (height(p, C, R)[0] < -R * 1e-9) { inside++; any = true; }
+    if (!any && clearOfSphere(x, C, R)) continue;  // nothing to repair: Python leaves it exactly as it is
     let y = x.map((p) => raise(p, C, R, m));
     let moved = 0;
     for (let k = 0; k < P; k++) moved = Math.max(moved, norm(sub(y[k], x[k])));
@@ -208,39 +221,68 @@ function folded(L, Rt) {  // _folded: [bad quads (K-1), creases (K-2)]
 }
 
 function vertexNormals(L, Rt, facing) {  // _vertex_normals: [normals K x 2, against K x 2]
-  const K = L.length, t1 = [], t2 = [];
-  for (let k = 0; k < K - 1; k++) {
+  // flat arrays: this runs once per card and dominates the page's card time
+  const K = L.length, Q = K - 1;
+  const t = [new Float64Array(3 * Q), new Float64Array(3 * Q)];   // unit winding normals t1, t2
+  for (let k = 0; k < Q; k++) {
     const a = L[k], b = Rt[k], c = Rt[k + 1], d = L[k + 1];
-    t1.push(unit(cross(sub(b, a), sub(c, a))));
-    t2.push(unit(cross(sub(c, a), sub(d, a))));
+    const bx = b[0] - a[0], by = b[1] - a[1], bz = b[2] - a[2];
+    const cx = c[0] - a[0], cy = c[1] - a[1], cz = c[2] - a[2];
+    const dx = d[0] - a[0], dy = d[1] - a[1], dz = d[2] - a[2];
+    const n1 = [by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx];
+    const n2 = [cy * dz - cz * dy, cz * dx - cx * dz, cx * dy - cy * dx];
+    const l1 = Math.max(Math.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2]), 1e-12);
+    const l2 = Math.max(Math.sqrt(n2[0] * n2[0] + n2[1] * n2[1] + n2[2] * n2[2]), 1e-12);
+    for (let j = 0; j < 3; j++) { t[0][3 * k + j] = n1[j] / l1; t[1][3 * k + j] = n2[j] / l2; }
   }
-  const out = [];
-  for (let k = 0; k < K; k++) out.push([[0, 0, 0], [0, 0, 0]]);
-  for (let k = 0; k < K - 1; k++) {
-    const q = add(t1[k], t2[k]);
-    for (const row of [0, 1]) for (const side of [0, 1]) out[k + row][side] = add(out[k + row][side], q);
+  const out = new Float64Array(K * 6);                             // (row, side, component)
+  for (let k = 0; k < Q; k++) {
+    for (let j = 0; j < 3; j++) {
+      const q = t[0][3 * k + j] + t[1][3 * k + j];
+      out[6 * k + j] += q; out[6 * k + 3 + j] += q; out[6 * (k + 1) + j] += q; out[6 * (k + 1) + 3 + j] += q;
+    }
   }
-  const touch = [[0, 0, t1], [0, 1, t1], [1, 1, t1], [0, 0, t2], [1, 1, t2], [1, 0, t2]];
-  let against;
+  const area = [new Uint8Array(Q), new Uint8Array(Q)];
+  for (let i = 0; i < 2; i++) {
+    for (let k = 0; k < Q; k++) {
+      const x = t[i][3 * k], y = t[i][3 * k + 1], z = t[i][3 * k + 2];
+      area[i][k] = Math.sqrt(x * x + y * y + z * z) > 0.5 ? 1 : 0;
+    }
+  }
+  const touch = [[0, 0, 0], [0, 1, 0], [1, 1, 0], [0, 0, 1], [1, 1, 1], [1, 0, 1]];  // row, side, triangle
+  const against = new Uint8Array(K * 2), wrong = new Uint8Array(Q);
   for (let pass = 0; pass <= NORMAL_PASSES; pass++) {
-    against = out.map(() => [false, false]);
+    against.fill(0);
     let any = false;
-    for (const [row, side, tri] of touch) {
-      const wrong = [];
-      for (let k = 0; k < K - 1; k++) {
-        wrong.push(dot(out[k + row][side], tri[k]) <= 0 && norm(tri[k]) > 0.5);
+    for (const [row, side, i] of touch) {
+      const tri = t[i];
+      for (let k = 0; k < Q; k++) {
+        const o = 6 * (k + row) + 3 * side;
+        wrong[k] = area[i][k] && out[o] * tri[3 * k] + out[o + 1] * tri[3 * k + 1] + out[o + 2] * tri[3 * k + 2] <= 0;
       }
-      for (let k = 0; k < K - 1; k++) {
+      for (let k = 0; k < Q; k++) {
         if (!wrong[k]) continue;
-        against[k + row][side] = true;
+        against[2 * (k + row) + side] = 1;
         any = true;
-        if (pass < NORMAL_PASSES) out[k + row][side] = add(out[k + row][side], scale(tri[k], 2));
+        if (pass < NORMAL_PASSES) {
+          const o = 6 * (k + row) + 3 * side;
+          for (let j = 0; j < 3; j++) out[o + j] += 2 * tri[3 * k + j];
+        }
       }
     }
     if (!any) break;
   }
-  const normals = out.map((pair, k) => pair.map((v) => (norm(v) > 1e-9 ? scale(v, 1 / norm(v)) : facing[k])));
-  return [normals, against];
+  const normals = [], flags = [];
+  for (let k = 0; k < K; k++) {
+    const pair = [];
+    for (let side = 0; side < 2; side++) {
+      const o = 6 * k + 3 * side, n = Math.sqrt(out[o] * out[o] + out[o + 1] * out[o + 1] + out[o + 2] * out[o + 2]);
+      pair.push(n > 1e-9 ? [out[o] / n, out[o + 1] / n, out[o + 2] / n] : facing[k]);
+    }
+    normals.push(pair);
+    flags.push([against[2 * k] === 1, against[2 * k + 1] === 1]);
+  }
+  return [normals, flags];
 }
 
 function foldFree(p, across, facing, w0) {  // _fold_free for one strand
