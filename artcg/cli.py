@@ -25,6 +25,16 @@ def _head(path):
     return load_head(path)
 
 
+def _port(text):
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a TCP port (0-65535)")
+    return port
+
+
 def _card_options(ap):
     ap.add_argument("--width", type=float, help="card width at the root, scalp radii (config cards.width)")
     ap.add_argument("--tip", type=float, help="tip width as a fraction of the root width")
@@ -121,6 +131,10 @@ def cmd_serve(args):
 
     server = make_server(args.model, args.host, args.port, args.head)
     host, port = server.server_address[:2]
+    if host not in ("127.0.0.1", "::1", "localhost"):
+        print(f"warning: serving on {host}, reachable from other machines on the network; anyone who can reach "
+              "it can read the model and, through the page, add to its activity log. Use --host 127.0.0.1 "
+              "unless you mean this", file=sys.stderr, flush=True)
     print(f"artcg explorer on http://{host}:{port}/  (activity log: {server.log_path}; Ctrl-C stops)", flush=True)
     try:
         server.serve_forever()
@@ -165,7 +179,7 @@ def main(argv=None):
 
     w = sub.add_parser("serve", help="the browser explorer: decode in the page with onnxruntime-web")
     w.add_argument("model", help="run directory (with decoder.onnx) or decoder.onnx")
-    w.add_argument("--port", type=int, default=8000)
+    w.add_argument("--port", type=_port, default=8000, help="TCP port, 0-65535 (0: any free port)")
     w.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     w.add_argument("--head", help="reference head mesh to draw (default: the scalp sphere)")
     w.set_defaults(run=cmd_serve)

@@ -173,7 +173,6 @@ def _lift_segments(x, scalp, m):
     """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
     N, P, _ = x.shape
     live = np.arange(N)
-    cut = np.zeros((N, P - 1), bool)
     for n_pass in range(SEGMENT_PASSES + 1):
         y = x[live]
         pts, t = _segment_samples(y)
@@ -183,7 +182,6 @@ def _lift_segments(x, scalp, m):
         bad = h < -scalp.radius * 1e-9
         hit = bad.any(2)
         if not hit.any() or n_pass == SEGMENT_PASSES:
-            cut[live] = hit  # strands that left ``live`` earlier were clear and have not moved since
             break
         push = np.zeros(pts.shape)
         q = pts[bad]
@@ -212,4 +210,7 @@ def _lift_segments(x, scalp, m):
         # a moved end can land low where the head curves: back to the margin
         x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
         live = live[hit.any(1)]
-    return cut
+    # the final check covers every strand: against a head mesh a point raised along one sample's normal
+    # can still be below another's, and the raise in a strand's last pass can move it
+    pts, _ = _segment_samples(x)
+    return scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)

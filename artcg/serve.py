@@ -21,7 +21,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 import threading
+import time
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
@@ -32,6 +34,10 @@ from . import activity
 WEB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "web")
 VENDOR = os.path.join(WEB, "static", "vendor")
 MAX_LOG_BYTES = 1024 * 1024   # a selection post: a cursor path of ~30,000 points fits
+MAX_LOG_FILE = 512 * 1024 * 1024  # activity.jsonl stops growing here (a record is ~0.3 MB of strands)
+MAX_POSTS_PER_MINUTE = 60     # an artist clicks a few times a minute; a script flooding the log is refused
+SOCKET_TIMEOUT = 10.0         # seconds a client may take to send its request: a half-sent one is dropped
+TOKEN_HEADER = "X-Artcg-Token"
 SELECTION_FIELDS = ("started", "seconds", "cursor_path", "latent", "pixel")
 TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
          ".mjs": "text/javascript; charset=utf-8", ".wasm": "application/wasm", ".png": "image/png",
@@ -40,6 +46,19 @@ TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=u
 
 class ServeError(ValueError):
     """The model or the front-end files are not ready to serve; the message says what to do."""
+
+
+def png_beside(onnx, path, what):
+    """``path`` if it is a PNG file inside the decoder's folder, else ServeError: a decoder someone sent
+    you must not make the server hand out other files (its metadata names the images)."""
+    folder = os.path.realpath(os.path.dirname(os.path.abspath(onnx)))
+    real = os.path.realpath(path) if path else ""
+    if not real or os.path.dirname(real) != folder or not real.lower().endswith(".png") or not os.path.isfile(real):
+        raise ServeError(f"{onnx}: its {what} {path!r} is not a PNG file in the decoder's folder; re-run export.py")
+    with open(real, "rb") as f:
+        if f.read(8) != b"\x89PNG\r\n\x1a\n":
+            raise ServeError(f"{onnx}: its {what} {path!r} is not a PNG image; re-run export.py")
+    return real
 
 
 def resolve_model(path):
@@ -53,6 +72,10 @@ def resolve_model(path):
     if os.path.isfile(path) and path.endswith(".onnx"):
         return path, os.path.dirname(path)
     raise ServeError(f"{path}: not a run directory or a .onnx decoder")
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not a number a selection can hold")
 
 
 def check_selection(post, latent_dim):
@@ -102,16 +125,14 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
         raise ServeError(f"front-end files missing in {VENDOR} ({', '.join(missing)}): "
                          "npm ci --prefix web && npm run --prefix web vendor")
     rt = Runtime(onnx)
-    png = rt.manifold_image_path()
-    if not png or not os.path.isfile(png):
-        raise ServeError(f"{onnx}: manifold image {png!r} is missing; re-run export.py")
-    hair = rt.hair_texture_path()
-    if not hair or not os.path.isfile(hair):
-        raise ServeError(f"{onnx}: hair texture {hair!r} is missing; re-run export.py")
+    png = png_beside(onnx, rt.manifold_image_path(), "manifold image")
+    hair = png_beside(onnx, rt.hair_texture_path(), "hair texture")
     meta = {k: v for k, v in rt.meta.items()}
     meta["config"] = resolved(rt.meta.get("config"))  # complete: the page has no defaults of its own
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
+    token = secrets.token_urlsafe(24)  # the page reads it from meta.json; other origins cannot read that
+    meta["log_token"] = token
     meta_bytes = json.dumps(meta).encode()
     cfg = resolved(rt.meta.get("config"))
     head_mesh = load_head(head, cfg["mesh"]["up"]) if head else None
@@ -144,8 +165,11 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
                                variance=variance[0], strands=repaired, target_latent=post.get("target_latent"),
                                target_pixel=post.get("target_pixel"))
 
+    posts = []  # times of accepted posts in the last minute
+
     class Handler(BaseHTTPRequestHandler):
         server_version = "artcg"
+        timeout = SOCKET_TIMEOUT  # a client that stops sending is dropped, not waited for
 
         def log_message(self, fmt, *args):  # quiet: the terminal shows only what matters
             pass
@@ -169,14 +193,50 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
             src, ctype = routes[path]
             if isinstance(src, bytes):
                 return self._send(HTTPStatus.OK, src, ctype)
-            with open(src, "rb") as f:
-                return self._send(HTTPStatus.OK, f.read(), ctype)
+            try:
+                with open(src, "rb") as f:
+                    return self._send(HTTPStatus.OK, f.read(), ctype)
+            except OSError:  # the run directory was deleted or rewritten while serving
+                return self._send(HTTPStatus.NOT_FOUND, b"gone: the model's files changed; restart artcg serve")
 
         do_HEAD = do_GET
 
         def do_POST(self):
+            try:
+                return self._post()
+            except TimeoutError:  # the body stopped coming: say so, and let the connection go
+                self.close_connection = True
+                try:
+                    return self._send(HTTPStatus.REQUEST_TIMEOUT, b"the request body did not arrive in time")
+                except OSError:
+                    return None
+            except ConnectionError:
+                return None  # the client went away: nobody to answer
+            except Exception as exc:  # never a traceback without an answer
+                return self._send(HTTPStatus.INTERNAL_SERVER_ERROR,
+                                  f"the selection could not be logged ({type(exc).__name__})".encode())
+
+        def _refusal(self):
+            """Why a POST is not from this server's own page (cross-site, DNS rebinding, no token), or None."""
+            own = {f"{name}:{self.server.server_address[1]}" for name in (host, "127.0.0.1", "localhost")}
+            if self.headers.get("Host") not in own:
+                return HTTPStatus.FORBIDDEN, "Host is not this server (DNS rebinding?)"
+            origin = self.headers.get("Origin")
+            if origin is not None and origin != f"http://{self.headers.get('Host')}":
+                return HTTPStatus.FORBIDDEN, "cross-origin posts are refused"
+            if not secrets.compare_digest(self.headers.get(TOKEN_HEADER, ""), token):
+                return HTTPStatus.FORBIDDEN, f"missing or wrong {TOKEN_HEADER} (the page sends it)"
+            ctype = self.headers.get("Content-Type", "").split(";", 1)[0].strip().lower()
+            if ctype != "application/json":
+                return HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "Content-Type must be application/json"
+            return None
+
+        def _post(self):
             if self.path != "/log":
                 return self._send(HTTPStatus.NOT_FOUND, b"not found")
+            refused = self._refusal()
+            if refused:
+                return self._send(refused[0], refused[1].encode())
             try:
                 length = int(self.headers.get("Content-Length", ""))
             except ValueError:
@@ -184,10 +244,20 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
             if length < 0 or length > MAX_LOG_BYTES:
                 return self._send(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, b"log too large")
             body = self.rfile.read(length)
+            if len(body) < length:
+                return self._send(HTTPStatus.BAD_REQUEST, b"body shorter than its Content-Length")
             try:
-                post = json.loads(body)
-            except (UnicodeDecodeError, json.JSONDecodeError):
-                return self._send(HTTPStatus.BAD_REQUEST, b"not JSON")
+                post = json.loads(body, parse_constant=_no_constant)
+            except (UnicodeDecodeError, ValueError, RecursionError):  # also 5,000-digit numbers, deep nesting
+                return self._send(HTTPStatus.BAD_REQUEST, b"not JSON that a selection can be")
+            now = time.monotonic()
+            with lock:
+                posts[:] = [t for t in posts if now - t < 60.0]
+                if len(posts) >= MAX_POSTS_PER_MINUTE:
+                    return self._send(HTTPStatus.TOO_MANY_REQUESTS, b"too many selections this minute")
+                if os.path.exists(log_path) and os.path.getsize(log_path) >= MAX_LOG_FILE:
+                    return self._send(HTTPStatus.INSUFFICIENT_STORAGE,
+                                      f"{log_path} is full ({MAX_LOG_FILE} bytes); move it away".encode())
             problem = check_selection(post, rt.latent_dim)
             if problem:
                 return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
@@ -203,6 +273,7 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
                 f.write(line)
                 f.flush()
                 os.fsync(f.fileno())
+                posts.append(time.monotonic())
             return self._send(HTTPStatus.OK, json.dumps({"ok": True, "record": record}).encode(), TYPES[".json"])
 
     server = ThreadingHTTPServer((host, port), Handler)

@@ -61,6 +61,16 @@ def good_selection(rt):
             "latent": rt.training_latent[0].tolist(), "pixel": [3, 4]}
 
 
+def token(srv):
+    return json.loads(request(srv, "GET", "/model/meta.json")[1])["log_token"]
+
+
+def post_log(srv, body, **headers):
+    """POST /log as the page does (its token, JSON); ``headers`` override or add (None removes one)."""
+    h = {"Content-Type": "application/json", "X-Artcg-Token": token(srv), **headers}
+    return request(srv, "POST", "/log", body, {k: v for k, v in h.items() if v is not None})
+
+
 def log_lines(srv):
     return open(srv.log_path).read().splitlines() if os.path.exists(srv.log_path) else []
 
@@ -88,11 +98,11 @@ def test_log_posts_are_validated(server, run_dir):
                   json.dumps({**sel, "outputs": [[1, 2, 3]]}).encode(), b"\xff\xfe",
                   json.dumps({**sel, "latent": [1e308, 1e308]}).encode()]
     for body in bad_bodies:
-        assert request(server, "POST", "/log", body, {"Content-Type": "application/json"})[0] == 400, body[:40]
-    assert request(server, "POST", "/log", b"x" * 10, {"Content-Length": str(10 ** 9)})[0] == 413
+        assert post_log(server, body)[0] == 400, body[:40]
+    assert post_log(server, b"x" * 10, **{"Content-Length": str(10 ** 9)})[0] == 413
     assert request(server, "POST", "/elsewhere", json.dumps(sel).encode())[0] == 404
     assert len(log_lines(server)) == before  # nothing appended
-    status, body = request(server, "POST", "/log", json.dumps(sel).encode(), {"Content-Type": "application/json"})
+    status, body = post_log(server, json.dumps(sel).encode())
     assert status == 200
     lines = log_lines(server)
     assert len(lines) == before + 1

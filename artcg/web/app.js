@@ -155,7 +155,8 @@ img.addEventListener("click", async () => {
   // the selection; the server writes the activity record (artcg.activity) with the repaired strands
   const selection = { started: state.started, seconds: (performance.now() - state.t0) / 1000,
     cursor_path: state.path, latent: state.latent, pixel: state.path[state.path.length - 1] };
-  const res = await fetch("/log", { method: "POST", headers: { "Content-Type": "application/json" },
+  const res = await fetch("/log", { method: "POST",
+                                   headers: { "Content-Type": "application/json", "X-Artcg-Token": meta.log_token },
                                    body: JSON.stringify(selection) });
   state.posts.push(res.status);
   if (res.ok) state.records.push((await res.json()).record);
