@@ -35,23 +35,55 @@ def _port(text):
     return port
 
 
+def _int_in(lo, hi):
+    """An argparse type: an integer in [lo, hi] (no unbounded work, no empty pictures)."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{value} is not in [{lo}, {hi}]")
+        return value
+    return parse
+
+
+def _negative_numbers(argv):
+    """argv with numbers such as -1e-3 written as -0.001: argparse takes "-1e-3" for an option."""
+    out = []
+    for tok in argv:
+        if tok.startswith("-") and len(tok) > 1 and not tok.startswith("--"):
+            try:
+                out.append(np.format_float_positional(float(tok), trim="-"))
+                continue
+            except ValueError:
+                pass
+        out.append(tok)
+    return out
+
+
 def _card_options(ap):
     ap.add_argument("--width", type=float, help="card width at the root, scalp radii (config cards.width)")
     ap.add_argument("--tip", type=float, help="tip width as a fraction of the root width")
     ap.add_argument("--profile", choices=("linear", "quadratic", "constant"), help="taper root -> tip")
-    ap.add_argument("--segments", type=int, help="quads along each card (level of detail)")
+    ap.add_argument("--segments", type=_int_in(1, 256), help="quads along each card (level of detail, 1-256)")
     ap.add_argument("--crossed", action="store_true", default=None, help="add a second ribbon at 90 degrees")
     ap.add_argument("--margin", type=float, help="scalp repair margin, scalp radii")
 
 
 def _config(source, args):
+    """The model's config with the command-line overrides, checked as a config file is (NaN, ranges)."""
+    from .config import checked
+
     cfg = {k: dict(v) for k, v in source.config.items()}
     for key in ("width", "tip", "profile", "segments", "crossed"):
         if getattr(args, key, None) is not None:
             cfg["cards"][key] = getattr(args, key)
     if getattr(args, "margin", None) is not None:
         cfg["generate"]["margin"] = args.margin
-    return cfg
+    if getattr(args, "min_likelihood", None) is not None:
+        cfg["generate"]["min_likelihood"] = args.min_likelihood
+    return checked(cfg, "command-line options")
 
 
 def cmd_generate(args):
@@ -162,10 +194,10 @@ def main(argv=None):
     p = sub.add_parser("preview", help="the manifold image beside rendered thumbnails across it")
     p.add_argument("model", help="run directory or decoder.onnx")
     p.add_argument("--out", required=True, help="PNG to write")
-    p.add_argument("--grid", type=int, default=4, help="k: k x k thumbnails")
+    p.add_argument("--grid", type=_int_in(1, 16), default=4, help="k: k x k thumbnails (1-16)")
     p.add_argument("--at", choices=("grid", "peaks"), default="grid",
                    help="thumbnails at a grid over the window, or at the brightest likelihood peaks")
-    p.add_argument("--thumb", type=int, default=192, help="thumbnail view size, pixels")
+    p.add_argument("--thumb", type=_int_in(32, 2048), default=192, help="thumbnail view size, pixels (32-2048)")
     p.add_argument("--head", help="reference head mesh (silhouette and scalp repair)")
     _card_options(p)
     p.set_defaults(run=cmd_preview)
@@ -184,7 +216,7 @@ def main(argv=None):
     w.add_argument("--head", help="reference head mesh to draw (default: the scalp sphere)")
     w.set_defaults(run=cmd_serve)
 
-    args = ap.parse_args(argv)
+    args = ap.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     from .config import ConfigError
     from .serve import ServeError
     from .generate import LikelihoodError

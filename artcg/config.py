@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 import json
 import os
 import tomllib
@@ -39,6 +40,12 @@ class ConfigError(ValueError):
     """A config file or value is wrong; the message names the file and key."""
 
 
+def _real(v, lo=0.0, hi=math.inf, finite=True):
+    """v is a real number (not a bool) in [lo, hi]; NaN never is, inf only when ``finite`` is False."""
+    return (isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v <= hi
+            and (math.isfinite(v) or not finite))
+
+
 def _check(cfg, source):
     def fail(msg):
         raise ConfigError(f"{source}: {msg}")
@@ -67,8 +74,8 @@ def _check(cfg, source):
     for table, key in (("repair", "root_vicinity"), ("repair", "attach_vicinity"), ("repair", "min_length"),
                        ("selection", "vicinity"), ("selection", "over_height"), ("strands", "curvature_weight")):
         v = cfg[table][key]
-        if not isinstance(v, (int, float)) or v < 0:
-            fail(f"{table}.{key} must be a non-negative number, got {v!r}")
+        if not _real(v):
+            fail(f"{table}.{key} must be a finite non-negative number, got {v!r}")
     t = cfg["train"]
     r = t["restarts"]
     if r != "auto" and (not isinstance(r, int) or isinstance(r, bool) or r < 0):
@@ -76,19 +83,17 @@ def _check(cfg, source):
     for key in ("latent_dim", "adam_iters", "lbfgs_iters", "seed", "manifold_size"):
         if not isinstance(t[key], int) or isinstance(t[key], bool) or t[key] < (1 if key in ("latent_dim", "manifold_size") else 0):
             fail(f"train.{key} must be a {'positive' if key in ('latent_dim', 'manifold_size') else 'non-negative'} integer, got {t[key]!r}")
-    if t["noise"] != "pca" and (not isinstance(t["noise"], (int, float)) or isinstance(t["noise"], bool)):
-        fail(f"train.noise must be a number or \"pca\", got {t['noise']!r}")
+    if t["noise"] != "pca" and not _real(t["noise"]):
+        fail(f"train.noise must be a finite non-negative number or \"pca\", got {t['noise']!r}")
     for key in ("noise_floor", "adam_lr", "scalp_lift", "manifold_margin"):
-        if not isinstance(t[key], (int, float)) or isinstance(t[key], bool) or t[key] < 0:
-            fail(f"train.{key} must be a non-negative number, got {t[key]!r}")
+        if not _real(t[key]):
+            fail(f"train.{key} must be a finite non-negative number, got {t[key]!r}")
     if t["noise"] != "pca" and not t["noise"] > t["noise_floor"]:
         fail(f"train.noise ({t['noise']}) must exceed train.noise_floor ({t['noise_floor']})")
-    if not isinstance(t["noise_max"], (int, float)) or isinstance(t["noise_max"], bool) \
-            or not t["noise_max"] > t["noise_floor"]:
+    if not _real(t["noise_max"], finite=False) or not t["noise_max"] > t["noise_floor"]:
         fail(f"train.noise_max must be a number above train.noise_floor ({t['noise_floor']}), got {t['noise_max']!r}")
-    if not isinstance(t["lengthscale_min"], (int, float)) or isinstance(t["lengthscale_min"], bool) \
-            or t["lengthscale_min"] < 0:
-        fail(f"train.lengthscale_min must be a non-negative number, got {t['lengthscale_min']!r}")
+    if not _real(t["lengthscale_min"]):
+        fail(f"train.lengthscale_min must be a finite non-negative number, got {t['lengthscale_min']!r}")
     if t["representation"] not in ("world", "root_frame"):
         fail(f"train.representation must be 'world' or 'root_frame', got {t['representation']!r}")
     if t["init"] not in ("pca", "mds"):
@@ -97,7 +102,7 @@ def _check(cfg, source):
         fail(f"train.model must be 'gplvm' or 'bayesian', got {t['model']!r}")
     if not isinstance(t["inducing"], int) or isinstance(t["inducing"], bool) or t["inducing"] < 1:
         fail(f"train.inducing must be a positive integer, got {t['inducing']!r}")
-    if not isinstance(t["x_variance"], (int, float)) or not t["x_variance"] > 0:
+    if not _real(t["x_variance"]) or not t["x_variance"] > 0:
         fail(f"train.x_variance must be a positive number, got {t['x_variance']!r}")
     if t["mean"] not in ("data", "scalp"):
         fail(f"train.mean must be 'data' or 'scalp', got {t['mean']!r}")
@@ -107,13 +112,14 @@ def _check(cfg, source):
     if not isinstance(t["kernel"], str) or not t["kernel"]:
         fail(f"train.kernel must be a kernel name such as 'rbf' or 'rbf+linear', got {t['kernel']!r}")
     c = cfg["cards"]
-    for key in ("width", "tip"):
-        if not isinstance(c[key], (int, float)) or isinstance(c[key], bool) or c[key] < 0:
-            fail(f"cards.{key} must be a non-negative number, got {c[key]!r}")
+    if not _real(c["width"], hi=10.0):
+        fail(f"cards.width must be a number in [0, 10] (scalp radii), got {c['width']!r}")
+    if not _real(c["tip"], hi=1.0):
+        fail(f"cards.tip must be a number in [0, 1] (a fraction of the root width), got {c['tip']!r}")
     if c["profile"] not in ("linear", "quadratic", "constant"):
         fail(f"cards.profile must be 'linear', 'quadratic' or 'constant', got {c['profile']!r}")
-    if not isinstance(c["segments"], int) or c["segments"] < 0:
-        fail(f"cards.segments must be 0 (one quad per strand segment) or a positive integer, got {c['segments']!r}")
+    if not isinstance(c["segments"], int) or isinstance(c["segments"], bool) or not 0 <= c["segments"] <= 256:
+        fail(f"cards.segments must be 0 (one quad per strand segment) or an integer up to 256, got {c['segments']!r}")
     if c["v_scale"] not in ("card", "longest"):
         fail(f"cards.v_scale must be 'card' (v 0..1 on every card) or 'longest' (constant texel density), "
              f"got {c['v_scale']!r}")
@@ -130,17 +136,23 @@ def _check(cfg, source):
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not lo <= v <= hi:  # NaN fails too
             fail(f"cards.{key} must be a number in [{lo:g}, {hi:g}], got {v!r}")
     g = cfg["generate"]
-    if not isinstance(g["smooth"], int) or g["smooth"] < 0:
-        fail(f"generate.smooth must be a non-negative integer, got {g['smooth']!r}")
-    if not (isinstance(g["margin"], (int, float)) and g["margin"] >= 0):
-        fail(f"generate.margin must be a non-negative number, got {g['margin']!r}")
-    if not (isinstance(g["min_likelihood"], (int, float)) and 0 <= g["min_likelihood"] <= 1):
+    if not isinstance(g["smooth"], int) or isinstance(g["smooth"], bool) or not 0 <= g["smooth"] <= 100:
+        fail(f"generate.smooth must be an integer in [0, 100], got {g['smooth']!r}")
+    if not _real(g["margin"], hi=1.0):
+        fail(f"generate.margin must be a number in [0, 1] (scalp radii above the head), got {g['margin']!r}")
+    if not _real(g["min_likelihood"], hi=1.0):
         fail(f"generate.min_likelihood must be in [0, 1], got {g['min_likelihood']!r}")
     sc = cfg["scalp"]
     if (sc["center"] is None) != (sc["radius"] is None):
         fail("scalp.center and scalp.radius go together: give both, or neither to fit the sphere to --head")
-    if sc["center"] is not None and (len(sc["center"]) != 3 or not sc["radius"] > 0):
-        fail(f"scalp.center must be 3 numbers and scalp.radius positive, got {sc['center']}, {sc['radius']}")
+    if sc["center"] is not None and (not isinstance(sc["center"], list) or len(sc["center"]) != 3
+                                     or not all(_real(v, -math.inf) for v in sc["center"])
+                                     or not _real(sc["radius"]) or not sc["radius"] > 0):
+        fail(f"scalp.center must be 3 finite numbers and scalp.radius a finite positive number, "
+             f"got {sc['center']}, {sc['radius']}")
+    if not _real(sc["fit_top_fraction"]) or not 0 < sc["fit_top_fraction"] <= 1:
+        fail(f"scalp.fit_top_fraction must be in (0, 1] (the top share of the head the sphere is fitted to), "
+             f"got {sc['fit_top_fraction']!r}")
 
 
 def resolved(config):
@@ -149,6 +161,13 @@ def resolved(config):
     for table, values in (config or {}).items():
         if table in cfg and isinstance(values, dict):
             cfg[table].update(values)
+    return cfg
+
+
+def checked(cfg, source="command-line options"):
+    """``cfg`` (a resolved config, e.g. a model's with command-line overrides) after the same checks as
+    :func:`load_config`; raises ConfigError naming the key."""
+    _check(cfg, source)
     return cfg
 
 

@@ -90,7 +90,9 @@ def _read_obj_polygons(path):
                 idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
             except ValueError:
                 raise MeshError(f"{path}:{number}: face line has a non-integer index: {line.strip()!r}") from None
-            # OBJ indices are 1-based; negative ones count back from the last vertex read
+            # OBJ indices are 1-based; negative ones count back from the last vertex read; 0 is no index
+            if 0 in idx:
+                raise MeshError(f"{path}:{number}: face index 0: OBJ indices start at 1 (or count back from -1)")
             n_read = len(verts)
             faces.append([i - 1 if i > 0 else n_read + i for i in idx])
             face_lines.append(number)

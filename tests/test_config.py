@@ -27,7 +27,7 @@ def test_default_toml_equals_builtin_defaults():
     ("[strands]\npoints = 1\n", "strands.points"),
     ("[scalp]\ncenter = [0, 0, 0]\n", "go together"),
     ("not = [toml", "not valid TOML"),
-    ("[train]\nnoise = 'auto'\n", "train.noise must be a number or \"pca\""),
+    ("[train]\nnoise = 'auto'\n", "train.noise must be a finite non-negative number or \"pca\""),
     ("[train]\nnoise = 1e-7\n", "must exceed train.noise_floor"),
     ("[train]\nrestarts = 'many'\n", "train.restarts must be a non-negative integer or \"auto\""),
 ])

@@ -1,0 +1,80 @@
+"""Bad input never gives silent garbage: command-line overrides and config numbers are checked like a config
+file (NaN and inf included), OBJ index 0 is an error, negative latents parse, and work is bounded."""
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import small_decoder
+from artcg import cli
+from artcg.config import ConfigError, load_config
+from artcg.mesh import MeshError, load_mesh
+
+
+@pytest.fixture(scope="module")
+def decoder(tmp_path_factory):
+    return small_decoder(tmp_path_factory, 6, 11)[0] / "decoder.onnx"
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--width", "nan", "cards.width must be a number in [0, 10]"),
+    ("--width", "inf", "cards.width"),
+    ("--width", "-1", "cards.width"),
+    ("--tip", "nan", "cards.tip must be a number in [0, 1]"),
+    ("--margin", "-5", "generate.margin must be a number in [0, 1]"),
+    ("--margin", "1e9", "generate.margin"),
+    ("--min-likelihood", "nan", "generate.min_likelihood must be in [0, 1]"),
+])
+def test_generate_overrides_are_checked(decoder, tmp_path, capsys, option, value, message):
+    out = tmp_path / "hair.obj"
+    assert cli.main(["generate", str(decoder), "--latent", "0", "0", option, value, "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["preview", "M", "--thumb", "0", "--out", "x.png"], "--thumb: 0 is not in [32, 2048]"),
+    (["preview", "M", "--grid", "100", "--out", "x.png"], "--grid: 100 is not in [1, 16]"),
+    (["generate", "M", "--latent", "0", "0", "--segments", "100000", "--out", "x.obj"], "--segments: 100000"),
+])
+def test_unbounded_work_and_empty_pictures_are_refused(decoder, tmp_path, capsys, argv, message):
+    argv = [str(decoder) if a == "M" else str(tmp_path / a) if a.startswith("x.") else a for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_negative_latent_in_scientific_notation_parses(decoder, tmp_path):
+    out = tmp_path / "hair.obj"
+    assert cli.main(["generate", str(decoder), "--latent", "-1e-3", "0.5", "--out", str(out)]) == 0
+    assert out.exists()
+
+
+@pytest.mark.parametrize("table, key, value", [
+    ("selection", "vicinity", math.nan), ("selection", "vicinity", math.inf), ("repair", "min_length", -1.0),
+    ("scalp", "fit_top_fraction", -2.0), ("scalp", "fit_top_fraction", math.nan), ("train", "adam_lr", math.nan),
+    ("train", "noise_floor", math.inf), ("train", "lengthscale_min", math.nan), ("cards", "roughness", math.nan),
+    ("generate", "smooth", 10 ** 6), ("cards", "segments", True),
+])
+def test_config_numbers_reject_nan_inf_and_out_of_range(table, key, value):
+    with pytest.raises(ConfigError, match=f"{table}.{key}"):
+        load_config(overrides={table: {key: value}})
+
+
+@pytest.mark.parametrize("center, radius", [([0, 1, 0], math.nan), ([0, 1, 0], -1.0), ([0, math.inf, 0], 1.0),
+                                            ([0, 1], 1.0)])
+def test_a_bad_scalp_sphere_is_refused(center, radius):
+    with pytest.raises(ConfigError, match="scalp.center must be 3 finite numbers"):
+        load_config(overrides={"scalp": {"center": center, "radius": radius}})
+
+
+def test_obj_index_zero_is_an_error(tmp_path):
+    path = tmp_path / "zero.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 0 2 4 3\n")
+    with pytest.raises(MeshError, match=r"zero.obj:5: face index 0: OBJ indices start at 1"):
+        load_mesh(path)
+    path.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\n")  # negative: relative, fine
+    assert np.asarray(load_mesh(path).quads).tolist() == [[0, 1, 2, 3]]
