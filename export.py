@@ -2,7 +2,9 @@
 
     python export.py RUN_DIR [--out decoder.onnx] [--dtype float32|float64]
 
-Writes RUN_DIR/decoder.onnx by default, and <stem>_manifold.png beside it.
+Writes RUN_DIR/decoder.onnx by default, and <stem>_manifold.png and <stem>_hair.png
+(the card texture) beside it, the images first. --out must end in .onnx and may
+not be one of the run's own files.
 The graph is checked (onnx.checker, full) and run with onnxruntime against the
 torch model on a latent grid over the manifold and random points beyond it;
 when strands differ by more than 1e-4 scalp radii nothing is written and the
@@ -18,7 +20,7 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
 from artcg.decoder import ExportError, export  # noqa: E402
-from artcg.model import load_model  # noqa: E402
+from artcg.model import RUN_FILES, load_model  # noqa: E402
 
 
 def main(argv=None):
@@ -34,6 +36,14 @@ def main(argv=None):
         print(f"error: {exc}", file=sys.stderr)
         return 1
     out = args.out or os.path.join(args.run_dir, "decoder.onnx")
+    if not out.lower().endswith(".onnx"):
+        print(f"error: {out}: the decoder is written as an .onnx file; give --out a name ending in .onnx",
+              file=sys.stderr)
+        return 1
+    run_files = {os.path.realpath(os.path.join(args.run_dir, f)) for f in RUN_FILES}
+    if os.path.realpath(out) in run_files or os.path.isdir(out):
+        print(f"error: {out} is one of the run's own files or a folder; choose another --out", file=sys.stderr)
+        return 1
     try:
         r = export(model, out, args.dtype, args.tolerance)
     except ExportError as exc:

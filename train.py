@@ -32,7 +32,7 @@ from artcg.gp import GPLVMError  # noqa: E402
 from artcg.kernels import make_kernel  # noqa: E402
 from artcg.mesh import MeshError  # noqa: E402
 from artcg.files import save_png, write_json  # noqa: E402
-from artcg.model import save_model  # noqa: E402
+from artcg.model import RUN_FILES, save_model  # noqa: E402
 from artcg.training import check_training_data, train_model  # noqa: E402
 from artcg.plots import loss_image, manifold_image  # noqa: E402
 
@@ -60,12 +60,40 @@ def parse_args(argv):
     ap.add_argument("--mean", choices=("data", "scalp"), help="prior mean of the strands")
     ap.add_argument("--prior", action="store_true", default=None, help="N(0, I) prior on X (MAP)")
     ap.add_argument("--no-loo", action="store_true", help="skip the leave-one-out evaluation")
+    ap.add_argument("--force", action="store_true",
+                    help="retrain into a run directory that holds other files (they are kept in the new run)")
     return ap.parse_args(argv)
 
 
 def fail(msg):
     print(f"error: {msg}", file=sys.stderr)
     return 1
+
+
+EXPORT_PREFIX = "decoder"  # export.py's decoder.onnx and its images: they belong to the old model
+
+
+def clean_stale(out):
+    """Remove what a train.py killed in its write phase left beside ``out``; returns a message or "".
+
+    A killed swap can leave the previous run in ``.<name>.old-*/run`` with no ``out``:
+    it is moved back. Temporary ``.<name>.tmp-*`` folders are half-written runs: removed.
+    """
+    parent, name = os.path.dirname(out), os.path.basename(out)
+    if not os.path.isdir(parent):
+        return ""
+    said = []
+    for entry in sorted(os.listdir(parent)):
+        path = os.path.join(parent, entry)
+        if entry.startswith(f".{name}.old-") and os.path.isdir(path):
+            if not os.path.exists(out) and os.path.isdir(os.path.join(path, "run")):
+                os.replace(os.path.join(path, "run"), out)
+                said.append(f"restored {out} from an interrupted run")
+            shutil.rmtree(path, ignore_errors=True)
+        elif entry.startswith(f".{name}.tmp-") and os.path.isdir(path):
+            shutil.rmtree(path, ignore_errors=True)
+            said.append(f"removed {path}, left by an interrupted run")
+    return "; ".join(said)
 
 
 def main(argv=None):
@@ -91,6 +119,16 @@ def main(argv=None):
         return fail(exc)
     if os.path.exists(out) and not os.path.isfile(os.path.join(out, "model.json")) and os.listdir(out):
         return fail(f"{out} exists and is not a run directory; choose another --out")
+    restored = clean_stale(out)
+    if restored:
+        print(restored, file=sys.stderr)
+    # a retrain replaces the run's own files; anything else there (the explorer's activity.jsonl, notes)
+    # is the user's: refuse to touch it unless --force, which carries it over into the new run
+    user_files = sorted(f for f in (os.listdir(out) if os.path.isdir(out) else [])
+                        if f not in RUN_FILES and not f.startswith(EXPORT_PREFIX))
+    if user_files and not args.force:
+        return fail(f"{out} holds files a retrain would lose: {', '.join(user_files)}; move them, choose another "
+                    "--out, or pass --force to retrain and keep them in the new run")
 
     # 3. The data: generative inputs (n, S, P, 3) in mesh units.
     try:
@@ -168,6 +206,8 @@ def main(argv=None):
             "loo": loo, "seconds_total": time.perf_counter() - t_start,
         }
         write_json(os.path.join(tmp, "metrics.json"), metrics)
+        for f in user_files:  # --force: the user's files move into the new run
+            os.replace(os.path.join(out, f), os.path.join(tmp, f))
         old = None
         if os.path.exists(out):
             old = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.old-", dir=parent)

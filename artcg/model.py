@@ -180,6 +180,10 @@ def normalised_data(strands, roots, scalp_center, scalp_radius, train_config):
     return Yc / scale, mean, scale, rep
 
 
+# what train.py writes into a run directory (export.py adds decoder files; anything else is the user's)
+RUN_FILES = ("model.npz", "model.json", "metrics.json", "manifold.png", "loss.png")
+
+
 def save_model(model, folder):
     """Write ``model.npz`` and ``model.json`` into ``folder`` (see the module docstring)."""
     os.makedirs(folder, exist_ok=True)
