@@ -2,8 +2,9 @@
 
     python export.py RUN_DIR [--out decoder.onnx] [--dtype float32|float64]
 
-Writes RUN_DIR/decoder.onnx by default, and <stem>_manifold.png and <stem>_hair.png
-(the card texture) beside it, the images first. --out must end in .onnx and may
+Writes RUN_DIR/decoder.onnx by default, and <stem>_manifold-<hash>.png and
+<stem>_hair-<hash>.png (the card texture) beside it: named by content, the images
+first, so a decoder only ever names its own images. --out must end in .onnx and may
 not be one of the run's own files.
 The graph is checked (onnx.checker, full) and run with onnxruntime against the
 torch model on a latent grid over the manifold and random points beyond it;

@@ -18,6 +18,8 @@ or ``com.microsoft`` ops.
 from __future__ import annotations
 
 import copy
+import hashlib
+import io
 import json
 import logging
 import os
@@ -217,10 +219,11 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     tolerance : float
         Maximum allowed |onnxruntime - torch| of strands, in scalp radii.
     manifold_png : bool
-        Also write the manifold image beside the ONNX file as ``<stem>_manifold.png``, and the
-        hair texture of the config's ``cards`` table as ``<stem>_hair.png`` (metadata
-        ``manifold_image`` and ``hair_texture`` name them). Both are written before the
-        decoder, so a decoder never names an image that is not there.
+        Also write the manifold image beside the ONNX file as ``<stem>_manifold-<hash>.png``,
+        and the hair texture of the config's ``cards`` table as ``<stem>_hair-<hash>.png``
+        (metadata ``manifold_image`` and ``hair_texture`` name them). They are named by
+        content and written before the decoder, so a decoder never names an image that is
+        not there or not its own; the previous decoder's images go once the new one is in place.
 
     Returns
     -------
@@ -234,15 +237,19 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     import onnxruntime as ort
 
     from .config import resolved
-    from .files import save_png
     from .material import hair_material
     from .plots import manifold_image
 
     path = os.fspath(path)
     stem = os.path.splitext(os.path.basename(path))[0]
-    png_name = f"{stem}_manifold.png" if manifold_png else None
-    hair_name = f"{stem}_hair.png" if manifold_png else None
-    image = manifold_image(model) if manifold_png else None
+    images = {}  # name -> PNG bytes, named by content: an old decoder keeps naming its own images
+    if manifold_png:
+        for kind, img in (("manifold", manifold_image(model)),
+                          ("hair", hair_material(resolved(model.config)["cards"]).texture)):
+            buf = io.BytesIO()
+            img.save(buf, format="PNG")
+            images[f"{stem}_{kind}-{hashlib.sha256(buf.getvalue()).hexdigest()[:12]}.png"] = buf.getvalue()
+    png_name, hair_name = (list(images) + [None, None])[:2]
     proto = to_onnx(model, dtype)
     meta = metadata(model, dtype, png_name)
     meta["hair_texture"] = hair_name or ""
@@ -272,10 +279,12 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
                           f"= {err / model.scalp_radius:.3g} scalp radii > {tolerance:g} over {len(latent)} latent "
                           f"points; nothing written (try --dtype float64)")
     folder = os.path.dirname(os.path.abspath(path))
-    if png_name:
-        save_png(image, os.path.join(folder, png_name))
-        texture = hair_material(resolved(model.config)["cards"]).texture
-        atomic_write(os.path.join(folder, hair_name), lambda f: texture.save(f, format="PNG"), ".png")
+    for name, png in images.items():  # the images first, under new names: no reader sees a mismatched pair
+        atomic_write(os.path.join(folder, name), lambda f, png=png: f.write(png), ".png")
     atomic_write(path, lambda f: f.write(data), ".onnx")
+    for name in os.listdir(folder):  # the previous decoder's images, now named by nothing
+        if name.endswith(".png") and name not in images and any(
+                name.startswith(f"{stem}_{kind}") for kind in ("manifold-", "hair-", "manifold.", "hair.")):
+            os.remove(os.path.join(folder, name))
     report["path"] = path
     return report

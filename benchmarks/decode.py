@@ -67,7 +67,7 @@ def prepared_model(representation="root_frame"):
     ``representation``: the default "root_frame", or "world" for the anchor (a graph that is only
     the kernel, one matrix product and a reshape: the floor any representation's decode sits on).
 
-    The folder holds model.npz / model.json, decoder.onnx and decoder_manifold.png.
+    The folder holds model.npz / model.json, decoder.onnx and its images.
     A child process keeps torch (and its idle thread pool) out of the measuring process.
     """
     folder = tempfile.mkdtemp()

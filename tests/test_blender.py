@@ -52,7 +52,8 @@ def blender_run(tmp_path_factory):
 def test_registers_loads_and_reports_missing_models(blender_run):
     result, _, _ = blender_run
     assert result["blender"].startswith("5.0") and result["registered"]
-    assert result["load"] == ["FINISHED"] and result["image"][0] == "decoder_manifold.png"
+    name = result["image"][0]
+    assert result["load"] == ["FINISHED"] and name.startswith("decoder_manifold-") and name.endswith(".png")
     assert "no such decoder file" in result["missing_model"] and "Traceback" not in result["missing_model"]
     assert result["torch_loaded"] is False
 

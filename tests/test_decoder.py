@@ -169,3 +169,35 @@ def test_runtime_imports_no_torch(exported):
 def test_export_cli_errors_on_a_non_run(tmp_path, capsys):
     assert export_cli.main([str(tmp_path)]) == 1
     assert "is this a run directory" in capsys.readouterr().err
+
+
+def test_a_decoder_always_sees_its_own_images(run_dir, tmp_path, monkeypatch):
+    """Images are named by content and written first: an export killed before the decoder lands leaves the
+    old decoder with its old images; a finished one removes them."""
+    import artcg.decoder as dec
+    from artcg.files import atomic_write as real_write
+
+    _, model = run_dir
+    target = tmp_path / "decoder.onnx"
+    export(model, target)
+    old = Runtime(target)
+    old_images = {os.path.basename(old.manifold_image_path()), os.path.basename(old.hair_texture_path())}
+    assert old_images == {p.name for p in tmp_path.glob("*.png")}
+    model.config = {**model.config, "cards": {**model.config["cards"], "color": "#ff0000"}}  # a new texture
+
+    def killed(path, write, suffix=""):
+        if str(path).endswith(".onnx"):
+            raise KeyboardInterrupt("killed")
+        return real_write(path, write, suffix)
+    monkeypatch.setattr(dec, "atomic_write", killed)
+    with pytest.raises(KeyboardInterrupt):
+        export(model, target)
+    still = Runtime(target)
+    assert os.path.isfile(still.manifold_image_path()) and os.path.isfile(still.hair_texture_path())
+    assert {os.path.basename(still.hair_texture_path())} <= old_images  # the old decoder, its old images
+    monkeypatch.setattr(dec, "atomic_write", real_write)
+    export(model, target)
+    new = Runtime(target)
+    left = {p.name for p in tmp_path.glob("*.png")}
+    assert left == {os.path.basename(new.manifold_image_path()), os.path.basename(new.hair_texture_path())}
+    assert os.path.basename(new.hair_texture_path()) not in old_images
