@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
 from .config import EXTRACTION_TABLES, config_json, load_config
 from .files import atomic_savez
 from .augment import mirror_strands
@@ -191,7 +193,17 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False):
 _WORKER = {}
 
 
+def _orphan_watch(parent, every=0.5):
+    """In a pool worker: exit as soon as the parent process is gone (killed, not shut down), so no
+    worker lingers re-parented to PID 1."""
+    while True:
+        time.sleep(every)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
 def _worker_init(cfg, head, mirror):
+    threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True).start()
     scalp = make_scalp(cfg, head)
     _WORKER.update(cfg=cfg, scalp=scalp, roots=root_grid(scalp, cfg["roots"]), mirror=mirror)
 

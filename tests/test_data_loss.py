@@ -66,3 +66,43 @@ def test_what_an_interrupted_train_left_is_cleaned_or_restored(data, run, capsys
     assert stash.exists()
     assert train.clean_stale(str(run)).startswith("restored")
     assert (run / "model.json").exists() and not stash.exists()
+
+
+def test_killing_extract_leaves_no_worker_behind(tmp_path):
+    """data_tools/extract.py --jobs 2, killed with SIGKILL mid-batch: its workers exit within seconds."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from artcg.synth import write_set
+
+    meshes = tmp_path / "meshes"
+    write_set(meshes, 40, seed=4)
+    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "data_tools", "extract.py"), str(meshes),
+                             "--head", str(meshes / "head.obj"), "--jobs", "2", "--out", str(tmp_path / "ds.npz")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children():
+        res = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+        return [int(p) for p in res.stdout.split()]
+
+    deadline = time.monotonic() + 60
+    while len(children()) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    workers = children()
+    assert len(workers) >= 2, "the workers never started"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+    def alive(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().split()[2] != "Z"  # a zombie is gone, only not yet reaped
+        except FileNotFoundError:
+            return False
+    deadline = time.monotonic() + 10
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(w) for w in workers)
+    assert not (tmp_path / "ds.npz").exists()  # and no half-written dataset
