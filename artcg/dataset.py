@@ -366,19 +366,61 @@ def load_dataset(path) -> Dataset:
         raise ValueError(f"{path}: no such dataset file; make one with data_tools/extract.py") from None
     except Exception as exc:
         raise ValueError(f"{path}: not a dataset .npz ({type(exc).__name__}: {exc})") from None
-    with z:
-        missing = [k for k in ("strands", "roots", "names", "scalp_center", "scalp_radius", "coverage", "config")
-                   if k not in z.files]
-        if missing:
-            raise ValueError(f"{path}: not an artcg dataset, missing {', '.join(missing)}")
-        strands = z["strands"]
-        if strands.ndim != 4 or strands.shape[-1] != 3:
-            raise ValueError(f"{path}: strands must be (n, S, P, 3), got {strands.shape}")
-        return Dataset(
-            strands=strands,
-            real=z["real"] if "real" in z.files else np.ones(strands.shape[:2], bool),
-            roots=z["roots"], names=z["names"], scalp_center=z["scalp_center"],
-            scalp_radius=float(z["scalp_radius"]), coverage=z["coverage"],
-            config=json.loads(str(z["config"])),
-            reports=json.loads(str(z["reports"])) if "reports" in z.files else [],
-        )
+    try:
+        with z:
+            return _checked_dataset(path, {k: z[k] for k in z.files})
+    except ValueError:
+        raise
+    except Exception as exc:  # a truncated or corrupt array inside the zip
+        raise ValueError(f"{path}: not a readable dataset .npz ({type(exc).__name__}: {exc})") from None
+
+
+def _checked_dataset(path, z):
+    """A :class:`Dataset` from the arrays of a dataset file, every field checked (ValueError naming it)."""
+    missing = [k for k in ("strands", "roots", "names", "scalp_center", "scalp_radius", "coverage", "config")
+               if k not in z]
+    if missing:
+        raise ValueError(f"{path}: not an artcg dataset, missing {', '.join(missing)}")
+
+    def bad(what):
+        return ValueError(f"{path}: {what}; re-extract it with data_tools/extract.py")
+
+    strands = z["strands"]
+    if strands.ndim != 4 or strands.shape[-1] != 3 or strands.shape[0] < 1 or strands.shape[2] < 2:
+        raise bad(f"strands must be (n >= 1, S, P >= 2, 3), got {strands.shape}")
+    if strands.dtype.kind != "f":
+        raise bad(f"strands must be real numbers, got dtype {strands.dtype}")
+    if not np.isfinite(strands).all():
+        styles = np.flatnonzero(~np.isfinite(strands).all(axis=(1, 2, 3))).tolist()
+        raise bad(f"the strands of hairstyles {styles} contain NaN or infinite values")
+    n, S = strands.shape[:2]
+    roots, center = z["roots"], z["scalp_center"]
+    if roots.shape != (S, 3) or roots.dtype.kind not in "fi" or not np.isfinite(roots).all():
+        raise bad(f"roots must be ({S}, 3) finite numbers, got {roots.shape}")
+    if center.shape != (3,) or center.dtype.kind not in "fi" or not np.isfinite(center).all():
+        raise bad(f"scalp_center must be 3 finite numbers, got shape {center.shape}")
+    try:
+        radius = float(z["scalp_radius"])
+    except (TypeError, ValueError):
+        raise bad("scalp_radius must be a number") from None
+    if not (np.isfinite(radius) and radius > 0):
+        raise bad(f"scalp_radius must be a finite positive number, got {radius}")
+    # hair lies within a few dozen scalp radii of the head: more is a unit or scaling error
+    reach = float(np.abs(strands - center).max() / radius)
+    if reach > 1000:
+        raise bad(f"strands reach {reach:.3g} scalp radii from the scalp centre (expected < 1000)")
+    names, coverage = z["names"], z["coverage"]
+    if names.shape != (n,) or coverage.shape != (n,) or not np.isfinite(coverage).all():
+        raise bad(f"names and coverage must have one entry per style ({n})")
+    real = z.get("real", np.ones((n, S), bool))
+    if real.shape != (n, S) or real.dtype != bool:
+        raise bad(f"real must be ({n}, {S}) booleans")
+    try:
+        config = json.loads(str(z["config"]))
+        reports = json.loads(str(z["reports"])) if "reports" in z else []
+    except (ValueError, RecursionError):
+        raise bad("config or reports is not valid JSON") from None
+    if not isinstance(config, dict):
+        raise bad("config must be a JSON object")
+    return Dataset(strands=strands, real=real, roots=roots, names=names, scalp_center=center, scalp_radius=radius,
+                   coverage=coverage, config=config, reports=reports)

@@ -245,24 +245,58 @@ def load_model(run_dir):
         if not os.path.isfile(p):
             raise ValueError(f"{run_dir}: no {os.path.basename(p)}; is this a run directory written by train.py?")
     try:
-        with open(jpath) as f:
-            meta = json.load(f)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{jpath}: not valid JSON ({exc})") from None
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{jpath}: unknown model format {meta.get('format')!r}, expected {FORMAT!r} "
+        with open(jpath, "rb") as f:
+            meta = json.loads(f.read())
+    except (ValueError, RecursionError) as exc:  # also bad UTF-8, 5,000-digit numbers, deep nesting
+        raise ValueError(f"{jpath}: not valid JSON ({type(exc).__name__})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise ValueError(f"{jpath}: unknown model format {found!r}, expected {FORMAT!r} "
                          "(re-train it with this artcg's train.py)")
-    with np.load(npath, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    kernel = make_kernel(meta["kernel"], meta["latent_dim"], meta["ard"], meta["lengthscale_min"])
-    gp = _build(meta, arrays, kernel)
-    with torch.no_grad():
-        gp.raw_noise.copy_(torch.from_numpy(arrays["raw_noise"]))
-    kernel.load_state_dict({k[len("kernel."):]: torch.from_numpy(v) for k, v in arrays.items()
-                            if k.startswith("kernel.")})
-    rep = Representation(meta["representation"], arrays["roots"], arrays["scalp_center"],
-                         float(meta["scalp_radius"]), arrays.get("representation.axes"),
-                         arrays.get("representation.reach"))
-    return HairModel(gp, arrays["mean"], float(meta["scale"]), arrays["roots"], arrays["scalp_center"],
-                     float(meta["scalp_radius"]), list(meta["names"]), meta["config"], meta["kernel"],
-                     manifold=Window.from_dict(meta["manifold"]), representation=rep)
+    try:
+        with np.load(npath, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # a truncated or corrupt zip: BadZipFile, EOFError, ...
+        raise ValueError(f"{npath}: not a readable model .npz ({type(exc).__name__}: {exc})") from None
+    _check_model_file(jpath, npath, meta, arrays)
+    try:
+        kernel = make_kernel(meta["kernel"], meta["latent_dim"], meta["ard"], meta["lengthscale_min"])
+        gp = _build(meta, arrays, kernel)
+        with torch.no_grad():
+            gp.raw_noise.copy_(torch.from_numpy(arrays["raw_noise"]))
+        kernel.load_state_dict({k[len("kernel."):]: torch.from_numpy(v) for k, v in arrays.items()
+                                if k.startswith("kernel.")})
+        rep = Representation(meta["representation"], arrays["roots"], arrays["scalp_center"],
+                             float(meta["scalp_radius"]), arrays.get("representation.axes"),
+                             arrays.get("representation.reach"))
+        return HairModel(gp, arrays["mean"], float(meta["scale"]), arrays["roots"], arrays["scalp_center"],
+                         float(meta["scalp_radius"]), list(meta["names"]), meta["config"], meta["kernel"],
+                         manifold=Window.from_dict(meta["manifold"]), representation=rep)
+    except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
+        raise ValueError(f"{run_dir}: model.json and model.npz do not make a model ({type(exc).__name__}: {exc}); "
+                         "re-train it with train.py") from None
+
+
+def _check_model_file(jpath, npath, meta, arrays):
+    """Every top-level field of a model file: present, of its type, in range (ValueError naming it)."""
+    def real(v, positive=False):
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and \
+            (v > 0 if positive else v >= 0)
+
+    fields = {"kernel": lambda v: isinstance(v, str) and v,
+              "latent_dim": lambda v: isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 64,
+              "ard": lambda v: isinstance(v, bool), "lengthscale_min": real,
+              "representation": lambda v: v in ("world", "root_frame"),
+              "scalp_radius": lambda v: real(v, True), "scale": lambda v: real(v, True),
+              "names": lambda v: isinstance(v, list) and v and all(isinstance(x, str) for x in v),
+              "config": lambda v: isinstance(v, dict), "manifold": lambda v: isinstance(v, dict)}
+    for key, ok in fields.items():
+        if key not in meta or not ok(meta[key]):
+            raise ValueError(f"{jpath}: field {key!r} is missing or invalid ({meta.get(key)!r:.60}); "
+                             "re-train it with train.py")
+    for key in ("roots", "scalp_center", "mean", "raw_noise"):
+        a = arrays.get(key)
+        if a is None or a.dtype.kind not in "fi" or not np.isfinite(a).all():
+            raise ValueError(f"{npath}: array {key!r} is missing or not finite numbers; re-train it with train.py")
+    if arrays["roots"].ndim != 2 or arrays["roots"].shape[1] != 3 or arrays["scalp_center"].shape != (3,):
+        raise ValueError(f"{npath}: roots must be (S, 3) and scalp_center (3,); re-train it with train.py")

@@ -14,7 +14,12 @@ from artcg.mesh import MeshError, load_mesh
 
 @pytest.fixture(scope="module")
 def decoder(tmp_path_factory):
-    return small_decoder(tmp_path_factory, 6, 11)[0] / "decoder.onnx"
+    """decoder.onnx in a run directory that also holds the model files."""
+    from artcg.model import save_model
+
+    run, model, _ = small_decoder(tmp_path_factory, 6, 11)
+    save_model(model, run)
+    return run / "decoder.onnx"
 
 
 @pytest.mark.parametrize("option, value, message", [
@@ -78,3 +83,87 @@ def test_obj_index_zero_is_an_error(tmp_path):
         load_mesh(path)
     path.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\n")  # negative: relative, fine
     assert np.asarray(load_mesh(path).quads).tolist() == [[0, 1, 2, 3]]
+
+
+@pytest.fixture(scope="module")
+def dataset_file(tmp_path_factory):
+    from artcg.dataset import synthetic_dataset
+    import os
+    cfg = load_config(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs",
+                                   "small.toml"))
+    return synthetic_dataset(tmp_path_factory.mktemp("synth"), count=4, seed=1, config=cfg)[1]
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"scalp_radius": np.float64(0.0)}, "scalp_radius must be a finite positive number"),
+    ({"scalp_radius": np.float64(np.nan)}, "scalp_radius must be a finite positive number"),
+    ({"scalp_radius": np.float64(-1.0)}, "scalp_radius must be a finite positive number"),
+    ({"scalp_center": np.zeros(2)}, "scalp_center must be 3 finite numbers"),
+    ({"strands": "x1e200"}, "scalp radii from the scalp centre"),
+    ({"roots": np.zeros((3, 3))}, "roots must be"),
+    ({"names": np.array(["a"])}, "one entry per style"),
+    ({"config": np.array("{not json")}, "not valid JSON"),
+])
+def test_a_damaged_dataset_is_refused_naming_the_field(dataset_file, tmp_path, change, message):
+    import train
+    from artcg.dataset import load_dataset
+
+    with np.load(dataset_file, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    for k, v in change.items():
+        arrays[k] = arrays[k].astype(np.float64) * 1e200 if isinstance(v, str) else v
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(ValueError, match=message):
+        load_dataset(bad)
+    assert train.main(["--data", str(bad), "--out", str(tmp_path / "run"), "--no-loo"]) == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_truncated_dataset_is_refused(dataset_file, tmp_path):
+    from artcg.dataset import load_dataset
+
+    bad = tmp_path / "cut.npz"
+    data = open(dataset_file, "rb").read()
+    bad.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="cut.npz: not a"):
+        load_dataset(bad)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("scale", 0.0, "field 'scale'"), ("scale", -2.0, "field 'scale'"), ("latent_dim", "2", "field 'latent_dim'"),
+    ("latent_dim", 10 ** 12, "field 'latent_dim'"), ("names", None, "field 'names'"), ("config", None, "field 'config'"),
+    ("scalp_radius", float("nan"), "field 'scalp_radius'"),
+])
+def test_a_damaged_model_file_is_refused_naming_the_field(decoder, tmp_path, field, value, message, capsys):
+    import json
+    import shutil
+
+    import export as export_cli
+    from artcg.model import load_model
+
+    run = tmp_path / "run"
+    shutil.copytree(decoder.parent, run)
+    meta = json.loads((run / "model.json").read_text())
+    if value is None:
+        del meta[field]
+    else:
+        meta[field] = value
+    (run / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=message):
+        load_model(run)
+    assert export_cli.main([str(run), "--out", str(tmp_path / "x.onnx")]) == 1
+    assert message in capsys.readouterr().err and not (tmp_path / "x.onnx").exists()
+
+
+def test_model_json_nested_deep_or_huge_numbers_is_refused(decoder, tmp_path):
+    import shutil
+
+    from artcg.model import load_model
+
+    run = tmp_path / "run"
+    shutil.copytree(decoder.parent, run)
+    for text in ("[" * 100000 + "]" * 100000, '{"format": ' + "9" * 5000 + "}", "\xff\xfe"):
+        (run / "model.json").write_bytes(text.encode("latin-1"))
+        with pytest.raises(ValueError, match="model.json: not valid JSON|unknown model format"):
+            load_model(run)
