@@ -49,19 +49,44 @@ class Runtime:
         raw = self.session.get_modelmeta().custom_metadata_map
         if raw.get("format") != "artcg-decoder-1":
             raise ValueError(f"{path}: not an artcg decoder (metadata format {raw.get('format')!r})")
+        try:
+            self._read_metadata(path, raw)
+        except (KeyError, TypeError, ValueError, RecursionError, OverflowError) as exc:
+            raise ValueError(f"{path}: its metadata is damaged ({type(exc).__name__}: {str(exc)[:200]}); "
+                             "re-export it with python export.py RUN_DIR") from None
+
+    def _read_metadata(self, path, raw):
+        """Every metadata field a host uses: present, of its type, consistent with the graph."""
         self.meta = {k: (json.loads(v) if k in _JSON_KEYS else v) for k, v in raw.items()}
         self.path = path
         self.latent_dim = int(raw["latent_dim"])
         self.shape = (int(raw["roots_count"]), int(raw["points_per_strand"]))
+        if not (1 <= self.latent_dim <= 64 and 1 <= self.shape[0] <= 100000 and 2 <= self.shape[1] <= 1000):
+            raise ValueError(f"latent_dim {self.latent_dim}, roots_count and points_per_strand {self.shape} "
+                             "out of range")
         self.roots = np.asarray(self.meta["roots"], np.float64)
         self.scalp_center = np.asarray(self.meta["scalp_center"], np.float64)
         self.scalp_radius = float(raw["scalp_radius"])
+        if self.roots.shape != (self.shape[0], 3) or self.scalp_center.shape != (3,):
+            raise ValueError(f"roots {self.roots.shape} or scalp_center {self.scalp_center.shape} of the wrong shape")
+        if not (np.isfinite(self.roots).all() and np.isfinite(self.scalp_center).all()
+                and np.isfinite(self.scalp_radius) and self.scalp_radius > 0):
+            raise ValueError("roots, scalp_center and scalp_radius must be finite, the radius positive")
         self.noise = float(raw.get("noise_units", "nan"))
-        self.names = list(self.meta["training_names"])
+        self.names = [str(n) for n in self.meta["training_names"]]
         self.training_latent = np.asarray(self.meta["training_latent"], np.float64)
+        if self.training_latent.shape != (len(self.names), self.latent_dim):
+            raise ValueError(f"training_latent {self.training_latent.shape} does not match {len(self.names)} names "
+                             f"and latent_dim {self.latent_dim}")
         self.dtype = np.dtype(raw["dtype"])
+        if self.dtype not in (np.float32, np.float64):
+            raise ValueError(f"dtype {raw['dtype']!r} is not float32 or float64")
+        inputs = self.session.get_inputs()
+        want = {np.float32: "tensor(float)", np.float64: "tensor(double)"}[self.dtype.type]
+        if len(inputs) != 1 or inputs[0].type != want:
+            raise ValueError(f"the graph takes {[(i.name, i.type) for i in inputs]}, not one {want} latent input")
         self.window = Window.from_dict(self.meta["manifold"])
-        self._input = self.session.get_inputs()[0].name
+        self._input = inputs[0].name
 
     def decode(self, latent):
         """Decode latent points.
