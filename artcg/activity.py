@@ -72,13 +72,13 @@ def _nested(strands):
     return [[[round(float(c), 6) for c in point] for point in strand] for strand in data]
 
 
-def _numbers(value, shape):
+def numbers(value, shape):
     """True when value is a nested list of finite real numbers of the given shape (None = any length)."""
     if not shape:
         return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
     if not isinstance(value, list) or (shape[0] is not None and len(value) != shape[0]) or not value:
         return False
-    return all(_numbers(v, shape[1:]) for v in value)
+    return all(numbers(v, shape[1:]) for v in value)
 
 
 def validate(rec, latent_dim=None, shape=None):
@@ -102,28 +102,28 @@ def validate(rec, latent_dim=None, shape=None):
         if not isinstance(rec[key], str):
             return f"{key} must be a string"
     for key in ("seconds", "path_length_px", "likelihood", "variance"):
-        if not _numbers(rec[key], ()):
+        if not numbers(rec[key], ()):
             return f"{key} must be a finite number"
     if rec["seconds"] < 0 or rec["path_length_px"] < 0 or rec["variance"] < 0:
         return "seconds, path_length_px and variance must not be negative"
     if not 0 <= rec["likelihood"] <= 1:
         return "likelihood must be in [0, 1]"
-    if not _numbers(rec["cursor_path"], (None, 2)):
+    if not numbers(rec["cursor_path"], (None, 2)):
         return "cursor_path must be a non-empty list of [u, v] pixel pairs"
     if abs(path_length(rec["cursor_path"]) - rec["path_length_px"]) > 1e-6 * max(1.0, rec["path_length_px"]):
         return "path_length_px is not the length of cursor_path"
-    if not _numbers(rec["pixel"], (2,)):
+    if not numbers(rec["pixel"], (2,)):
         return "pixel must be [u, v]"
     for key in ("latent", "target_latent"):
-        if key in rec and not _numbers(rec[key], (latent_dim,)):
+        if key in rec and not numbers(rec[key], (latent_dim,)):
             return f"{key} must have {latent_dim or 'q'} finite numbers"
-    if "target_pixel" in rec and not _numbers(rec["target_pixel"], (2,)):
+    if "target_pixel" in rec and not numbers(rec["target_pixel"], (2,)):
         return "target_pixel must be [u, v]"
     stats = rec.get("host_stats", {})
-    if not isinstance(stats, dict) or not all(isinstance(k, str) and _numbers(v, ()) for k, v in stats.items()):
+    if not isinstance(stats, dict) or not all(isinstance(k, str) and numbers(v, ()) for k, v in stats.items()):
         return "host_stats must be an object of finite numbers"
     S, P = shape if shape is not None else (None, None)
-    if not _numbers(rec["generative_input"], (S, P, 3)):
+    if not numbers(rec["generative_input"], (S, P, 3)):
         return f"generative_input must be {S or 'S'} x {P or 'P'} x 3 finite strand points"
     return None
 

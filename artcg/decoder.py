@@ -208,6 +208,13 @@ def check_graph(proto):
     return sorted({op.op_type for op in proto.graph.node})
 
 
+def _named_png(stem, kind, img):
+    """(``<stem>_<kind>-<content hash>.png``, PNG bytes) of a PIL image."""
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return f"{stem}_{kind}-{hashlib.sha256(buf.getvalue()).hexdigest()[:12]}.png", buf.getvalue()
+
+
 def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     """Export, check and verify the decoder; write ``path`` only when parity holds.
 
@@ -243,13 +250,11 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     path = os.fspath(path)
     stem = os.path.splitext(os.path.basename(path))[0]
     images = {}  # name -> PNG bytes, named by content: an old decoder keeps naming its own images
+    png_name = hair_name = None
     if manifold_png:
-        for kind, img in (("manifold", manifold_image(model)),
-                          ("hair", hair_material(resolved(model.config)["cards"]).texture)):
-            buf = io.BytesIO()
-            img.save(buf, format="PNG")
-            images[f"{stem}_{kind}-{hashlib.sha256(buf.getvalue()).hexdigest()[:12]}.png"] = buf.getvalue()
-    png_name, hair_name = (list(images) + [None, None])[:2]
+        png_name, png = _named_png(stem, "manifold", manifold_image(model))
+        hair_name, hair = _named_png(stem, "hair", hair_material(resolved(model.config)["cards"]).texture)
+        images = {png_name: png, hair_name: hair}
     proto = to_onnx(model, dtype)
     meta = metadata(model, dtype, png_name)
     meta["hair_texture"] = hair_name or ""

@@ -99,7 +99,7 @@ def check_selection(post, latent_dim):
         return "seconds must be a finite number >= 0"
     for key, shape in (("cursor_path", (None, 2)), ("latent", (latent_dim,)), ("pixel", (2,)),
                        ("target_latent", (latent_dim,)), ("target_pixel", (2,))):
-        if key in post and not activity._numbers(post[key], shape):
+        if key in post and not activity.numbers(post[key], shape):
             return f"{key} must be {'a non-empty list of [u, v] pairs' if key == 'cursor_path' else 'finite numbers'}"
     return None
 
