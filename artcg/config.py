@@ -8,6 +8,8 @@ import json
 import os
 import tomllib
 
+from .files import InputError
+
 DEFAULTS = {
     "mesh": {"up": "y"},
     "scalp": {"center": None, "radius": None, "fit_top_fraction": 0.55},
@@ -36,7 +38,7 @@ DEFAULTS = {
 EXTRACTION_TABLES = ("mesh", "roots", "strands", "repair", "selection")
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A config file or value is wrong; the message names the file and key."""
 
 
@@ -46,22 +48,37 @@ def _real(v, lo=0.0, hi=math.inf, finite=True):
             and (math.isfinite(v) or not finite))
 
 
+def _int(v, lo, hi):
+    """v is an integer (not a bool) in [lo, hi]."""
+    return isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
+
+
+# bounds on work: a config can ask for a lot, but not for more than one machine can do
+MAX_GRID_SIDE, MAX_POINTS, MAX_VALUES, MAX_ITERS = 1000, 1000, 2_000_000, 1_000_000
+
+
 def _check(cfg, source):
     def fail(msg):
         raise ConfigError(f"{source}: {msg}")
 
     r = cfg["roots"]
     for k in ("polar_count", "azimuth_count"):
-        if not isinstance(r[k], int) or r[k] < 1:
-            fail(f"roots.{k} must be a positive integer, got {r[k]!r}")
+        if not _int(r[k], 1, MAX_GRID_SIDE):
+            fail(f"roots.{k} must be an integer in [1, {MAX_GRID_SIDE}], got {r[k]!r}")
     for k in ("polar_range", "azimuth_range"):
-        if not (isinstance(r[k], list) and len(r[k]) == 2 and all(isinstance(x, (int, float)) for x in r[k])):
-            fail(f"roots.{k} must be two numbers [from, to] in degrees, got {r[k]!r}")
+        if not (isinstance(r[k], list) and len(r[k]) == 2 and all(_real(x, -math.inf) for x in r[k])):
+            fail(f"roots.{k} must be two finite numbers [from, to] in degrees, got {r[k]!r}")
     if not 0 <= r["polar_range"][0] <= r["polar_range"][1] <= 180:
         fail(f"roots.polar_range must satisfy 0 <= from <= to <= 180, got {r['polar_range']}")
+    if not -360 <= r["azimuth_range"][0] <= r["azimuth_range"][1] <= r["azimuth_range"][0] + 360:
+        fail(f"roots.azimuth_range must satisfy from <= to <= from + 360 (degrees), got {r['azimuth_range']}")
     s = cfg["strands"]
-    if not isinstance(s["points"], int) or s["points"] < 2:
-        fail(f"strands.points must be an integer >= 2, got {s['points']!r}")
+    if not _int(s["points"], 2, MAX_POINTS):
+        fail(f"strands.points must be an integer in [2, {MAX_POINTS}], got {s['points']!r}")
+    values = r["polar_count"] * r["azimuth_count"] * s["points"] * 3
+    if values > MAX_VALUES:
+        fail(f"roots.polar_count x roots.azimuth_count x strands.points x 3 = {values:,} values per hairstyle, "
+             f"more than the {MAX_VALUES:,} a GP-LVM on this machine class can hold; use fewer roots or points")
     if s["sampling"] not in ("arclength", "curvature"):
         fail(f"strands.sampling must be 'arclength' or 'curvature', got {s['sampling']!r}")
     if cfg["selection"]["operator"] not in ("nearest", "average", "unique"):
@@ -78,11 +95,12 @@ def _check(cfg, source):
             fail(f"{table}.{key} must be a finite non-negative number, got {v!r}")
     t = cfg["train"]
     r = t["restarts"]
-    if r != "auto" and (not isinstance(r, int) or isinstance(r, bool) or r < 0):
-        fail(f"train.restarts must be a non-negative integer or \"auto\", got {t['restarts']!r}")
-    for key in ("latent_dim", "adam_iters", "lbfgs_iters", "seed", "manifold_size"):
-        if not isinstance(t[key], int) or isinstance(t[key], bool) or t[key] < (1 if key in ("latent_dim", "manifold_size") else 0):
-            fail(f"train.{key} must be a {'positive' if key in ('latent_dim', 'manifold_size') else 'non-negative'} integer, got {t[key]!r}")
+    if r != "auto" and not _int(r, 0, 100):
+        fail(f"train.restarts must be an integer in [0, 100] or \"auto\", got {t['restarts']!r}")
+    for key, lo, hi in (("latent_dim", 1, 64), ("adam_iters", 0, MAX_ITERS), ("lbfgs_iters", 0, MAX_ITERS),
+                        ("seed", 0, 2**63 - 1), ("manifold_size", 8, 4096)):
+        if not _int(t[key], lo, hi):
+            fail(f"train.{key} must be an integer in [{lo}, {hi}], got {t[key]!r}")
     if t["noise"] != "pca" and not _real(t["noise"]):
         fail(f"train.noise must be a finite non-negative number or \"pca\", got {t['noise']!r}")
     for key in ("noise_floor", "adam_lr", "scalp_lift", "manifold_margin"):
@@ -100,8 +118,8 @@ def _check(cfg, source):
         fail(f"train.init must be 'pca' or 'mds', got {t['init']!r}")
     if t["model"] not in ("gplvm", "bayesian"):
         fail(f"train.model must be 'gplvm' or 'bayesian', got {t['model']!r}")
-    if not isinstance(t["inducing"], int) or isinstance(t["inducing"], bool) or t["inducing"] < 1:
-        fail(f"train.inducing must be a positive integer, got {t['inducing']!r}")
+    if not _int(t["inducing"], 1, 10000):
+        fail(f"train.inducing must be an integer in [1, 10000], got {t['inducing']!r}")
     if not _real(t["x_variance"]) or not t["x_variance"] > 0:
         fail(f"train.x_variance must be a positive number, got {t['x_variance']!r}")
     if t["mean"] not in ("data", "scalp"):
@@ -158,6 +176,8 @@ def _check(cfg, source):
 def resolved(config):
     """A model's stored config completed with today's defaults (older runs lack newer tables and keys)."""
     cfg = copy.deepcopy(DEFAULTS)
+    if not isinstance(config, (dict, type(None))):
+        raise ConfigError(f"a stored config must be a JSON object of tables, got {type(config).__name__}")
     for table, values in (config or {}).items():
         if table in cfg and isinstance(values, dict):
             cfg[table].update(values)
@@ -171,7 +191,7 @@ def checked(cfg, source="command-line options"):
     return cfg
 
 
-def load_config(path=None, overrides=None):
+def load_config(path=None, overrides=None, overrides_source="command-line options"):
     """Read a TOML config over the defaults and validate it.
 
     Parameters
@@ -180,34 +200,51 @@ def load_config(path=None, overrides=None):
         A TOML file; its tables and keys must be ones that DEFAULTS has.
     overrides : dict, optional
         ``{table: {key: value}}`` applied last (command-line options).
+    overrides_source : str
+        What errors in ``overrides`` are attributed to.
 
     Returns
     -------
     dict, the resolved config (every key present).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file (or ``overrides_source``) and the key.
     """
     cfg = copy.deepcopy(DEFAULTS)
-    source = "built-in defaults"
     layers = []
     if path is not None:
         source = os.fspath(path)
         try:
             with open(path, "rb") as f:
-                layers.append(tomllib.load(f))
+                layers.append((tomllib.load(f), source))
         except FileNotFoundError:
             raise ConfigError(f"{source}: no such config file") from None
-        except tomllib.TOMLDecodeError as exc:
+        except IsADirectoryError:
+            raise ConfigError(f"{source}: is a folder; --config takes a TOML file such as configs/default.toml") from None
+        except OSError as exc:
+            raise ConfigError(f"{source}: cannot read the config file ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{source}: not a text file; a config is TOML text (see configs/default.toml)") from None
+        except (tomllib.TOMLDecodeError, RecursionError) as exc:
             raise ConfigError(f"{source}: not valid TOML ({exc})") from None
     if overrides:
-        layers.append(overrides)
-    for layer in layers:
+        layers.append((overrides, overrides_source))
+    for layer, source in layers:
         for table, values in layer.items():
-            if table not in cfg or not isinstance(values, dict):
+            if table not in cfg:
                 raise ConfigError(f"{source}: unknown table [{table}]; known: {', '.join(cfg)}")
+            if not isinstance(values, dict):
+                raise ConfigError(f"{source}: {table} must be a table ([{table}] followed by its keys), "
+                                  f"got {values!r}")
             for key, value in values.items():
                 if key not in cfg[table]:
                     raise ConfigError(f"{source}: unknown key {table}.{key}; known: {', '.join(cfg[table])}")
                 cfg[table][key] = value
-    _check(cfg, source)
+        _check(cfg, source)  # after each layer, so an error names the layer that made it
+    if not layers:
+        _check(cfg, "built-in defaults")
     return cfg
 
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cards import Cards, cards_from_config
-from .config import resolved
+from .config import checked, resolved
+from .files import InputError
 from .scalp import Scalp
 from .scalp_repair import push_outside
 
@@ -29,6 +30,8 @@ class Source:
     def __init__(self, path):
         path = os.fspath(path)
         self.path = path
+        if os.path.isdir(path) and path.lower().endswith(".onnx"):
+            raise InputError(f"{path}: is a folder, not a decoder file (export.py writes one)")
         if os.path.isdir(path):
             from .model import load_model
             self.model = load_model(path)
@@ -36,16 +39,18 @@ class Source:
             m = self.model
             self.latent_dim, self.names, self.training_latent = m.latent_dim, list(m.names), m.X
             self.scalp_center, self.scalp_radius, self.roots = m.scalp_center, m.scalp_radius, m.roots
-            self.config, self.manifold = resolved(m.config), m.manifold
+            self.config, self.manifold = checked(resolved(m.config), f"{path}: the model's config"), m.manifold
         elif os.path.isfile(path) and path.lower().endswith(".onnx"):
             from .runtime import Runtime
             self.model = None
             self.runtime = rt = Runtime(path)
             self.latent_dim, self.names, self.training_latent = rt.latent_dim, rt.names, rt.training_latent
             self.scalp_center, self.scalp_radius, self.roots = rt.scalp_center, rt.scalp_radius, rt.roots
-            self.config, self.manifold = resolved(rt.meta.get("config")), rt.window
+            self.config, self.manifold = checked(resolved(rt.meta.get("config")), f"{path}: the decoder's config"), rt.window
+        elif not os.path.exists(path):
+            raise InputError(f"{path}: no such run directory or decoder file")
         else:
-            raise ValueError(f"{path}: not a run directory (train.py) or a .onnx decoder (export.py)")
+            raise InputError(f"{path}: not a run directory (train.py) or a .onnx decoder (export.py)")
 
     def decode(self, latent):
         """strands (B, S, P, 3), variance (B,), likelihood (B,) for latent (B, q)."""
@@ -61,7 +66,7 @@ class Source:
             return manifold_image(self.model)
         png = self.runtime.manifold_image_path()
         if not png or not os.path.isfile(png):
-            raise ValueError(f"{self.path}: its manifold image {png!r} is missing; re-run export.py")
+            raise InputError(f"{self.path}: its manifold image {png!r} is missing; re-run export.py")
         return Image.open(png).convert("RGB")
 
     def likelihood_grid(self, n=128):

@@ -16,12 +16,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from .files import InputError
 from .quads import recover_quads
 
 UP_AXES = ("y", "z")
+MAX_COORDINATE = 1e9  # a head is ~0.1-1e3 units across in any unit; squares of 1e9 stay finite
 
 
-class MeshError(ValueError):
+class MeshError(InputError):
     """A mesh file could not be read; the message names the file and the problem."""
 
 
@@ -37,6 +39,7 @@ class HairMesh:
     ngons : int, polygons with more than four sides (skipped: they break the grid)
     recovered : int, how many of the quads were recovered from triangles
     path : str
+    degenerate : int, quads with a repeated corner or no area (kept: they do not break the grid)
     """
 
     vertices: np.ndarray
@@ -45,6 +48,22 @@ class HairMesh:
     ngons: int = 0
     recovered: int = 0
     path: str = ""
+    degenerate: int = 0
+
+    @property
+    def quad_share(self):
+        """Share of the faces that are quads (after pairing triangles): near 1 for hair cards."""
+        faces = len(self.quads) + len(self.triangles) + self.ngons
+        return len(self.quads) / faces if faces else 0.0
+
+    def isolated_quads(self):
+        """Quads that share no edge with another quad: hair cards are strips, a polygon soup is not."""
+        if len(self.quads) == 0:
+            return 0
+        edges = np.sort(np.stack([self.quads, np.roll(self.quads, -1, axis=1)], axis=-1), axis=-1).reshape(-1, 2)
+        _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+        shared = (counts[inverse.ravel()] > 1).reshape(-1, 4).any(axis=1)
+        return int((~shared).sum())
 
 
 def to_y_up(vertices, up="y"):
@@ -162,6 +181,9 @@ def load_mesh(path, up="y") -> HairMesh:
     if not np.isfinite(vertices).all():
         bad = int((~np.isfinite(vertices).all(axis=1)).sum())
         raise MeshError(f"{path}: {bad} vertices have non-finite coordinates (NaN or inf); fix or remove them.")
+    if len(vertices) and np.abs(vertices).max() > MAX_COORDINATE:
+        raise MeshError(f"{path}: coordinates up to {np.abs(vertices).max():.3g}, beyond {MAX_COORDINATE:g} in "
+                        "any unit; check the export's scale.")
     if len(quads) + len(tris) + ngons == 0:
         raise MeshError(f"{path}: the mesh has vertices but no faces; hair cards need quad faces.")
 
@@ -172,4 +194,21 @@ def load_mesh(path, up="y") -> HairMesh:
         recovered = len(rec.quads)
         quads = np.concatenate([quads, rec.quads])
         tris = rec.triangles
-    return HairMesh(to_y_up(vertices, up), quads, tris, ngons, recovered, path)
+    if len(quads) == 0:
+        raise MeshError(f"{path}: no quad faces ({len(tris)} triangles could not be paired into quads, {ngons} "
+                        "polygons of more than four sides skipped); artcg reads hair cards, strips of quads.")
+    degenerate = _degenerate_quads(vertices, quads)
+    if degenerate.all():
+        raise MeshError(f"{path}: all {len(quads)} quads are degenerate (a repeated corner or no area); "
+                        "hair cards need quads that span an area.")
+    return HairMesh(to_y_up(vertices, up), quads, tris, ngons, recovered, path, int(degenerate.sum()))
+
+
+def _degenerate_quads(vertices, quads):
+    """(Q,) bool: quads with fewer than three distinct corners or an area below 1e-12 of the mesh's extent²."""
+    q = np.sort(quads, axis=1)
+    repeated = (np.diff(q, axis=1) == 0).sum(axis=1) > 1
+    c = vertices[quads]
+    area = 0.5 * np.linalg.norm(np.cross(c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]), axis=1)
+    extent = float(np.ptp(vertices[np.unique(quads)], axis=0).max())
+    return repeated | (area <= 1e-12 * extent ** 2)

@@ -35,9 +35,9 @@ import numpy as np
 import torch
 
 from . import __version__
-from .config import config_json
-from .files import atomic_savez, write_json
-from .gp import GPLVMError, Posterior, project
+from .config import checked, config_json, resolved
+from .files import InputError, atomic_savez, read_npz, write_json
+from .gp import GPLVMError, LatentGP, Posterior, project
 from .gplvm import GPLVM
 from .kernels import Sum, make_kernel
 from .manifold import Window
@@ -75,7 +75,7 @@ class HairModel:
     :meth:`project` to place new hairstyles in the latent space.
     """
 
-    gplvm: "LatentGP"             # GPLVM or BayesianGPLVM (artcg.gp.LatentGP)
+    gplvm: LatentGP               # GPLVM or BayesianGPLVM
     mean: np.ndarray              # (d,) prior mean of the features, mesh units
     scale: float                  # mesh units per normalised unit
     roots: np.ndarray             # (S, 3)
@@ -240,24 +240,24 @@ def load_model(run_dir):
     HairModel
     """
     run_dir = os.fspath(run_dir)
+    if not os.path.exists(run_dir):
+        raise InputError(f"{run_dir}: no such run directory; train one with python train.py")
+    if not os.path.isdir(run_dir):
+        raise InputError(f"{run_dir}: is a file; give the run directory train.py wrote")
     jpath, npath = os.path.join(run_dir, "model.json"), os.path.join(run_dir, "model.npz")
     for p in (jpath, npath):
         if not os.path.isfile(p):
-            raise ValueError(f"{run_dir}: no {os.path.basename(p)}; is this a run directory written by train.py?")
+            raise InputError(f"{run_dir}: no {os.path.basename(p)}; is this a run directory written by train.py?")
     try:
         with open(jpath, "rb") as f:
             meta = json.loads(f.read())
     except (ValueError, RecursionError) as exc:  # also bad UTF-8, 5,000-digit numbers, deep nesting
-        raise ValueError(f"{jpath}: not valid JSON ({type(exc).__name__})") from None
+        raise InputError(f"{jpath}: not valid JSON ({type(exc).__name__})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise ValueError(f"{jpath}: unknown model format {found!r}, expected {FORMAT!r} "
+        raise InputError(f"{jpath}: unknown model format {found!r}, expected {FORMAT!r} "
                          "(re-train it with this artcg's train.py)")
-    try:
-        with np.load(npath, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # a truncated or corrupt zip: BadZipFile, EOFError, ...
-        raise ValueError(f"{npath}: not a readable model .npz ({type(exc).__name__}: {exc})") from None
+    arrays = read_npz(npath, "model .npz", "re-train it with train.py")
     _check_model_file(jpath, npath, meta, arrays)
     try:
         kernel = make_kernel(meta["kernel"], meta["latent_dim"], meta["ard"], meta["lengthscale_min"])
@@ -269,16 +269,20 @@ def load_model(run_dir):
         rep = Representation(meta["representation"], arrays["roots"], arrays["scalp_center"],
                              float(meta["scalp_radius"]), arrays.get("representation.axes"),
                              arrays.get("representation.reach"))
-        return HairModel(gp, arrays["mean"], float(meta["scale"]), arrays["roots"], arrays["scalp_center"],
-                         float(meta["scalp_radius"]), list(meta["names"]), meta["config"], meta["kernel"],
-                         manifold=Window.from_dict(meta["manifold"]), representation=rep)
-    except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
-        raise ValueError(f"{run_dir}: model.json and model.npz do not make a model ({type(exc).__name__}: {exc}); "
+        model = HairModel(gp, arrays["mean"], float(meta["scale"]), arrays["roots"], arrays["scalp_center"],
+                          float(meta["scalp_radius"]), list(meta["names"]), meta["config"], meta["kernel"],
+                          manifold=Window.from_dict(meta["manifold"]), representation=rep)
+        # one decode at a training point: a model that loads must also work
+        if not np.isfinite(model.predict(model.X[:1])[0]).all():
+            raise ValueError("it decodes to non-finite strands")
+        return model
+    except (KeyError, TypeError, ValueError, RuntimeError, IndexError, GPLVMError) as exc:
+        raise InputError(f"{run_dir}: model.json and model.npz do not make a model ({type(exc).__name__}: {exc}); "
                          "re-train it with train.py") from None
 
 
 def _check_model_file(jpath, npath, meta, arrays):
-    """Every top-level field of a model file: present, of its type, in range (ValueError naming it)."""
+    """Every top-level field of a model file: present, of its type, in range (InputError naming it)."""
     def real(v, positive=False):
         return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and \
             (v > 0 if positive else v >= 0)
@@ -292,11 +296,32 @@ def _check_model_file(jpath, npath, meta, arrays):
               "config": lambda v: isinstance(v, dict), "manifold": lambda v: isinstance(v, dict)}
     for key, ok in fields.items():
         if key not in meta or not ok(meta[key]):
-            raise ValueError(f"{jpath}: field {key!r} is missing or invalid ({meta.get(key)!r:.60}); "
+            raise InputError(f"{jpath}: field {key!r} is missing or invalid ({meta.get(key)!r:.60}); "
                              "re-train it with train.py")
+    checked(resolved(meta["config"]), f"{jpath}: config")
     for key in ("roots", "scalp_center", "mean", "raw_noise"):
         a = arrays.get(key)
         if a is None or a.dtype.kind not in "fi" or not np.isfinite(a).all():
-            raise ValueError(f"{npath}: array {key!r} is missing or not finite numbers; re-train it with train.py")
-    if arrays["roots"].ndim != 2 or arrays["roots"].shape[1] != 3 or arrays["scalp_center"].shape != (3,):
-        raise ValueError(f"{npath}: roots must be (S, 3) and scalp_center (3,); re-train it with train.py")
+            raise InputError(f"{npath}: array {key!r} is missing or not finite numbers; re-train it with train.py")
+    if (arrays["roots"].ndim != 2 or arrays["roots"].shape[1] != 3 or len(arrays["roots"]) < 1
+            or arrays["scalp_center"].shape != (3,)):
+        raise InputError(f"{npath}: roots must be (S >= 1, 3) and scalp_center (3,); re-train it with train.py")
+    # the arrays' shapes against each other: X (n, q), Y (n, d), mean (d,) with d = S * P * 3
+    S, d = len(arrays["roots"]), arrays["mean"].shape[0] if arrays["mean"].ndim == 1 else -1
+    X, Y = arrays.get("X"), arrays.get("Y")
+    shapes_ok = (X is not None and Y is not None and X.ndim == 2 and X.shape[1] == meta["latent_dim"]
+                 and Y.ndim == 2 and Y.shape == (X.shape[0], d) and d > 0 and d % (3 * S) == 0
+                 and d // (3 * S) >= 2 and arrays["raw_noise"].shape == ())
+    if shapes_ok and meta["representation"] == "root_frame":
+        P = d // (3 * S)
+        axes, reach = arrays.get("representation.axes"), arrays.get("representation.reach")
+        shapes_ok = (axes is not None and reach is not None and axes.shape == (S, P - 1, 3, 3)
+                     and reach.shape == (S, P - 1))
+    if not shapes_ok:
+        raise InputError(f"{npath}: its arrays' shapes do not fit together (X {_shape(X)}, Y {_shape(Y)}, mean "
+                         f"{arrays['mean'].shape}, roots {arrays['roots'].shape}, latent_dim {meta['latent_dim']}); "
+                         "re-train it with train.py")
+
+
+def _shape(a):
+    return None if a is None else a.shape

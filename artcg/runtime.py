@@ -18,6 +18,7 @@ import os
 import numpy as np
 import onnxruntime as ort
 
+from .files import InputError
 from .manifold import Window
 
 # latents per session.run in a batch: the decoder's intermediates then stay in cache (measured by
@@ -38,21 +39,21 @@ class Runtime:
     def __init__(self, path, threads=1):
         path = os.fspath(path)
         if not os.path.isfile(path):
-            raise FileNotFoundError(f"{path}: no such decoder file; write one with python export.py RUN_DIR")
+            raise InputError(f"{path}: no such decoder file; write one with python export.py RUN_DIR")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads)
         opts.inter_op_num_threads = 1
         try:
             self.session = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
         except Exception as exc:
-            raise ValueError(f"{path}: onnxruntime cannot load this file ({type(exc).__name__}: {exc})") from None
+            raise InputError(f"{path}: onnxruntime cannot load this file ({type(exc).__name__}: {exc})") from None
         raw = self.session.get_modelmeta().custom_metadata_map
         if raw.get("format") != "artcg-decoder-1":
-            raise ValueError(f"{path}: not an artcg decoder (metadata format {raw.get('format')!r})")
+            raise InputError(f"{path}: not an artcg decoder (metadata format {raw.get('format')!r})")
         try:
             self._read_metadata(path, raw)
         except (KeyError, TypeError, ValueError, RecursionError, OverflowError) as exc:
-            raise ValueError(f"{path}: its metadata is damaged ({type(exc).__name__}: {str(exc)[:200]}); "
+            raise InputError(f"{path}: its metadata is damaged ({type(exc).__name__}: {str(exc)[:200]}); "
                              "re-export it with python export.py RUN_DIR") from None
 
     def _read_metadata(self, path, raw):
@@ -123,7 +124,7 @@ class Runtime:
         B, (S, P) = len(z), self.shape
         got = [np.shape(o) for o in out[:3]]
         if len(out) < 3 or got != [(B, S, P, 3), (B,), (B,)]:
-            raise ValueError(f"{self.path}: the graph returned outputs of shapes {got}, but its metadata "
+            raise InputError(f"{self.path}: the graph returned outputs of shapes {got}, but its metadata "
                              f"says strands (B, {S}, {P}, 3), variance (B,), likelihood (B,); the file is "
                              "damaged or not from this export, re-export it with python export.py RUN_DIR")
         return out[0], out[1], out[2]

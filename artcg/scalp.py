@@ -214,7 +214,11 @@ def load_head(path, up="y"):
 
     from .mesh import MeshError, to_y_up
 
+    from .mesh import MAX_COORDINATE
+
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MeshError(f"{path}: is a folder; --head takes a head mesh file (OBJ, GLB, PLY, ...).")
     if not os.path.isfile(path):
         raise MeshError(f"{path}: no such head mesh file.")
     try:
@@ -225,6 +229,11 @@ def load_head(path, up="y"):
         raise MeshError(f"{path}: the head file has no triangles.")
     if not np.isfinite(head.vertices).all():
         raise MeshError(f"{path}: the head mesh has non-finite vertex coordinates.")
+    if np.abs(head.vertices).max() > MAX_COORDINATE:
+        raise MeshError(f"{path}: head coordinates up to {np.abs(head.vertices).max():.3g}, beyond "
+                        f"{MAX_COORDINATE:g} in any unit; check the export's scale.")
+    if not head.area > 1e-12 * float(np.ptp(head.vertices, axis=0).max()) ** 2:
+        raise MeshError(f"{path}: the head mesh is degenerate (its triangles have no area).")
     return trimesh.Trimesh(to_y_up(head.vertices, up), head.faces, process=False)
 
 
@@ -245,7 +254,8 @@ def make_scalp(cfg, head=None):
     if sc["center"] is not None:
         return Scalp(sc["center"], sc["radius"], head_mesh)
     if head_mesh is None:
-        raise ValueError("no scalp sphere: pass a reference head mesh (--head HEAD.obj) "
+        from .files import InputError
+        raise InputError("no scalp sphere: pass a reference head mesh (--head HEAD.obj) "
                          "or set scalp.center and scalp.radius in the config")
     center, radius = fit_head_sphere(head_mesh, sc["fit_top_fraction"])
     return Scalp(center, radius, head_mesh)

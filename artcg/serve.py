@@ -30,6 +30,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import numpy as np
 
 from . import activity
+from .files import InputError
 
 WEB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "web")
 VENDOR = os.path.join(WEB, "static", "vendor")
@@ -44,7 +45,7 @@ TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=u
          ".json": "application/json", ".onnx": "application/octet-stream"}
 
 
-class ServeError(ValueError):
+class ServeError(InputError):
     """The model or the front-end files are not ready to serve; the message says what to do."""
 
 
@@ -69,8 +70,10 @@ def resolve_model(path):
         if not os.path.isfile(onnx):
             raise ServeError(f"{path} has no decoder.onnx: run python export.py {path}")
         return onnx, path
-    if os.path.isfile(path) and path.endswith(".onnx"):
+    if os.path.isfile(path) and path.lower().endswith(".onnx"):
         return path, os.path.dirname(path)
+    if not os.path.exists(path):
+        raise ServeError(f"{path}: no such run directory or decoder file")
     raise ServeError(f"{path}: not a run directory or a .onnx decoder")
 
 

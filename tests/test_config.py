@@ -29,7 +29,7 @@ def test_default_toml_equals_builtin_defaults():
     ("not = [toml", "not valid TOML"),
     ("[train]\nnoise = 'auto'\n", "train.noise must be a finite non-negative number or \"pca\""),
     ("[train]\nnoise = 1e-7\n", "must exceed train.noise_floor"),
-    ("[train]\nrestarts = 'many'\n", "train.restarts must be a non-negative integer or \"auto\""),
+    ("[train]\nrestarts = 'many'\n", "train.restarts must be an integer in [0, 100] or \"auto\""),
 ])
 def test_bad_config(tmp_path, text, message):
     path = tmp_path / "c.toml"

@@ -11,6 +11,7 @@ from PIL import Image
 
 import export as export_cli
 from artcg.config import load_config
+from artcg.files import InputError
 from artcg.dataset import synthetic_dataset
 from artcg.decoder import FORBIDDEN_OPS, OPSET, ExportError, export
 from artcg.model import save_model
@@ -113,7 +114,7 @@ def test_runtime_rejects_bad_input(exported, tmp_path):
         rt.decode(np.array([["a", "b", "c"]]))
     with pytest.raises(TypeError, match="real numbers"):
         rt.decode(np.zeros((1, 3), complex))
-    with pytest.raises(FileNotFoundError, match="no such decoder"):
+    with pytest.raises(InputError, match="no such decoder"):
         Runtime(tmp_path / "missing.onnx")
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"not a graph")

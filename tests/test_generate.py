@@ -73,7 +73,7 @@ def test_generate_rejects_a_wrong_latent(trained, tmp_path, capsys):
     assert "2-D latent space" in capsys.readouterr().err
     assert cli.main(["generate", str(tmp_path / "nothing"), "--latent", "0", "0", "--out",
                      str(tmp_path / "x.glb")]) == 1
-    assert "not a run directory" in capsys.readouterr().err
+    assert "no such run directory or decoder file" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("at", ["grid", "peaks"])
