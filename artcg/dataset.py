@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .config import EXTRACTION_TABLES, config_json, load_config
-from .files import atomic_savez
+from .files import InputError, atomic_savez, read_npz
 from .augment import mirror_strands
 from .loops import HairFlow, LoopReport
 from .mesh import HairMesh, MeshError, load_mesh
@@ -84,6 +84,18 @@ def mesh_inputs(inputs, head=None):
 
 def mesh_name(path):
     return os.path.splitext(os.path.basename(path))[0]
+
+
+def style_names(files):
+    """``{path: name}``: each file's stem, or, where stems collide (good.obj and good.glb, or one name
+    in two folders), its file name, then its path: two styles never share a name."""
+    names = {f: mesh_name(f) for f in files}
+    for attempt in (os.path.basename, os.fspath):
+        stems = [names[f] for f in files]
+        for f in files:
+            if stems.count(names[f]) > 1:
+                names[f] = attempt(f)
+    return names
 
 
 def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, surface=None):
@@ -137,8 +149,59 @@ def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, sur
     return out, real, counts
 
 
-def extract_mesh(path, cfg, scalp, roots, mirror=False):
+# what a hair-card mesh looks like, for the warnings of :func:`not_hair_warnings`: measured on the 8
+# MakeHuman styles and 30 synthetic ones (quad share 1.00, isolated quads <= 31 %, afro01's single-quad
+# cards; at least 52 % of strands rooted), against triangle and quad soups (quad share 0.01, 98 % isolated)
+MIN_QUAD_SHARE, MAX_ISOLATED_QUADS, MIN_ROOTED_SHARE = 0.5, 0.75, 0.25
+
+
+def not_hair_warnings(mesh, rooted, strands):
+    """Why a mesh may not be hair cards, as messages (empty when it looks like hair).
+
+    Parameters
+    ----------
+    mesh : HairMesh
+    rooted, strands : int, strands kept after repair (rooted at the scalp), and found before it
+    """
+    said = []
+    faces = len(mesh.quads) + len(mesh.triangles) + mesh.ngons
+    if mesh.quad_share < MIN_QUAD_SHARE:
+        said.append(f"only {len(mesh.quads)} of {faces} faces ({mesh.quad_share:.0%}) make quads: "
+                    f"{len(mesh.triangles)} triangles could not be paired, {mesh.ngons} n-gons skipped")
+    isolated = mesh.isolated_quads()
+    if isolated > MAX_ISOLATED_QUADS * len(mesh.quads):
+        said.append(f"{isolated} of {len(mesh.quads)} quads share no edge with another quad: hair cards are "
+                    "strips of quads, this looks like a polygon soup")
+    if strands and rooted < MIN_ROOTED_SHARE * strands:
+        said.append(f"only {rooted} of {strands} strands start near the scalp: check --head and mesh.up")
+    return said
+
+
+def describe(report):
+    """One line for a mesh's report (what ``data_tools/extract.py`` prints), with its warnings after it."""
+    if "error" in report:
+        return f"SKIPPED {report['error']}"
+    skipped = []
+    for key, what in (("triangles_skipped", "triangles"), ("ngons_skipped", "n-gons"),
+                      ("closed_lines", "closed flow loops"), ("discarded_floating", "floating strands"),
+                      ("dropped_short", "short strands")):
+        if report.get(key):
+            skipped.append(f"{report[key]} {what}")
+    rec = f" ({report['quads_recovered']} recovered from triangles)" if report["quads_recovered"] else ""
+    tubes = f", {report['tubes']} tubes" if report["tubes"] else ""
+    line = (f"{report['name']}: {report['strands']} strands from {report['submeshes']} sub-meshes{tubes}, "
+            f"{report['quads']} quads{rec}, coverage {report['coverage']:.1%} (roots: {report['streamlines']} "
+            f"streamlines, {report['selected']} rooted strands, {report['passed_over']} passing over, "
+            f"{report['interpolated']} interpolated), {report['attached']} segments attached, "
+            f"skipped: {', '.join(skipped) or 'nothing'}, {report['seconds']:.2f} s")
+    return "\n".join([line] + [f"warning: {report['name']}: {w}" for w in report.get("warnings", [])])
+
+
+def extract_mesh(path, cfg, scalp, roots, mirror=False, name=None):
     """Extract one mesh (and its mirror image) into generative inputs.
+
+    ``name`` defaults to the file's stem (:func:`mesh_name`); the report's ``warnings`` say when the
+    mesh does not look like hair cards (:func:`not_hair_warnings`).
 
     Returns
     -------
@@ -155,19 +218,24 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False):
     rp = cfg["repair"]
     loops = LoopReport()
     flow = HairFlow(mesh.vertices, mesh.quads, scalp)
-    strands = flow.pivotal_strands(loops)
+    found = flow.pivotal_strands(loops)
     fix = RepairReport()
-    strands = repair(strands, scalp.distance, rp["root_vicinity"] * r, rp["attach_vicinity"] * r,
+    strands = repair(found, scalp.distance, rp["root_vicinity"] * r, rp["attach_vicinity"] * r,
                      rp["min_length"] * r, fix)
     if not strands:
+        why = "".join(f"; {w}" for w in not_hair_warnings(mesh, 0, 0))
         raise MeshError(f"{path}: no strand is rooted within repair.root_vicinity "
                         f"({rp['root_vicinity']} scalp radii) of the scalp; check --head, the scalp "
-                        f"sphere and mesh.up ({cfg['mesh']['up']!r}).")
+                        f"sphere and mesh.up ({cfg['mesh']['up']!r}){why}.")
     root_dist = scalp.distance(np.array([s[0] for s in strands])) / r
     surface = np.concatenate([mesh.vertices[np.unique(mesh.quads)], mesh.vertices[mesh.quads].mean(axis=1)])
-    versions = [(mesh_name(path), strands, False, surface)]
+    name = name or mesh_name(path)
+    warnings = not_hair_warnings(mesh, len(strands), len(found))
+    if name != mesh_name(path):
+        warnings.append(f"another input is also named {mesh_name(path)!r}: this style is named {name!r}")
+    versions = [(name, strands, False, surface)]
     if mirror:
-        versions.append((mesh_name(path) + "_mirror", mirror_strands(strands, scalp.center), True,
+        versions.append((name + "_mirror", mirror_strands(strands, scalp.center), True,
                          mirror_strands([surface], scalp.center)[0]))
     out = []
     for name, ss, mirrored, surf in versions:
@@ -175,6 +243,7 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False):
         report = {
             "name": name, "path": os.fspath(path),
             "quads": int(len(mesh.quads)), "quads_recovered": int(mesh.recovered),
+            "degenerate_quads": int(mesh.degenerate), "warnings": list(warnings),
             "triangles_skipped": int(len(mesh.triangles)), "ngons_skipped": int(mesh.ngons),
             **asdict(loops), **asdict(fix), "strands": len(ss), **counts,
             "coverage": float(real.mean()),
@@ -208,10 +277,10 @@ def _worker_init(cfg, head, mirror):
     _WORKER.update(cfg=cfg, scalp=scalp, roots=root_grid(scalp, cfg["roots"]), mirror=mirror)
 
 
-def _worker_run(path):
+def _worker_run(path, name=None):
     w = _WORKER
     try:
-        return path, extract_mesh(path, w["cfg"], w["scalp"], w["roots"], w["mirror"]), None
+        return path, extract_mesh(path, w["cfg"], w["scalp"], w["roots"], w["mirror"], name), None
     except Exception as exc:  # one bad file must not stop the batch
         msg = str(exc) if isinstance(exc, MeshError) else f"{path}: {type(exc).__name__}: {exc}"
         return path, None, msg
@@ -254,10 +323,14 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
     mirror = cfg["augment"]["mirror"] if mirror is None else bool(mirror)
     files = mesh_inputs(inputs, head)
     if not files:
-        raise ValueError(f"no mesh files found in {list(map(os.fspath, inputs))} "
+        raise InputError(f"no mesh files found in {list(map(os.fspath, inputs))} "
                          f"(looked for {', '.join(MESH_EXTENSIONS)})")
+    missing = [f for f in files if not os.path.isfile(f)]
+    if len(missing) == len(files):  # say so before asking for a head or a scalp sphere
+        raise InputError(f"no such mesh file or folder: {', '.join(map(os.fspath, missing))}")
     _worker_init(cfg, head, mirror)
     scalp, roots = _WORKER["scalp"], _WORKER["roots"]
+    names = style_names(files)
 
     bar = None
     if progress:
@@ -266,13 +339,13 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
     results = {}
     if jobs > 1 and len(files) > 1:
         with ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=(cfg, head, mirror)) as pool:
-            stream = pool.map(_worker_run, files)
+            stream = pool.map(_worker_run, files, [names[f] for f in files])
             for path, res, err in stream:
                 results[path] = (res, err)
                 _notify(on_mesh, res, err, path, bar)
     else:
         for path in files:
-            path, res, err = _worker_run(path)
+            path, res, err = _worker_run(path, names[path])
             results[path] = (res, err)
             _notify(on_mesh, res, err, path, bar)
     if bar is not None:
@@ -288,7 +361,7 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
             reports.extend(r[3] for r in res)
     if not items:
         errors = "; ".join(r["error"] for r in reports)
-        raise ValueError(f"nothing could be extracted: {errors}")
+        raise InputError(f"nothing could be extracted: {errors}")
     return Dataset(
         strands=np.stack([i[1] for i in items]),
         real=np.stack([i[2] for i in items]),
@@ -358,32 +431,24 @@ def save_dataset(path, ds: Dataset):
 
 
 def load_dataset(path) -> Dataset:
-    """Read a dataset .npz written by :func:`save_dataset` (no pickle)."""
+    """Read a dataset .npz written by :func:`save_dataset` (no pickle).
+
+    Every field is checked (:func:`_checked_dataset`); anything that is not a whole, valid dataset raises
+    one :class:`~artcg.files.InputError` naming the file and the problem.
+    """
     path = os.fspath(path)
-    try:
-        z = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such dataset file; make one with data_tools/extract.py") from None
-    except Exception as exc:
-        raise ValueError(f"{path}: not a dataset .npz ({type(exc).__name__}: {exc})") from None
-    try:
-        with z:
-            return _checked_dataset(path, {k: z[k] for k in z.files})
-    except ValueError:
-        raise
-    except Exception as exc:  # a truncated or corrupt array inside the zip
-        raise ValueError(f"{path}: not a readable dataset .npz ({type(exc).__name__}: {exc})") from None
+    return _checked_dataset(path, read_npz(path, "dataset .npz", "make one with data_tools/extract.py"))
 
 
 def _checked_dataset(path, z):
-    """A :class:`Dataset` from the arrays of a dataset file, every field checked (ValueError naming it)."""
+    """A :class:`Dataset` from the arrays of a dataset file, every field checked (InputError naming it)."""
     missing = [k for k in ("strands", "roots", "names", "scalp_center", "scalp_radius", "coverage", "config")
                if k not in z]
     if missing:
-        raise ValueError(f"{path}: not an artcg dataset, missing {', '.join(missing)}")
+        raise InputError(f"{path}: not an artcg dataset, missing {', '.join(missing)}")
 
     def bad(what):
-        return ValueError(f"{path}: {what}; re-extract it with data_tools/extract.py")
+        return InputError(f"{path}: {what}; re-extract it with data_tools/extract.py")
 
     strands = z["strands"]
     if strands.ndim != 4 or strands.shape[-1] != 3 or strands.shape[0] < 1 or strands.shape[2] < 2:
