@@ -21,7 +21,18 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
 from artcg.decoder import ExportError, export  # noqa: E402
+from artcg.files import InputError, check_output  # noqa: E402
 from artcg.model import RUN_FILES, load_model  # noqa: E402
+
+
+def _tolerance(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 <= value <= 1:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"{value} is not in [0, 1] scalp radii")
+    return value
 
 
 def main(argv=None):
@@ -29,26 +40,22 @@ def main(argv=None):
     ap.add_argument("run_dir", help="run directory written by train.py")
     ap.add_argument("--out", help="ONNX file to write (default RUN_DIR/decoder.onnx)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    ap.add_argument("--tolerance", type=float, default=1e-4, help="max strand error allowed, scalp radii")
+    ap.add_argument("--tolerance", type=_tolerance, default=1e-4,
+                    help="max strand error allowed, scalp radii (0-1; 0 demands exact parity)")
     args = ap.parse_args(argv)
+    out = args.out or os.path.join(args.run_dir, "decoder.onnx")
     try:
         model = load_model(args.run_dir)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    out = args.out or os.path.join(args.run_dir, "decoder.onnx")
-    if not out.lower().endswith(".onnx"):
-        print(f"error: {out}: the decoder is written as an .onnx file; give --out a name ending in .onnx",
-              file=sys.stderr)
-        return 1
-    run_files = {os.path.realpath(os.path.join(args.run_dir, f)) for f in RUN_FILES}
-    if os.path.realpath(out) in run_files or os.path.isdir(out):
-        print(f"error: {out} is one of the run's own files or a folder; choose another --out", file=sys.stderr)
-        return 1
-    try:
+        run_files = {os.path.realpath(os.path.join(args.run_dir, f)) for f in RUN_FILES}
+        if os.path.realpath(out) in run_files:
+            raise InputError(f"{out} is one of the run's own files; choose another --out")
+        check_output(out, (".onnx",), "decoder")
         r = export(model, out, args.dtype, args.tolerance)
-    except ExportError as exc:
+    except (InputError, ExportError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"error: {out}: cannot write the decoder ({exc.strerror or exc})", file=sys.stderr)
         return 1
     print(f"parity ({r['points_checked']} latent points, {args.dtype}): max strand error "
           f"{r['max_strand_error_units']:.3g} mesh units = {r['max_strand_error_radii']:.3g} scalp radii "

@@ -26,12 +26,11 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
 from artcg.config import ConfigError, generative_part, load_config  # noqa: E402
-from artcg.dataset import extract, load_dataset, synthetic_dataset  # noqa: E402
+from artcg.dataset import MESH_EXTENSIONS, describe, extract, load_dataset, synthetic_dataset  # noqa: E402
 from artcg.evaluate import leave_one_out, reconstruction  # noqa: E402
 from artcg.gp import GPLVMError  # noqa: E402
 from artcg.kernels import make_kernel  # noqa: E402
-from artcg.mesh import MeshError  # noqa: E402
-from artcg.files import save_png, write_json  # noqa: E402
+from artcg.files import InputError, check_output, save_png, write_json  # noqa: E402
 from artcg.model import RUN_FILES, save_model  # noqa: E402
 from artcg.training import check_training_data, train_model  # noqa: E402
 from artcg.plots import loss_image, manifold_image  # noqa: E402
@@ -117,8 +116,15 @@ def main(argv=None):
         make_kernel(t["kernel"], t["latent_dim"], t["ard"])
     except ValueError as exc:
         return fail(exc)
+    if os.path.exists(out) and not os.path.isdir(out):
+        return fail(f"{out} is a file; --out is the run directory to write, choose another name")
     if os.path.exists(out) and not os.path.isfile(os.path.join(out, "model.json")) and os.listdir(out):
         return fail(f"{out} exists and is not a run directory; choose another --out")
+    try:  # a read-only folder is found now, not after the training
+        check_output(os.path.join(out if os.path.isdir(out) else os.path.dirname(out), "model.json"),
+                     what="run directory")
+    except InputError as exc:
+        return fail(exc)
     restored = clean_stale(out)
     if restored:
         print(restored, file=sys.stderr)
@@ -131,10 +137,15 @@ def main(argv=None):
                     "--out, or pass --force to retrain and keep them in the new run")
 
     # 3. The data: generative inputs (n, S, P, 3) in mesh units.
+    if args.data is not None and not os.path.exists(args.data):
+        return fail(f"{args.data}: no such dataset .npz, mesh file or folder of meshes")
+    if os.path.isfile(args.data or "") and not args.data.lower().endswith((".npz",) + MESH_EXTENSIONS):
+        return fail(f"{args.data}: neither a dataset .npz (data_tools/extract.py) nor a mesh file "
+                    f"({', '.join(MESH_EXTENSIONS)})")
     try:
         if args.data is None:
             ds, source = synthetic_dataset(DEFAULT_DATA, DEFAULT_COUNT, DEFAULT_SEED, cfg, progress=True)
-        elif os.path.isfile(args.data) and args.data.endswith(".npz"):
+        elif os.path.isfile(args.data) and args.data.lower().endswith(".npz"):
             ds, source = load_dataset(args.data), args.data
             if args.config is None:
                 cfg.update({k: v for k, v in ds.config.items() if k != "train" and k in cfg})
@@ -145,8 +156,11 @@ def main(argv=None):
                             f"(differs in {', '.join(diff)}); re-extract it with data_tools/extract.py "
                             f"--config {args.config}, or leave out --config to use the dataset's")
         else:
-            ds, source = extract([args.data], cfg, head=args.head, mirror=args.mirror, progress=True), args.data
-    except (ValueError, MeshError, ConfigError) as exc:
+            # skipped files and meshes that do not look like hair are said as they come
+            ds = extract([args.data], cfg, head=args.head, mirror=args.mirror, progress=True,
+                         on_mesh=lambda r: ("error" in r or r["warnings"]) and print(describe(r), file=sys.stderr))
+            source = args.data
+    except InputError as exc:
         return fail(exc)
     strands = ds.strands.astype(np.float64)
     n, S, P, _ = strands.shape
@@ -186,8 +200,12 @@ def main(argv=None):
 
     # 6. Write the run directory under a temporary name, then rename it into place.
     parent = os.path.dirname(out)
-    os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.tmp-", dir=parent)
+    try:
+        os.makedirs(parent, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.tmp-", dir=parent)
+    except OSError as exc:
+        return fail(f"{out}: cannot write the run directory ({exc.strerror or exc})")
+    old = None
     try:
         save_png(manifold_image(model), os.path.join(tmp, "manifold.png"))
         save_png(loss_image(history), os.path.join(tmp, "loss.png"))
@@ -208,15 +226,23 @@ def main(argv=None):
         write_json(os.path.join(tmp, "metrics.json"), metrics)
         for f in user_files:  # --force: the user's files move into the new run
             os.replace(os.path.join(out, f), os.path.join(tmp, f))
-        old = None
         if os.path.exists(out):
             old = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.old-", dir=parent)
             os.replace(out, os.path.join(old, "run"))
         os.replace(tmp, out)
         if old:
             shutil.rmtree(old)
-    except BaseException:
+    except BaseException as exc:
+        if old and not os.path.exists(out):  # the swap failed half-way: the previous run goes back
+            os.replace(os.path.join(old, "run"), out)
+            shutil.rmtree(old, ignore_errors=True)
+        for f in user_files:  # and so do the user's files (--force), before the temporary run is removed
+            if os.path.exists(os.path.join(tmp, f)) and os.path.isdir(out):
+                os.replace(os.path.join(tmp, f), os.path.join(out, f))
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError):  # a full disk, a folder made read-only meanwhile
+            return fail(f"{out}: cannot write the run directory ({exc.strerror or exc}); the previous run, "
+                        "if any, is unchanged")
         raise
     print(f"wrote {out}: model.npz, model.json, metrics.json, manifold.png, loss.png "
           f"(train error {recon.mean() / radius:.4f} scalp radii)")

@@ -344,6 +344,9 @@ def cards_from_config(strands, scalp_center, scalp_radius, cfg):
                       c["crossed"], cfg["repair"]["min_length"], c["v_scale"])
 
 
+CARD_FORMATS = (".obj", ".glb", ".gltf", ".ply")
+
+
 def write_cards(cards, path, material=None):
     """Write cards, atomically, with the hair material when given (:class:`artcg.material.HairMaterial`).
 
@@ -359,8 +362,8 @@ def write_cards(cards, path, material=None):
 
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
-    if ext not in (".obj", ".glb", ".gltf", ".ply"):
-        raise ValueError(f"{path}: unknown card format {ext!r}; use .obj, .glb, .gltf or .ply")
+    if ext not in CARD_FORMATS:
+        raise ValueError(f"{path}: unknown card format {ext!r}; use {', '.join(CARD_FORMATS)}")
     if ext == ".obj":
         stem = os.path.splitext(os.path.basename(path))[0]
         head = b"# artcg hair cards\n"

@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 
+from .files import InputError, check_output
+
 
 def _head(path):
     if path is None:
@@ -87,10 +89,13 @@ def _config(source, args):
 
 
 def cmd_generate(args):
-    from .cards import write_cards
+    from .cards import CARD_FORMATS, write_cards
     from .generate import Source, generate
     from .material import hair_material
 
+    check_output(args.out, CARD_FORMATS, "hair cards")  # both outputs before any work, so none is half done
+    if args.strands:
+        check_output(args.strands, (".npz",), "strands file")
     source = Source(args.model)
     cfg = _config(source, args)
     hair = generate(source, args.latent, _head(args.head), args.min_likelihood, cfg)
@@ -116,6 +121,7 @@ def cmd_preview(args):
     from .scalp import Scalp
     from .scalp_repair import push_outside
 
+    check_output(args.out, (".png",), "preview sheet")
     source = Source(args.model)
     cfg = _config(source, args)
     latent, uv = preview_points(source, args.grid, args.at)
@@ -217,14 +223,15 @@ def main(argv=None):
     w.set_defaults(run=cmd_serve)
 
     args = ap.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
-    from .config import ConfigError
     from .serve import ServeError
     from .generate import LikelihoodError
-    from .mesh import MeshError
     try:
         return args.run(args)
-    except (LikelihoodError, MeshError, ConfigError, ServeError, ValueError, FileNotFoundError, OSError) as exc:
+    except (InputError, LikelihoodError, ServeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # writing: a full disk, a folder made read-only meanwhile
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 1
 
 

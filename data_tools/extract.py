@@ -15,30 +15,21 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from artcg.config import ConfigError, load_config  # noqa: E402
-from artcg.dataset import extract, save_dataset  # noqa: E402
+from artcg.dataset import describe, extract, save_dataset  # noqa: E402
+from artcg.files import InputError, check_output  # noqa: E402
 
 
-def summary(report):
-    if "error" in report:
-        return f"SKIPPED {report['error']}"
-    skipped = []
-    if report["triangles_skipped"]:
-        skipped.append(f"{report['triangles_skipped']} triangles")
-    if report["ngons_skipped"]:
-        skipped.append(f"{report['ngons_skipped']} n-gons")
-    if report["closed_lines"]:
-        skipped.append(f"{report['closed_lines']} closed flow loops")
-    if report["discarded_floating"]:
-        skipped.append(f"{report['discarded_floating']} floating strands")
-    if report["dropped_short"]:
-        skipped.append(f"{report['dropped_short']} short strands")
-    rec = f" ({report['quads_recovered']} recovered from triangles)" if report["quads_recovered"] else ""
-    tubes = f", {report['tubes']} tubes" if report["tubes"] else ""
-    return (f"{report['name']}: {report['strands']} strands from {report['submeshes']} sub-meshes{tubes}, "
-            f"{report['quads']} quads{rec}, coverage {report['coverage']:.1%} (roots: {report['streamlines']} "
-            f"streamlines, {report['selected']} rooted strands, {report['passed_over']} passing over, "
-            f"{report['interpolated']} interpolated), {report['attached']} segments attached, "
-            f"skipped: {', '.join(skipped) or 'nothing'}, {report['seconds']:.2f} s")
+def _jobs(text):
+    try:
+        jobs = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 1 <= jobs <= MAX_JOBS:
+        raise argparse.ArgumentTypeError(f"{jobs} is not in [1, {MAX_JOBS}]")
+    return jobs
+
+
+MAX_JOBS = 64
 
 
 def main(argv=None):
@@ -47,20 +38,25 @@ def main(argv=None):
     ap.add_argument("--out", required=True, help="dataset .npz to write")
     ap.add_argument("--config", default=None, help="TOML config (default: built-in = configs/default.toml)")
     ap.add_argument("--head", default=None, help="reference head mesh: fits the scalp sphere, measures root distances")
-    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
+    ap.add_argument("--jobs", type=_jobs, default=1, help=f"worker processes (1-{MAX_JOBS})")
     ap.add_argument("--mirror", action="store_true", default=None, help="add left-right mirrored copies")
     args = ap.parse_args(argv)
     try:
+        check_output(args.out, (".npz",), "dataset")  # before the work, not after it
         cfg = load_config(args.config)
         ds = extract(args.inputs, cfg, head=args.head, mirror=args.mirror, jobs=args.jobs, progress=True,
-                     on_mesh=lambda r: print(summary(r), file=sys.stderr))
-    except (ConfigError, ValueError) as exc:
+                     on_mesh=lambda r: print(describe(r), file=sys.stderr))
+        save_dataset(args.out, ds)
+    except (InputError, ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    save_dataset(args.out, ds)
+    except OSError as exc:
+        print(f"error: {args.out}: cannot write the dataset ({exc.strerror or exc})", file=sys.stderr)
+        return 1
     n_bad = sum("error" in r for r in ds.reports)
+    n_warn = sum(bool(r.get("warnings")) for r in ds.reports)
     print(f"wrote {args.out}: {len(ds)} hairstyles x {ds.strands.shape[1]} roots x {ds.strands.shape[2]} points"
-          f"{f', {n_bad} files skipped' if n_bad else ''}")
+          f"{f', {n_bad} files skipped' if n_bad else ''}{f', {n_warn} with warnings' if n_warn else ''}")
     return 0
 
 
