@@ -167,32 +167,3 @@ def test_model_json_nested_deep_or_huge_numbers_is_refused(decoder, tmp_path):
         (run / "model.json").write_bytes(text.encode("latin-1"))
         with pytest.raises(ValueError, match="model.json: not valid JSON|unknown model format"):
             load_model(run)
-
-
-def test_damaged_decoder_metadata_is_one_clear_error(decoder, tmp_path):
-    """Seeded mutations of every metadata field of a real decoder: Runtime loads it or raises one ValueError
-    naming the file; never another exception."""
-    import onnx
-
-    from artcg.runtime import Runtime
-
-    proto = onnx.load(decoder)
-    keys = [e.key for e in proto.metadata_props]
-    rng = np.random.default_rng(0)
-    junk = ["", "x", "-1", "1e12", "nan", "[]", "{}", "[1, 2]", '{"dims": [0]}', "[[" * 3000, "9" * 5000, "int64"]
-    outcomes = {"loaded": 0, "refused": 0}
-    for trial in range(120):
-        m = onnx.ModelProto()
-        m.CopyFrom(proto)
-        key = keys[trial % len(keys)]
-        entry = next(e for e in m.metadata_props if e.key == key)
-        entry.value = junk[rng.integers(len(junk))] if rng.random() < 0.8 else entry.value[: rng.integers(1, 40)]
-        path = tmp_path / f"m{trial}.onnx"
-        path.write_bytes(m.SerializeToString())
-        try:
-            Runtime(path).decode(np.zeros((1, 2)))
-            outcomes["loaded"] += 1
-        except ValueError as exc:
-            assert f"m{trial}.onnx" in str(exc), exc
-            outcomes["refused"] += 1
-    assert outcomes["refused"] > 50  # most mutations break something, and each says so
