@@ -257,3 +257,43 @@ def test_write_failures_during_the_work_are_one_line(world, tmp_path, capsys, mo
     assert rc == 1 and "No space left on device" in err and "Traceback" not in err
     assert (out / "model.json").read_bytes() == before and (out / "notes.txt").read_text() == "mine"
     assert sorted(os.listdir(tmp_path)) == ["run"]
+
+
+def test_model_arrays_of_shapes_that_do_not_fit_are_refused(world, tmp_path, capsys):
+    """model.npz with its mean cut short (or an array missing): one line naming model.npz, for export.py and
+    artcg generate alike."""
+    run = tmp_path / "run"
+    shutil.copytree(world["run"], run)
+    with np.load(run / "model.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    for change, message in ((lambda a: a.update(mean=a["mean"][:10]), "shapes do not fit together"),
+                            (lambda a: a.pop("X"), "shapes do not fit together"),
+                            (lambda a: a.pop("raw_noise"), "array 'raw_noise' is missing")):
+        bad = dict(arrays)
+        change(bad)
+        np.savez(run / "model.npz", **bad)
+        for main, argv in ((export_cli.main, [str(run), "--out", str(tmp_path / "x.onnx")]),
+                           (cli.main, ["generate", str(run), "--latent", "0", "0", "--out", str(tmp_path / "h.obj")])):
+            rc, err = _run(main, argv, capsys)
+            assert rc == 1 and "model.npz" in err and message in err and "Traceback" not in err, err
+    assert sorted(os.listdir(tmp_path)) == ["run"]
+
+
+def test_a_decoder_with_an_int64_latent_input_is_refused(world, tmp_path, capsys):
+    """A graph that takes int64 latents, with a real decoder's metadata: refused on load, naming the file."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    real = onnx.load(world["onnx"])
+    graph = helper.make_graph([helper.make_node("Identity", ["latent"], [n]) for n in ("strands",)], "int",
+                              [helper.make_tensor_value_info("latent", TensorProto.INT64, ["B", 2])],
+                              [helper.make_tensor_value_info("strands", TensorProto.INT64, None)])
+    bad = helper.make_model(graph, opset_imports=real.opset_import)
+    bad.ir_version = real.ir_version
+    for entry in real.metadata_props:
+        bad.metadata_props.add(key=entry.key, value=entry.value)
+    target = tmp_path / "int.onnx"
+    target.write_bytes(bad.SerializeToString())
+    rc, err = _run(cli.main, ["generate", str(target), "--latent", "0", "0", "--out", str(tmp_path / "h.obj")],
+                   capsys)
+    assert rc == 1 and "int.onnx" in err and "latent input" in err and "Traceback" not in err, err
