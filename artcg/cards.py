@@ -97,6 +97,26 @@ def _unit(v):
     return v / np.maximum(_norm(v), 1e-12)
 
 
+def _cross(a, b):
+    """``np.cross`` over the last axis, written out: about twice as fast on these small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
+def _tangents(strands):
+    """Unit tangents (S, K, 3): central differences inside, one-sided at the ends (``np.gradient``'s)."""
+    d = np.empty_like(strands)
+    d[:, 1:-1] = 0.5 * (strands[:, 2:] - strands[:, :-2])
+    d[:, 0] = strands[:, 1] - strands[:, 0]
+    d[:, -1] = strands[:, -1] - strands[:, -2]
+    return _unit(d)
+
+
 def ribbon_frames(strands, scalp_center):
     """Per-point tangent, side and normal directions (each (S, K, 3)) of ribbons on the scalp.
 
@@ -108,23 +128,36 @@ def ribbon_frames(strands, scalp_center):
     sides stay consistent through turns and cards never twist. normal = side x
     tangent, pointing away from the head.
     """
-    t = _unit(np.gradient(strands, axis=1))
+    t = _tangents(strands)
     radial = _unit(strands - np.asarray(scalp_center))
-    on_scalp = np.cross(t, radial)
-    strength = np.clip(_norm(on_scalp)[..., 0] / TANGENT_BLEND, 0.0, 1.0)         # (S, K)
-    on_scalp = _unit(on_scalp)
+    on_scalp = _cross(t, radial)
+    length = _norm(on_scalp)
+    strength = np.clip(length[..., 0] / TANGENT_BLEND, 0.0, 1.0)                   # (S, K)
+    on_scalp = on_scalp / np.maximum(length, 1e-12)
     side = np.empty_like(t)
     # the first point: tangent to the scalp, or a horizontal side for a root heading straight out
-    first = np.cross(t[:, 0], [0.0, 1.0, 0.0])
+    first = _cross(t[:, 0], np.array([0.0, 1.0, 0.0]))
     first = np.where(_norm(first) > 1e-9, _unit(first), [1.0, 0.0, 0.0])
     side[:, 0] = _unit(strength[:, :1] * on_scalp[:, 0] + (1.0 - strength[:, :1]) * first)
+    # Where every later point has its full scalp side (strength 1, the usual case), each side is
+    # +-on_scalp with the sign of its dot with the previous side: a running product of signs. The
+    # strands with a point heading out of the scalp are carried along point by point.
+    dots = np.concatenate([np.einsum("sc,sc->s", side[:, 0], on_scalp[:, 1])[:, None],
+                           np.einsum("skc,skc->sk", on_scalp[:, 1:-1], on_scalp[:, 2:])], axis=1)  # (S, K-1)
+    fast = (strength[:, 1:] >= 1.0).all(1) & (dots != 0).all(1)
+    signs = np.cumprod(np.where(dots[fast] < 0, -1.0, 1.0), axis=1)
+    side[fast, 1:] = signs[..., None] * on_scalp[fast, 1:]
+    slow = np.flatnonzero(~fast)
     for k in range(1, t.shape[1]):  # along the strand, vectorised over strands (K is small)
-        carried = side[:, k - 1] - np.einsum("sc,sc->s", side[:, k - 1], t[:, k])[:, None] * t[:, k]
-        carried = np.where(_norm(carried) > 1e-9, _unit(carried), side[:, k - 1])
-        sign = np.where(np.einsum("sc,sc->s", on_scalp[:, k], carried) < 0, -1.0, 1.0)[:, None]
-        w = strength[:, k:k + 1]
-        side[:, k] = _unit(w * sign * on_scalp[:, k] + (1.0 - w) * carried)
-    normal = _unit(np.cross(side, t))
+        if len(slow) == 0:
+            break
+        prev, tk = side[slow, k - 1], t[slow, k]
+        carried = prev - np.einsum("sc,sc->s", prev, tk)[:, None] * tk
+        carried = np.where(_norm(carried) > 1e-9, _unit(carried), prev)
+        sign = np.where(np.einsum("sc,sc->s", on_scalp[slow, k], carried) < 0, -1.0, 1.0)[:, None]
+        w = strength[slow, k:k + 1]
+        side[slow, k] = _unit(w * sign * on_scalp[slow, k] + (1.0 - w) * carried)
+    normal = _cross(side, t)  # unit already: side is a unit vector across the unit tangent
     # normals away from the head: flip the whole card (and its side, keeping handedness) if needed
     out = np.sign(np.einsum("skc,skc->s", normal, radial))
     out[out == 0] = 1.0
@@ -155,12 +188,17 @@ def card_widths(strands, across, width, seg):
     return np.where(lone, 0.0, np.minimum(w, point_cap))
 
 
-def _folded(left, right):
-    """Quads (left_j, right_j, right_j+1, left_j+1) of ribbons (n, k, 3) that fold: (n, k-1) bool whose
-    two triangles face opposite ways, and (n, k-2) bool rows where two neighbouring quads do."""
+def _triangle_normals(left, right):
+    """Winding normals (not unit) of the two triangles of each quad (left_j, right_j, right_j+1, left_j+1)
+    of ribbons (n, k, 3): (left_j, right_j, right_j+1) and (left_j, right_j+1, left_j+1), each (n, k-1, 3)."""
     a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
-    n1 = np.cross(b - a, c - a)
-    n2 = np.cross(c - a, d - a)
+    ac = c - a
+    return _cross(b - a, ac), _cross(ac, d - a)
+
+
+def _folded(n1, n2):
+    """From a ribbon's triangle normals (:func:`_triangle_normals`): (n, k-1) bool, quads whose two
+    triangles face opposite ways, and (n, k-2) bool, rows where two neighbouring quads do."""
     quad = n1 + n2
     return (np.einsum("nkc,nkc->nk", n1, n2) < 0,
             np.einsum("nkc,nkc->nk", quad[:, :-1], quad[:, 1:]) < 0)
@@ -228,7 +266,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     if n == 0:
         return empty
     _, side, normal = ribbon_frames(s, scalp_center)
-    seg = _norm(np.diff(s, axis=1))[..., 0]                                       # (n, k-1)
+    seg = seg_all[real] if segments is None else _norm(np.diff(s, axis=1))[..., 0]  # (n, k-1)
     v = arclength_fraction(s, seg)                                                # (n, k) 0 at root, 1 at tip
     if v_scale == "card":
         tex_v = v
@@ -247,7 +285,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         # a quad whose two ends span opposite ways about its segment folds at any width (a hairpin
         # turn): it is pinched to a point at its narrower end, which leaves a triangle, never a bow-tie
         e = np.diff(s, axis=1)
-        pinch = np.einsum("nkc,nkc->nk", np.cross(across[:, :-1], e), np.cross(across[:, 1:], e)) < 0
+        pinch = np.einsum("nkc,nkc->nk", _cross(across[:, :-1], e), _cross(across[:, 1:], e)) < 0
         if pinch.any():
             at_end = w[:, 1:] <= w[:, :-1]
             w[:, 1:][pinch & at_end] = 0.0
@@ -279,12 +317,12 @@ def _fold_free(s, across, facing, w):
     """
     w = w.copy()
     normals = np.empty(s.shape[:2] + (2, 3))
-    live = np.arange(len(s))
+    live = slice(None)  # all cards in the first pass, then those still in trouble
     for n_pass in range(FOLD_PASSES + 1):
         half = 0.5 * w[live, :, None] * across[live]
-        left, right = s[live] - half, s[live] + half
-        normals[live], against = _vertex_normals(left, right, facing[live])
-        bad, crease = _folded(left, right)
+        n1, n2 = _triangle_normals(s[live] - half, s[live] + half)
+        normals[live], against = _vertex_normals(n1, n2, facing[live])
+        bad, crease = _folded(n1, n2)
         pinch = against.any(2)
         pinch[:, 1:-1] |= crease
         pinch &= w[live] > 0  # a row pinched already is a point: its quads are triangles that share nothing
@@ -296,44 +334,83 @@ def _fold_free(s, across, facing, w):
         shrink[:, :-1][bad] = 0.5
         shrink[:, 1:][bad] = 0.5
         w[live] = np.where(pinch, 0.0, sub * shrink)
-        live = live[trouble]
+        live = np.flatnonzero(trouble) if isinstance(live, slice) else live[trouble]
     return w, normals
 
 
-def _vertex_normals(left, right, facing):
+def _vertex_normals(n1, n2, facing):
     """Vertex normals (n, k, 2, 3) that agree with the winding of the triangles they touch, and (n, k, 2)
     bool: vertices where one touching triangle still faces away.
 
-    Each vertex starts from the sum of its quads' winding normals (both
-    triangles of each); where a triangle touching it faces away from it (a
-    sharp turn of the ribbon), that triangle's normal is added again, up to
-    ``NORMAL_PASSES`` times (a perceptron step: it converges when the triangles
-    at the vertex lie within a half-space). A vertex whose triangles have no
-    area (zero width) takes the frame normal ``facing``.
+    ``n1``, ``n2`` (n, k-1, 3) are the quads' triangle normals (:func:`_triangle_normals`). Each vertex
+    starts from the sum of its quads' unit winding normals (both triangles of each); where a triangle
+    touching it faces away from it (a sharp turn of the ribbon), that triangle's normal is added again,
+    up to ``NORMAL_PASSES`` times (a perceptron step: it converges when the triangles at the vertex lie
+    within a half-space), on the cards that need it. A vertex whose triangles have no area (zero width)
+    takes the frame normal ``facing``.
     """
-    a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
-    t1 = _unit(np.cross(b - a, c - a))                    # triangle (left_j, right_j, right_j+1)
-    t2 = _unit(np.cross(c - a, d - a))                    # triangle (left_j, right_j+1, left_j+1)
-    # (row offset, side) of the quad corners each triangle touches
-    touch = [((0, 0), t1), ((0, 1), t1), ((1, 1), t1), ((0, 0), t2), ((1, 1), t2), ((1, 0), t2)]
-    out = np.zeros(left.shape[:2] + (2, 3))
+    l1, l2 = _norm(n1), _norm(n2)
+    t1, t2 = n1 / np.maximum(l1, 1e-12), n2 / np.maximum(l2, 1e-12)
+    has1, has2 = l1[..., 0] > 0.5e-12, l2[..., 0] > 0.5e-12  # triangles with area (a unit normal)
+    k = n1.shape[1] + 1
     quad = t1 + t2
-    for row in (0, 1):
-        out[:, row:out.shape[1] - 1 + row] += quad[:, :, None]
-    area = [_norm(t1)[..., 0] > 0.5, _norm(t2)[..., 0] > 0.5]    # unit normals: 0 where no area
+    start = np.empty(n1.shape[:1] + (k, 3))  # each row: the sum of the quads on either side of it
+    start[:, 0], start[:, -1] = quad[:, 0], quad[:, -1]
+    np.add(quad[:, :-1], quad[:, 1:], out=start[:, 1:-1])
+    # both sides of a row start alike: a card none of whose triangles faces away from its starting
+    # normals (most cards) keeps them; the others take the perceptron steps
+    away = ((((np.einsum("nkc,nkc->nk", start[:, :-1], t1) <= 0) | (np.einsum("nkc,nkc->nk", start[:, 1:], t1) <= 0))
+             & has1)
+            | (((np.einsum("nkc,nkc->nk", start[:, :-1], t2) <= 0) | (np.einsum("nkc,nkc->nk", start[:, 1:], t2) <= 0))
+               & has2))
+    steps = np.flatnonzero(away.any(1))
+    out = np.empty(start.shape[:2] + (2, 3))
+    out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing)
+    against = np.zeros(out.shape[:3], bool)
+    if len(steps):
+        o, against[steps] = _perceptron(np.repeat(start[steps, :, None], 2, axis=2), t1[steps], t2[steps],
+                                        has1[steps], has2[steps])
+        out[steps] = _unit_or(o, facing[steps, :, None])
+    return out, against
+
+
+def _unit_or(v, fallback):
+    """Unit vectors of v, and ``fallback`` (broadcast to v) where v has no length."""
+    n = _norm(v)
+    out = v / np.maximum(n, 1e-300)
+    none = n[..., 0] <= 1e-9
+    if none.any():
+        out[none] = np.broadcast_to(fallback, v.shape)[none]
+    return out
+
+
+def _perceptron(out, t1, t2, has1, has2):
+    """The perceptron steps of :func:`_vertex_normals` on vertex normals ``out`` (n, k, 2, 3), in place;
+    returns them and the (n, k, 2) vertices where a touching triangle still faces away."""
+    k = out.shape[1]
+    against = np.zeros(out.shape[:3], bool)
+    rows = slice(None)  # the cards checked: all in the first pass, then only those a step changed
     for n_pass in range(NORMAL_PASSES + 1):
-        against = np.zeros(out.shape[:3], bool)
-        for (row, side), tri in touch:
-            view = out[:, row:out.shape[1] - 1 + row, side]
-            wrong = ((view * tri).sum(-1) <= 0) & area[tri is t2]
+        sub, a, b, has_a, has_b = out[rows], t1[rows], t2[rows], has1[rows], has2[rows]
+        hit = np.zeros(sub.shape[:3], bool)
+        # (row offset, side) of the quad corners each triangle touches, in a fixed order: each step
+        # sees the steps before it (the browser's port does the same)
+        for row, side, tri, has in ((0, 0, a, has_a), (0, 1, a, has_a), (1, 1, a, has_a),
+                                    (0, 0, b, has_b), (1, 1, b, has_b), (1, 0, b, has_b)):
+            view = sub[:, row:k - 1 + row, side]
+            wrong = (np.einsum("nkc,nkc->nk", view, tri) <= 0) & has
             if wrong.any():
-                against[:, row:out.shape[1] - 1 + row, side] |= wrong
+                hit[:, row:k - 1 + row, side] |= wrong
                 if n_pass < NORMAL_PASSES:
                     view[wrong] += 2.0 * tri[wrong]
-        if not against.any():
+        against[rows] = hit
+        if not isinstance(rows, slice) and n_pass < NORMAL_PASSES:
+            out[rows] = sub  # an index array took a copy
+        changed = np.flatnonzero(hit.any(axis=(1, 2)))
+        if len(changed) == 0:
             break
-    n = _norm(out)
-    return np.where(n > 1e-9, out / np.maximum(n, 1e-300), facing[:, :, None]), against
+        rows = changed if isinstance(rows, slice) else rows[changed]
+    return out, against
 
 
 def cards_from_config(strands, scalp_center, scalp_radius, cfg):

@@ -70,6 +70,9 @@ class Scalp:
         neck, or far under the chin, the nearest sample is on the rim and its
         normal says nothing.
         """
+        if self._tree is None:  # the sphere: no normal needed
+            d = np.asarray(points, np.float64).reshape(-1, 3) - self.center
+            return np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radius
         return self.height_and_normal(points)[0]
 
     def height_and_normal(self, points):
@@ -77,7 +80,7 @@ class Scalp:
         p = np.asarray(points, np.float64).reshape(-1, 3)
         if self._tree is None:
             d = p - self.center
-            n = np.linalg.norm(d, axis=1)
+            n = np.sqrt(np.einsum("ij,ij->i", d, d))
             return n - self.radius, d / np.maximum(n, 1e-12)[:, None]
         lo, hi = self._box
         test = np.flatnonzero(((p >= lo) & (p <= hi)).all(1))

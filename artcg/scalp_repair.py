@@ -14,7 +14,7 @@ import numpy as np
 SEGMENT_SAMPLES = 8   # points tested inside each segment (t = 1/9 .. 8/9)
 SEGMENT_PASSES = 60   # lifts of segments that still cut through the head (most need 1-3)
 RISE = 10.0           # a point at depth h inside rises to min(margin, RISE * h) above the surface
-SOFT_POWER = 4        # soft maximum of lifts: weights |lift|^(2 * SOFT_POWER)
+SOFT_POWER = 4        # soft maximum of lifts: weights |lift|^(2 * SOFT_POWER) (_soft_power squares twice)
 NEAREST_PASSES = 6    # ... the first of them along the nearest normal, the rest radially
 
 
@@ -69,7 +69,8 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     shortened = np.zeros(len(x), bool)
     if len(todo):
         x[todo], cut[todo], shortened[todo] = _repair(x[todo], scalp, m, smooth)
-    after = float(scalp.inside(x.reshape(-1, 3)).mean()) if x.size else 0.0
+    # only repaired strands can have moved: against the sphere the others had no point inside
+    after = float(scalp.inside(x[todo].reshape(-1, 3)).sum() / max(inside.size, 1)) if len(todo) else 0.0
     return x.reshape(shape), {"inside_before": float(inside.mean()) if inside.size else 0.0, "inside_after": after,
                               "segments_inside_after": float(cut.mean()) if cut.size else 0.0,
                               "strands_shortened": float(shortened.mean()) if len(x) else 0.0}
@@ -81,8 +82,8 @@ def _clear_of_sphere(x, scalp):
     e = np.diff(x, axis=1)
     ee = np.einsum("nkc,nkc->nk", e, e)
     t = np.clip(-np.einsum("nkc,nkc->nk", a, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
-    closest = np.linalg.norm(a + t[..., None] * e, axis=-1)
-    return (closest >= scalp.radius).all(1)
+    closest = a + t[..., None] * e
+    return (np.einsum("nkc,nkc->nk", closest, closest) >= scalp.radius ** 2).all(1)
 
 
 def _repair(x, scalp, m, smooth):
@@ -169,10 +170,17 @@ def _radial_exit(points, scalp, step=0.1, refine=6):
     return out
 
 
+def _soft_power(sq):
+    """|v| ** (2 * SOFT_POWER) from squared lengths |v|^2: two squarings (SOFT_POWER = 4), cheaper than pow."""
+    sq2 = sq * sq
+    return sq2 * sq2
+
+
 def _lift_segments(x, scalp, m):
     """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
     N, P, _ = x.shape
     live = np.arange(N)
+    moved = np.zeros(N, bool)  # strands with a segment inside in some pass: the others were clean, and stay
     for n_pass in range(SEGMENT_PASSES + 1):
         y = x[live]
         pts, t = _segment_samples(y)
@@ -181,6 +189,7 @@ def _lift_segments(x, scalp, m):
         h = scalp.height(pts.reshape(-1, 3)).reshape(pts.shape[:3])
         bad = h < -scalp.radius * 1e-9
         hit = bad.any(2)
+        moved[live[hit.any(1)]] = True
         if not hit.any() or n_pass == SEGMENT_PASSES:
             break
         push = np.zeros(pts.shape)
@@ -193,11 +202,11 @@ def _lift_segments(x, scalp, m):
         push[bad] = lifted - q
         # the segment's lift: its samples' lifts weighted by a high power of their size (a soft
         # maximum: the deepest dominates), not an argmax, so the lift changes smoothly with the strand
-        w = (push * push).sum(-1) ** SOFT_POWER                              # (n, P-1, k)
+        w = _soft_power(np.einsum("nkjc,nkjc->nkj", push, push))             # (n, P-1, k)
         total = w.sum(2)
         wn = w / np.maximum(total, 1e-300)[..., None]
-        d = (wn[..., None] * push).sum(2)                                    # (n, P-1, 3)
-        tj = np.where(total > 0, (wn * t).sum(2), 0.5)
+        d = np.einsum("nkj,nkjc->nkc", wn, push)                             # (n, P-1, 3)
+        tj = np.where(total > 0, wn @ t, 0.5)
         # a segment moves rigidly by d; the first one turns about its fixed root (its far end moves d / t)
         ends = np.zeros((len(y), P, 2, 3))
         ends[:, 1:, 0] = d                               # as the far end of segment k - 1
@@ -205,12 +214,15 @@ def _lift_segments(x, scalp, m):
         ends[:, :-1, 1] = d                              # as the near end of segment k (never the root)
         ends[:, 0, 1] = 0.0
         # a point shared by two segments takes their lifts' soft maximum too
-        we = (ends * ends).sum(-1) ** SOFT_POWER
-        move = (we[..., None] * ends).sum(2) / np.maximum(we.sum(2), 1e-300)[..., None]
+        we = _soft_power(np.einsum("nkjc,nkjc->nkj", ends, ends))
+        move = np.einsum("npj,npjc->npc", we, ends) / np.maximum(we.sum(2), 1e-300)[..., None]
         # a moved end can land low where the head curves: back to the margin
         x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
         live = live[hit.any(1)]
-    # the final check covers every strand: against a head mesh a point raised along one sample's normal
-    # can still be below another's, and the raise in a strand's last pass can move it
-    pts, _ = _segment_samples(x)
-    return scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+    # the final check covers every strand a pass moved: against a head mesh a point raised along one
+    # sample's normal can still be below another's, and the raise in a strand's last pass can move it
+    cut = np.zeros((N, P - 1), bool)
+    if moved.any():
+        pts, _ = _segment_samples(x[moved])
+        cut[moved] = scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+    return cut
