@@ -94,9 +94,7 @@ function draw(repaired) {
   g.setAttribute("position", new THREE.BufferAttribute(cards.positions, 3));
   g.setAttribute("normal", new THREE.BufferAttribute(cards.normals, 3));
   g.setAttribute("uv", new THREE.BufferAttribute(cards.uv, 2));
-  const tri = new Uint32Array(cards.quads.length * 6);
-  cards.quads.forEach(([a, b, c, d], i) => tri.set([a, b, c, a, c, d], 6 * i));
-  g.setIndex(new THREE.BufferAttribute(tri, 1));
+  g.setIndex(new THREE.BufferAttribute(cards.triangles, 1));
   cardMesh.geometry.dispose(); cardMesh.geometry = g;
   const seg = new Float32Array(S * (P - 1) * 6);
   for (let s = 0, j = 0; s < S; s++) for (let k = 0; k < P - 1; k++, j += 6) {
