@@ -277,9 +277,15 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         raise ValueError(f"unknown v_scale {v_scale!r}; use one of {', '.join(V_SCALES)}")
     asked = width * scalp_radius * taper(v, profile, tip)                         # (n, k)
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
-    verts, norms, uvs, quads, owner, widths = [], [], [], [], [], []
-    base = 0
-    strand_ids = np.flatnonzero(real)
+    # per ribbon the same layout: per strand k rows of (left, right) vertices, u 0 | 1 across, v along
+    uv = np.empty((n, k, 2, 2))
+    uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
+    uv[:, :, :, 1] = tex_v[:, :, None]
+    uv = uv.reshape(-1, 2)
+    left = (np.arange(n)[:, None] * k + np.arange(k - 1)[None, :]).reshape(-1) * 2  # (n (k-1),) left vertex
+    quad = np.stack([left, left + 1, left + 3, left + 2], axis=-1)   # its normal is across x tangent = ``facing``
+    owner = np.repeat(np.flatnonzero(real), k - 1)
+    parts = []
     for across, facing in ribbons:
         w = card_widths(s, across, asked, seg)
         # a quad whose two ends span opposite ways about its segment folds at any width (a hairpin
@@ -292,18 +298,17 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
             w[:, :-1][pinch & ~at_end] = 0.0
         w, normals = _fold_free(s, across, facing, w)
         half = 0.5 * w[..., None] * across
-        verts.append(np.stack([s - half, s + half], axis=2).reshape(-1, 3))       # per strand: k rows x 2
-        norms.append(normals.reshape(-1, 3))
-        uvs.append(np.stack([np.stack([np.zeros_like(tex_v), tex_v], -1), np.stack([np.ones_like(tex_v), tex_v], -1)],
-                            axis=2).reshape(-1, 2))
-        i = base + (np.arange(n)[:, None] * k + np.arange(k - 1)[None, :]) * 2      # (n, k-1) left vertex
-        # (left_j, right_j, right_j+1, left_j+1): its normal is across x tangent = ``facing``
-        quads.append(np.stack([i, i + 1, i + 3, i + 2], axis=-1).reshape(-1, 4))
-        owner.append(np.repeat(strand_ids, k - 1))
-        widths.append(w)
-        base += n * k * 2
-    return Cards(np.concatenate(verts), np.concatenate(quads), np.concatenate(uvs), np.concatenate(norms),
-                 np.concatenate(owner), widths[0])
+        verts = np.empty((n, k, 2, 3))
+        np.subtract(s, half, out=verts[:, :, 0])
+        np.add(s, half, out=verts[:, :, 1])
+        parts.append((verts.reshape(-1, 3), normals.reshape(-1, 3), w))
+    if len(parts) == 1:
+        (verts, normals, w), = parts
+        return Cards(verts, quad, uv, normals, owner, w)
+    # crossed: the second ribbons after all the first ones, their vertices numbered after the first's
+    return Cards(np.concatenate([p[0] for p in parts]), np.concatenate([quad, quad + n * k * 2]),
+                 np.concatenate([uv, uv]), np.concatenate([p[1] for p in parts]), np.concatenate([owner, owner]),
+                 parts[0][2])
 
 
 def _fold_free(s, across, facing, w):
