@@ -138,11 +138,28 @@ def get_strands(obj):
     return from_blender(pos.reshape(S, P, 3)), rad.reshape(S, P)
 
 
+# the quads each card mesh was last built with: browsing keeps the card count for long stretches, and
+# then only positions and UVs change (rebuilding the topology per mouse move cost about a third of it)
+_TOPOLOGY = {}
+
+
 def set_cards(obj, vertices, quads, uv=None, uv_loops=None):
     """Card mesh (artcg frame) into a Mesh object, with a UV map (per vertex ``uv`` or per loop ``uv_loops``)."""
     mesh = obj.data
-    mesh.clear_geometry()
     V, F = len(vertices), len(quads)
+    quads = np.asarray(quads, np.int32)
+    last = _TOPOLOGY.get(mesh.as_pointer())
+    if (F and last is not None and last.shape == quads.shape and len(mesh.vertices) == V
+            and len(mesh.polygons) == F and len(mesh.loops) == 4 * F and len(mesh.uv_layers)
+            and np.array_equal(last, quads)):
+        mesh.vertices.foreach_set("co", to_blender(vertices).astype(np.float32).ravel())
+        if uv_loops is None:
+            uv_loops = np.asarray(uv, np.float32)[quads.ravel()]
+        mesh.uv_layers[0].data.foreach_set("uv", np.asarray(uv_loops, np.float32).ravel())
+        mesh.update()
+        return
+    _TOPOLOGY[mesh.as_pointer()] = quads.copy()
+    mesh.clear_geometry()
     mesh.vertices.add(V)
     mesh.vertices.foreach_set("co", to_blender(vertices).astype(np.float32).ravel())
     mesh.loops.add(4 * F)
