@@ -121,10 +121,8 @@ def _raise(points, scalp, m):
     p = np.asarray(points, np.float64).reshape(-1, 3)
     h, normal = scalp.height_and_normal(p)
     low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
-    out = p.copy()
-    target = np.minimum(m, -RISE * h[low])
-    out[low] = p[low] + (target - h[low])[:, None] * normal[low]
-    return out
+    # a move of exactly 0 for the others (no gathers: this runs on every point several times a repair)
+    return p + np.where(low, np.minimum(m, -RISE * h) - h, 0.0)[:, None] * normal
 
 
 def _segment_samples(x):
