@@ -25,7 +25,8 @@ generative_input    repaired strands (S, P, 3), mesh units                 the g
 ==================  =====================================================  ==========================
 
 Optional: ``target_latent`` and ``target_pixel`` (a search for a shown target,
-the dissertation's experiment), ``host_stats`` (a host's own figures, e.g.
+the dissertation's experiment, :mod:`artcg.experiment`), with ``session`` (the
+experiment session's id) and ``trial`` (its target's number, from 0), ``host_stats`` (a host's own figures, e.g.
 Blender's updates per second: an object of numbers) and ``upgraded_from``.
 
 Schema 1 logs (before this module) load through :func:`upgrade`: the
@@ -42,7 +43,7 @@ import math
 SCHEMA = 2
 FIELDS = ("schema", "host", "model", "model_file", "started", "seconds", "cursor_path", "path_length_px",
           "pixel", "latent", "likelihood", "variance", "generative_input")
-OPTIONAL = ("target_latent", "target_pixel", "upgraded_from", "host_stats")
+OPTIONAL = ("target_latent", "target_pixel", "session", "trial", "upgraded_from", "host_stats")
 
 
 def path_length(cursor_path):
@@ -51,7 +52,7 @@ def path_length(cursor_path):
 
 
 def record(*, host, model, model_file, started, seconds, cursor_path, pixel, latent, likelihood, variance,
-           strands, target_latent=None, target_pixel=None):
+           strands, target_latent=None, target_pixel=None, session=None, trial=None):
     """One selection's record; ``strands`` are the repaired strands (S, P, 3), any nested sequence or array."""
     path = [[float(u), float(v)] for u, v in cursor_path]
     rec = {"schema": SCHEMA, "host": str(host), "model": str(model), "model_file": str(model_file),
@@ -63,6 +64,10 @@ def record(*, host, model, model_file, started, seconds, cursor_path, pixel, lat
         rec["target_latent"] = [float(x) for x in target_latent]
     if target_pixel is not None:
         rec["target_pixel"] = [float(x) for x in target_pixel]
+    if session is not None:
+        rec["session"] = str(session)
+    if trial is not None:
+        rec["trial"] = int(trial)
     return rec
 
 
@@ -119,6 +124,11 @@ def validate(rec, latent_dim=None, shape=None):
             return f"{key} must have {latent_dim or 'q'} finite numbers"
     if "target_pixel" in rec and not numbers(rec["target_pixel"], (2,)):
         return "target_pixel must be [u, v]"
+    if "session" in rec and not isinstance(rec["session"], str):
+        return "session must be a string"
+    if "trial" in rec and not (isinstance(rec["trial"], int) and not isinstance(rec["trial"], bool)
+                               and 0 <= rec["trial"] < 10_000):
+        return "trial must be an integer in [0, 10000)"
     stats = rec.get("host_stats", {})
     if not isinstance(stats, dict) or not all(isinstance(k, str) and numbers(v, ()) for k, v in stats.items()):
         return "host_stats must be an object of finite numbers"

@@ -3,7 +3,8 @@
     artcg generate MODEL --latent X Y --out hair.glb [--head HEAD.obj] [--min-likelihood T]
     artcg preview MODEL --out grid.png [--grid 4] [--at grid|peaks] [--head HEAD.obj]
     artcg project MODEL mesh.obj [--head HEAD.obj] [--json]
-    artcg serve MODEL [--port 8000] [--host 127.0.0.1] [--head HEAD.obj]
+    artcg serve MODEL [--port 8000] [--host 127.0.0.1] [--head HEAD.obj] [--experiment N [--seed K]]
+    artcg activity RUN_DIR [--out REPORT_DIR] [--logs PATH ...]
 
 MODEL is a run directory (train.py) or a decoder.onnx (export.py).
 """
@@ -167,19 +168,50 @@ def cmd_project(args):
 def cmd_serve(args):
     from .serve import make_server
 
-    server = make_server(args.model, args.host, args.port, args.head)
+    server = make_server(args.model, args.host, args.port, args.head, args.experiment, args.seed)
     host, port = server.server_address[:2]
     if host not in ("127.0.0.1", "::1", "localhost"):
         print(f"warning: serving on {host}, reachable from other machines on the network; anyone who can reach "
               "it can read the model and, through the page, add to its activity log. Use --host 127.0.0.1 "
               "unless you mean this", file=sys.stderr, flush=True)
-    print(f"artcg explorer on http://{host}:{port}/  (activity log: {server.log_path}; Ctrl-C stops)", flush=True)
+    mode = f"an experiment of {args.experiment} targets (seed {args.seed}), " if args.experiment else ""
+    print(f"artcg explorer on http://{host}:{port}/  ({mode}activity log: {server.log_path}; Ctrl-C stops)",
+          flush=True)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
         pass
     finally:
         server.server_close()
+    return 0
+
+
+def cmd_activity(args):
+    import os
+
+    from .experiment import read_logs, write_report
+    from .generate import Source
+
+    source = Source(args.run_dir)
+    if not os.path.isdir(args.run_dir):
+        raise InputError(f"{args.run_dir}: give the run directory (its activity.jsonl is read)")
+    paths = [os.path.join(args.run_dir, "activity.jsonl")] if os.path.isfile(
+        os.path.join(args.run_dir, "activity.jsonl")) else []
+    records, problems = read_logs(paths + list(args.logs or []))
+    for p in problems:
+        print(f"skipped: {p}", file=sys.stderr)
+    if not records:
+        raise InputError(f"{args.run_dir}: no activity records found (activity.jsonl, or --logs for the Blender "
+                         "add-on's log folder)")
+    out = args.out or os.path.join(args.run_dir, "activity-report")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise InputError(f"{out}: is a file; --out is the report folder")
+    check_output(os.path.join(out, "index.html"), (".html",), "report")
+    report = write_report(source, records, out, problems)
+    s = report["summary"]
+    found = (f"; {s['trials']} target trials in {s['sessions']} sessions, median error {s['median_error_percent']:.1f} %"
+             f", {s['found_rate']:.0%} within {s['found_within_percent']:g} %") if s.get("trials") else ""
+    print(f"wrote {out}: index.html, report.json and {len(report['trials'])} path plots{found}")
     return 0
 
 
@@ -220,7 +252,16 @@ def main(argv=None):
     w.add_argument("--port", type=_port, default=8000, help="TCP port, 0-65535 (0: any free port)")
     w.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     w.add_argument("--head", help="reference head mesh to draw (default: the scalp sphere)")
+    w.add_argument("--experiment", type=_int_in(0, 50), default=0, metavar="N",
+                   help="run the latent application experiment: N target hairstyles to find (1-50)")
+    w.add_argument("--seed", type=_int_in(0, 2**31 - 1), default=0, help="the experiment's choice of targets")
     w.set_defaults(run=cmd_serve)
+
+    a = sub.add_parser("activity", help="activity logs -> tables, path plots and an HTML report (experiments)")
+    a.add_argument("run_dir", help="run directory (reads its activity.jsonl)")
+    a.add_argument("--out", help="report folder (default RUN_DIR/activity-report)")
+    a.add_argument("--logs", nargs="+", help="more logs: files or folders (the Blender add-on's log folder)")
+    a.set_defaults(run=cmd_activity)
 
     args = ap.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     from .serve import ServeError

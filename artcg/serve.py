@@ -40,6 +40,7 @@ MAX_POSTS_PER_MINUTE = 60     # an artist clicks a few times a minute; a script 
 SOCKET_TIMEOUT = 10.0         # seconds a client may take to send its request: a half-sent one is dropped
 TOKEN_HEADER = "X-Artcg-Token"
 SELECTION_FIELDS = ("started", "seconds", "cursor_path", "latent", "pixel")
+EXPERIMENT_FIELDS = ("target_latent", "target_pixel", "session", "trial")  # a trial of an experiment
 TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
          ".mjs": "text/javascript; charset=utf-8", ".wasm": "application/wasm", ".png": "image/png",
          ".json": "application/json", ".onnx": "application/octet-stream"}
@@ -85,14 +86,15 @@ def check_selection(post, latent_dim):
     """Validate the page's selection post; returns an error message or None.
 
     A post is ``{started, seconds, cursor_path, latent, pixel}`` (optionally
-    ``target_latent`` and ``target_pixel``); the server adds the rest of the record.
+    ``target_latent``, ``target_pixel``, ``session`` and ``trial``: a trial of an experiment); the server
+    adds the rest of the record.
     """
     if not isinstance(post, dict):
         return "the selection must be a JSON object"
     missing = [k for k in SELECTION_FIELDS if k not in post]
     if missing:
         return f"missing field{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
-    unknown = sorted(set(post) - set(SELECTION_FIELDS) - {"target_latent", "target_pixel"})
+    unknown = sorted(set(post) - set(SELECTION_FIELDS) - set(EXPERIMENT_FIELDS))
     if unknown:
         return f"unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
     if not isinstance(post["started"], str):
@@ -104,6 +106,11 @@ def check_selection(post, latent_dim):
                        ("target_latent", (latent_dim,)), ("target_pixel", (2,))):
         if key in post and not activity.numbers(post[key], shape):
             return f"{key} must be {'a non-empty list of [u, v] pairs' if key == 'cursor_path' else 'finite numbers'}"
+    if "session" in post and not (isinstance(post["session"], str) and len(post["session"]) <= 100):
+        return "session must be a string"
+    if "trial" in post and not (isinstance(post["trial"], int) and not isinstance(post["trial"], bool)
+                                and 0 <= post["trial"] < 10_000):
+        return "trial must be an integer in [0, 10000)"
     return None
 
 
@@ -113,8 +120,31 @@ def head_json(head):
             "faces": np.asarray(head.faces, np.int32).ravel().tolist()}
 
 
-def make_server(model, host="127.0.0.1", port=8000, head=None):
-    """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever()."""
+def _experiment(onnx, head, n, seed):
+    """The experiment the page runs: ({session, targets}, PNG bytes of each target's render)."""
+    import io
+
+    from .experiment import choose_targets, target_image
+    from .generate import Source
+
+    source = Source(onnx)
+    targets = choose_targets(source, n, seed)
+    pictures = []
+    for t in targets:
+        buf = io.BytesIO()
+        target_image(source, t["latent"], head).save(buf, format="PNG")
+        pictures.append(buf.getvalue())
+        t["image"] = f"/experiment/target-{t['trial']}.png"
+    session = time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + "-" + secrets.token_hex(3)
+    return {"session": session, "seed": seed, "targets": targets}, pictures
+
+
+def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, seed=0):
+    """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever().
+
+    ``experiment`` > 0: the page runs that many target trials (:mod:`artcg.experiment`; targets chosen
+    with ``seed``), their renders at ``/experiment/target-<k>.png``.
+    """
     from .config import resolved
     from .runtime import Runtime
     from .scalp import Scalp, load_head
@@ -140,6 +170,9 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
     cfg = resolved(rt.meta.get("config"))
     head_mesh = load_head(head, cfg["mesh"]["up"]) if head else None
     head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
+    if experiment:
+        meta["experiment"], pictures = _experiment(onnx, head_mesh, experiment, seed)
+        meta_bytes = json.dumps(meta).encode()
     routes = {  # path -> (file on disk or bytes, content type)
         "/": (os.path.join(WEB, "index.html"), TYPES[".html"]),
         "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
@@ -150,6 +183,8 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
         "/model/meta.json": (meta_bytes, TYPES[".json"]),
         "/model/head.json": (head_bytes, TYPES[".json"]),
     }
+    if experiment:
+        routes.update({f"/experiment/target-{k}.png": (png_bytes, TYPES[".png"]) for k, png_bytes in enumerate(pictures)})
     for name in os.listdir(VENDOR):
         routes[f"/vendor/{name}"] = (os.path.join(VENDOR, name), TYPES.get(os.path.splitext(name)[1],
                                                                           "application/octet-stream"))
@@ -166,7 +201,8 @@ def make_server(model, host="127.0.0.1", port=8000, head=None):
                                started=post["started"], seconds=post["seconds"], cursor_path=post["cursor_path"],
                                pixel=post["pixel"], latent=post["latent"], likelihood=likelihood[0],
                                variance=variance[0], strands=repaired, target_latent=post.get("target_latent"),
-                               target_pixel=post.get("target_pixel"))
+                               target_pixel=post.get("target_pixel"), session=post.get("session"),
+                               trial=post.get("trial"))
 
     posts = []  # times of accepted posts in the last minute
 

@@ -117,3 +117,17 @@ def flow_truth_error(strands, real, truth, vertices, faces, radius, tubes_only=F
         cos.append(np.einsum("ij,ij->i", u, d[cKDTree(p).query(mid)[1]]))
     cos = np.concatenate(cos) if cos else np.ones(1)
     return distance, float((cos > 0.5).mean())
+
+
+def browser_prereqs():
+    """What the browser tests need and this machine lacks (empty when they can run)."""
+    import shutil
+
+    missing = []
+    if shutil.which("node") is None:
+        missing.append("node")
+    if not os.path.isdir(os.path.join(ROOT, "web", "node_modules", "playwright-core")):
+        missing.append("web/node_modules/playwright-core (npm ci --prefix web)")
+    if not os.path.isfile("/usr/bin/chromium"):
+        missing.append("/usr/bin/chromium (apt-get install chromium)")
+    return missing

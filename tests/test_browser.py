@@ -15,7 +15,7 @@ import threading
 import numpy as np
 import pytest
 
-from conftest import small_decoder
+from conftest import browser_prereqs, small_decoder
 from artcg.runtime import Runtime
 from artcg import activity
 from artcg.config import resolved
@@ -120,17 +120,6 @@ def test_check_selection_and_missing_model(tmp_path):
     assert check_selection([], 2) == "the selection must be a JSON object"
     with pytest.raises(ServeError, match="no decoder.onnx"):
         make_server(tmp_path)
-
-
-def browser_prereqs():
-    missing = []
-    if shutil.which("node") is None:
-        missing.append("node")
-    if not os.path.isdir(os.path.join(ROOT, "web", "node_modules", "playwright-core")):
-        missing.append("web/node_modules/playwright-core (npm ci --prefix web)")
-    if not os.path.isfile("/usr/bin/chromium"):
-        missing.append("/usr/bin/chromium (apt-get install chromium)")
-    return missing
 
 
 def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):

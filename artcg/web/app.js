@@ -145,14 +145,30 @@ img.addEventListener("mousemove", (e) => {
   pump();
 });
 
+// ---- the experiment (artcg serve --experiment N): find each target hairstyle, click to choose it
+const exp = meta.experiment;
+state.experiment = exp ? { trial: 0, done: false, count: exp.targets.length } : null;
+function showTarget() {
+  const t = exp.targets[state.experiment.trial];
+  $("experiment").style.display = "block";
+  $("target").src = t.image;
+  $("trial").textContent = `Target ${t.trial + 1} of ${exp.targets.length}: find this hairstyle on the manifold, ` +
+    "then click where it is";
+}
+if (exp) showTarget();
+
 img.addEventListener("click", async () => {
   await pump();
-  if (!state.latent) return;
+  if (!state.latent || (state.experiment && state.experiment.done)) return;
   const thr = parseFloat($("threshold").value) || 0;
-  if (state.likelihood < thr) { $("status").textContent = "not kept: likelihood below the threshold"; return; }
+  if (!exp && state.likelihood < thr) { $("status").textContent = "not kept: likelihood below the threshold"; return; }
   // the selection; the server writes the activity record (artcg.activity) with the repaired strands
   const selection = { started: state.started, seconds: (performance.now() - state.t0) / 1000,
     cursor_path: state.path, latent: state.latent, pixel: state.path[state.path.length - 1] };
+  if (exp) {  // a trial: the target it was a search for
+    const t = exp.targets[state.experiment.trial];
+    Object.assign(selection, { target_latent: t.latent, target_pixel: t.pixel, session: exp.session, trial: t.trial });
+  }
   const res = await fetch("/log", { method: "POST",
                                    headers: { "Content-Type": "application/json", "X-Artcg-Token": meta.log_token },
                                    body: JSON.stringify(selection) });
@@ -160,6 +176,15 @@ img.addEventListener("click", async () => {
   if (res.ok) state.records.push((await res.json()).record);
   $("status").textContent = res.ok ? `kept and logged (${state.records.length})` : `log refused: ${await res.text()}`;
   state.path = []; state.started = null;
+  if (exp && res.ok) {
+    state.experiment.trial++;
+    if (state.experiment.trial < exp.targets.length) showTarget();
+    else {
+      state.experiment.done = true;
+      $("trial").textContent = `Done: all ${exp.targets.length} targets chosen. Thank you.`;
+      $("target").style.display = "none";
+    }
+  }
 });
 
 // ---- downloads

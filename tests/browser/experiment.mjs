@@ -1,0 +1,43 @@
+// The experiment end to end in headless Debian Chromium: `artcg serve --experiment N` shows targets one at a
+// time; for each, the mouse moves along a scripted path over the manifold image and clicks.
+//   node tests/browser/experiment.mjs URL OUT_DIR PATHS.json
+// PATHS.json: one list of [u, v] manifold-image pixels per trial (integers). Writes OUT_DIR/experiment.json
+// (the page's records and what it showed) and OUT_DIR/experiment.png (the page during the first trial).
+import { readFileSync, writeFileSync } from "node:fs";
+import { join } from "node:path";
+
+import { launch } from "./chromium.mjs";
+
+const [url, out, pathsFile] = process.argv.slice(2);
+const paths = JSON.parse(readFileSync(pathsFile, "utf8"));
+const browser = await launch();
+const result = { console: [], errors: [], trials: [] };
+try {
+  const page = await browser.newPage({ viewport: { width: 1200, height: 900 } });
+  page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => result.errors.push(String(e)));
+  await page.goto(url);
+  await page.waitForFunction(() => window.artcg && window.artcg.ready, null, { timeout: 60000 });
+  const box = await page.locator("#manifold").boundingBox();
+  result.box = box;
+  for (const [i, path] of paths.entries()) {
+    result.trials.push({ shown: await page.locator("#trial").textContent(),
+                         target_src: await page.locator("#target").getAttribute("src") });
+    for (const [u, v] of path) await page.mouse.move(box.x + u, box.y + v);
+    await page.waitForFunction(() => window.artcg.idle === true, null, { timeout: 60000 });
+    if (i === 0) await page.screenshot({ path: join(out, "experiment.png") });
+    await page.mouse.down();  // a click where the path ends: no move of its own
+    await page.mouse.up();
+    await page.waitForFunction((n) => window.artcg.posts.length === n, i + 1, { timeout: 30000 });
+  }
+  result.posts = await page.evaluate(() => window.artcg.posts);
+  result.records = await page.evaluate(() => window.artcg.records.map((r) => ({ ...r, generative_input: null })));
+  result.experiment = await page.evaluate(() => window.artcg.experiment);
+  result.final_text = await page.locator("#trial").textContent();
+} catch (e) {
+  result.failure = String(e && e.stack || e);
+} finally {
+  await browser.close();
+}
+writeFileSync(join(out, "experiment.json"), JSON.stringify(result));
+if (result.failure) { console.error(result.failure); process.exit(1); }
