@@ -81,9 +81,8 @@ class Source:
             with torch.no_grad():
                 z = torch.from_numpy(latent)
                 lik = post.likelihood(z, post.variance(z)).numpy()
-        else:  # chunks: each decode also returns the strands
-            lik = np.concatenate([self.decode(chunk)[2] for chunk in np.array_split(latent, max(1, n * n // 2048))])
-        return lik.reshape(n, n)
+            return lik.reshape(n, n)
+        return self.runtime.likelihood_grid(n)
 
     def project(self, strands):
         """Latent points (m, q) and likelihoods (m,) of hairstyles (m, S, P, 3)."""

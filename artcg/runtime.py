@@ -142,6 +142,14 @@ class Runtime:
         u, v = self.window.to_pixel(latent)[0]
         return float(u), float(v)
 
+    def likelihood_grid(self, n=128):
+        """Normalised likelihood (n, n) at the pixel centres of an n x n grid over the manifold window
+        (row 0 the top, like the manifold image)."""
+        latent = self.window.grid(n).astype(self.dtype)
+        # a thousand at a time: each decode also returns its strands (S x P x 3 apiece)
+        lik = np.concatenate([self.decode(latent[i:i + 1024])[2] for i in range(0, len(latent), 1024)])
+        return np.asarray(lik, np.float64).reshape(n, n)
+
     def manifold_image_path(self):
         """Path of the manifold image written beside the decoder, or None."""
         return self._beside("manifold_image")

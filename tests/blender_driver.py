@@ -142,6 +142,26 @@ def main():
     s = core.Session.from_context(bpy.context).start()
     s.move(W / 2, H / 2)
     out["cards_only_cancel"] = s.cancel()["state"]
+
+    # the experiment: 2 targets shown beside the hair in turn, one search and click each, logged as trials
+    settings.build, settings.experiment, settings.experiment_seed = "BOTH", 2, 5
+    before = set(os.listdir(log_dir))
+    out["experiment_invoke"] = sorted(op_cls.invoke(op, ctx, event("NONE")))
+    shown, steps = [], []
+    for k in range(2):
+        target = bpy.data.objects.get(core.TARGET)
+        shown.append({"exists": target is not None, "trial": target["artcg_target_trial"] if target else None,
+                      "vertices": len(target.data.vertices) if target else 0, "status": settings.status})
+        for u, v in path[k::9]:
+            op_cls.modal(op, ctx, event("MOUSEMOVE", u, v))
+        steps.append(sorted(op_cls.modal(op, ctx, event("LEFTMOUSE", value="PRESS"))))
+    out["experiment"] = {"shown": shown, "steps": steps, "target_left": core.TARGET in bpy.data.objects,
+                         "status": settings.status, "targets": op.experiment.targets,
+                         "logs": [json.load(open(os.path.join(log_dir, f)))
+                                  for f in sorted(set(os.listdir(log_dir)) - before)]}
+    for rec in out["experiment"]["logs"]:
+        rec["generative_input"] = None
+    settings.experiment = 0
     out["torch_loaded"] = "torch" in sys.modules
 
     artcg_hair.unregister()

@@ -172,3 +172,24 @@ def test_the_panel_and_the_material_come_from_the_decoder(blender_run):
     assert m["alpha_from"] == ["MATH", texture]  # alpha clipped at the cutoff (MASK)
     assert m["render_method"] == "DITHERED" and m["backface_culling"] is False
     assert m["roughness"] == pytest.approx(cfg["cards"]["roughness"], abs=1e-6)
+
+
+def test_the_experiment_runs_in_the_modal_operator(blender_run):
+    """Select latent with 2 experiment targets: each is shown as hair beside the live hair, one click per
+    trial logs a record with its target, session and trial; then the target hair is removed."""
+    out, _, decoder = blender_run
+    e = out["experiment"]
+    assert e["shown"][0]["exists"] and [s["trial"] for s in e["shown"]] == [0, 1]
+    assert all(s["vertices"] > 0 for s in e["shown"]) and "target 1 of 2" in e["shown"][0]["status"]
+    assert e["steps"] == [["RUNNING_MODAL"], ["FINISHED"]] and not e["target_left"]
+    assert "experiment done" in e["status"]
+    logs = sorted(e["logs"], key=lambda r: r["trial"])
+    assert [r["trial"] for r in logs] == [0, 1] and len({r["session"] for r in logs}) == 1
+    for rec, target in zip(logs, e["targets"]):
+        assert rec["host"] == "blender" and rec["target_pixel"] == target["pixel"]
+        assert rec["target_latent"] == target["latent"]
+    # the same targets the browser would show for this decoder and seed
+    from artcg.experiment import choose_targets
+    from artcg.generate import Source
+    assert choose_targets(Source(decoder), 2, 5) == e["targets"]
+

@@ -186,3 +186,18 @@ def test_an_experiment_of_three_targets_end_to_end(run_dir, tmp_path):
     assert trials[1]["path_length_px"] > trials[0]["path_length_px"]  # the wandering one is the longest
     assert trials[2]["target_distance_px"] <= 1.0 and trials[1]["error_percent"] > trials[0]["error_percent"]
     shutil.copytree(report_dir, os.path.join(ARTIFACTS, "experiment-report"), dirs_exist_ok=True)
+
+
+def test_trial_fields_of_a_selection_post_are_checked():
+    from artcg.serve import check_selection
+
+    post = {"started": "2026-12-15T00:00:00Z", "seconds": 1.0, "cursor_path": [[1, 2], [3, 4]], "latent": [0.0, 0.0],
+            "pixel": [3, 4], "target_latent": [0.1, 0.2], "target_pixel": [5, 6], "session": "s", "trial": 2}
+    assert check_selection(post, 2) is None
+    for key, bad, message in (("trial", "2", "trial must be an integer"), ("trial", -1, "trial must be"),
+                              ("trial", True, "trial must be"), ("session", 5, "session must be a string"),
+                              ("session", "x" * 101, "session must be"), ("target_pixel", [1], "target_pixel must be")):
+        assert message in check_selection(dict(post, **{key: bad}), 2)
+    rec = _record([[1, 1], [2, 2]], [2, 2], target=[3, 3], trial=0)
+    assert activity.validate(dict(rec, trial=1.5)) == "trial must be an integer in [0, 10000)"
+    assert activity.validate(dict(rec, session=None)) == "session must be a string"

@@ -28,7 +28,7 @@ PLATFORMS = {  # Blender platform name -> pip platform tag
     "macos-arm64": "macosx_13_0_arm64",
 }
 VENDORED = ("activity.py", "config.py", "files.py", "runtime.py", "manifold.py", "cards.py", "scalp.py",
-            "scalp_repair.py")
+            "scalp_repair.py", "generate.py", "experiment.py")
 
 
 def build(out, platforms, wheels=True, onnxruntime="1.32.0"):

@@ -8,7 +8,7 @@ what was there before. Needs numpy and onnxruntime only.
 """
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, PointerProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 bl_info = {  # legacy add-on installs (Blender < 4.2); extensions read blender_manifest.toml
@@ -36,6 +36,10 @@ class ArtcgSettings(bpy.types.PropertyGroup):
     margin: FloatProperty(name="Scalp margin", min=0.0, default=0.02, description="Scalp repair margin, radii")
     log_dir: StringProperty(name="Log folder", subtype="DIR_PATH", default="//artcg_logs",
                             description="One JSON activity log per kept selection")
+    experiment: IntProperty(name="Experiment targets", min=0, max=50, default=0,
+                            description="Select latent runs the latent application experiment: this many target "
+                                        "hairstyles to find, one after another (0: a plain selection)")
+    experiment_seed: IntProperty(name="Experiment seed", min=0, default=0, description="The choice of targets")
     status: StringProperty(name="Status", default="")
 
 
@@ -66,6 +70,15 @@ class ARTCG_OT_load_decoder(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
+def _show_target(op, context):
+    """An experiment's current target: shown beside the hair, and the trial the operator's session logs."""
+    e = op.experiment
+    op.session.target = e.target
+    e.show(op.session.cfg, op.session.material)
+    context.scene.artcg.status = (f"experiment: target {e.trial + 1} of {len(e.targets)} (beside the hair): "
+                                  "find it on the manifold and click")
+
+
 class ARTCG_OT_select_latent(bpy.types.Operator):
     """Move over the manifold image to generate hair; click to keep, Esc or right click to cancel"""
     bl_idname = "artcg.select_latent"
@@ -73,8 +86,14 @@ class ARTCG_OT_select_latent(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def invoke(self, context, event):
+        settings = context.scene.artcg
         try:
             self.session = _core().Session.from_context(context).start()
+            self.experiment = None
+            if settings.experiment:  # the targets, and the first one shown beside the hair
+                self.experiment = _core().Experiment(context.scene, self.session.rt, settings.experiment,
+                                                     settings.experiment_seed)
+                _show_target(self, context)
         except (ImportError, FileNotFoundError, ValueError) as exc:
             self.report({"ERROR"}, f"artcg: {exc}")
             return {"CANCELLED"}
@@ -86,11 +105,25 @@ class ARTCG_OT_select_latent(bpy.types.Operator):
         if event.type == "MOUSEMOVE":
             u, v = _core().image_coords(context, event, s.image)
             lik = s.move(u, v)
-            mark = "  BELOW THRESHOLD" if lik < s.threshold else ""
+            mark = "  BELOW THRESHOLD" if lik < s.threshold and self.experiment is None else ""
+            e = self.experiment
+            trial = f"target {e.trial + 1} of {len(e.targets)}  |  " if e is not None else ""
             if context.area:
-                context.area.header_text_set(f"artcg: likelihood {lik:.3f}{mark}  |  {s.rate():.1f} updates/s  |  "
-                                             "click: keep, Esc / right click: cancel")
+                context.area.header_text_set(f"artcg: {trial}likelihood {lik:.3f}{mark}  |  "
+                                             f"{s.rate():.1f} updates/s  |  click: keep, Esc / right click: cancel")
             return {"RUNNING_MODAL"}
+        if event.type == "LEFTMOUSE" and event.value == "PRESS" and self.experiment is not None:
+            result = s.confirm()  # a trial: logged whatever its likelihood
+            if self.experiment.advance():
+                self.session = _core().Session.from_context(context).start()
+                _show_target(self, context)
+                return {"RUNNING_MODAL"}
+            self.experiment.finish()
+            self._end(context)
+            context.scene.artcg.status = (f"experiment done: {len(self.experiment.targets)} targets, "
+                                          f"last log {result['log']}")
+            self.report({"INFO"}, f"artcg: {context.scene.artcg.status}")
+            return {"FINISHED"}
         if event.type == "LEFTMOUSE" and event.value == "PRESS":
             result = s.confirm()
             self._end(context)
@@ -101,6 +134,8 @@ class ARTCG_OT_select_latent(bpy.types.Operator):
             return {"CANCELLED"}
         if event.type in {"RIGHTMOUSE", "ESC"}:
             s.cancel()
+            if self.experiment is not None:  # the trials already chosen stay logged
+                self.experiment.finish()
             self._end(context)
             return {"CANCELLED"}
         return {"PASS_THROUGH"}  # zoom and pan the image meanwhile
@@ -131,7 +166,8 @@ class ARTCG_PT_panel(bpy.types.Panel):
             box.label(text=f"kernel {rt.meta['kernel']}, latent {rt.latent_dim}-D")
             box.label(text=f"{len(rt.names)} training styles, {rt.shape[0]} roots x {rt.shape[1]} points")
             box.label(text=f"scalp radius {rt.scalp_radius:.4g}, artcg {rt.meta['artcg_version']}")
-        for prop in ("threshold", "width", "tip", "profile", "build", "margin", "log_dir"):
+        for prop in ("threshold", "width", "tip", "profile", "build", "margin", "log_dir", "experiment",
+                     "experiment_seed"):
             col.prop(s, prop)
         col.operator(ARTCG_OT_select_latent.bl_idname, icon="MOUSE_MOVE")
         if s.status:

@@ -17,7 +17,9 @@ import numpy as np
 from ._deps import activity
 from ._deps import cards as cardlib
 from ._deps import config as configlib
+from ._deps import experiment as explib
 from ._deps import files
+from ._deps import generate
 from ._deps import runtime as rtlib
 from ._deps import scalp as scalplib
 from ._deps import scalp_repair
@@ -26,6 +28,7 @@ COLLECTION = "artcg"
 MATERIAL = "artcg hair"
 STRANDS = "artcg strands"
 CARDS = "artcg cards"
+TARGET = "artcg target"  # the experiment's target hair, beside the head
 _DECODERS = {}
 
 
@@ -286,6 +289,7 @@ class Session:
         self.scalp = scalplib.Scalp(rt.scalp_center, rt.scalp_radius)
         self.material = hair_material(rt, self.cfg)
         self.last = None
+        self.target = None  # an experiment's trial: {"trial", "latent", "pixel", "session"}
 
     @classmethod
     def from_context(cls, context):
@@ -343,7 +347,7 @@ class Session:
         if self.last is None:
             return self.cancel()
         lik = self.last["likelihood"]
-        if lik < self.threshold:
+        if lik < self.threshold and self.target is None:  # a trial keeps whatever the participant chose
             restore(self.scene, self.previous)
             self.scene.artcg.status = f"not kept: likelihood {lik:.3f} below the threshold {self.threshold:.3f}"
             return {"state": "rejected", "likelihood": lik}
@@ -352,7 +356,9 @@ class Session:
             model_file=os.path.basename(self.rt.path), started=self.started, seconds=time.perf_counter() - self.t0,
             cursor_path=self.path, pixel=self.path[-1] if self.path else self.rt.latent_to_pixel(self.last["latent"]),
             latent=self.last["latent"], likelihood=lik, variance=self.last["variance"],
-            strands=self.last["strands"])
+            strands=self.last["strands"], **({} if self.target is None else {
+                "target_latent": self.target["latent"], "target_pixel": self.target["pixel"],
+                "session": self.target["session"], "trial": self.target["trial"]}))
         record["host_stats"] = {"updates": self.updates, "updates_per_second": self.rate()}
         log = write_log(self.log_dir or os.path.join(tempfile.gettempdir(), "artcg_logs"), record)
         for obj in hair_objects(self.scene, create=False):
@@ -361,3 +367,53 @@ class Session:
                 obj["artcg_likelihood"] = lik
         self.scene.artcg.status = f"kept: likelihood {lik:.3f}"
         return {"state": "kept", "likelihood": lik, "log": log}
+
+
+class Experiment:
+    """The latent application experiment in Blender (dissertation section 4.2, as ``artcg serve --experiment``).
+
+    The targets are chosen as the browser's are (:func:`artcg.experiment.choose_targets`); each is shown
+    as hair cards 3 scalp radii to the side of the live hair (the ``TARGET`` object), and each search
+    is one :class:`Session` whose confirm logs a trial.
+    """
+
+    def __init__(self, scene, rt, n, seed=0):
+        self.scene, self.rt = scene, rt
+        self.targets = explib.choose_targets(generate.Source(rt.path), n, seed)
+        self.session = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S") + f"-blender-s{seed}"
+        self.trial = 0
+
+    @property
+    def target(self):
+        return dict(self.targets[self.trial], session=self.session)
+
+    def show(self, cfg, material=None):
+        """Build the current target's hair (decoded, repaired and carded as the live hair) beside it."""
+        rt, t = self.rt, self.targets[self.trial]
+        strands = rt.decode(np.asarray([t["latent"]], rt.dtype))[0][0]
+        scalp = scalplib.Scalp(rt.scalp_center, rt.scalp_radius)
+        repaired, _ = scalp_repair.push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
+        cards = cardlib.cards_from_config(repaired, rt.scalp_center, rt.scalp_radius, cfg)
+        obj = bpy.data.objects.get(TARGET)
+        if obj is None:
+            obj = bpy.data.objects.new(TARGET, bpy.data.meshes.new(TARGET))
+            _collection(self.scene).objects.link(obj)
+        offset = np.array([3.0 * rt.scalp_radius, 0.0, 0.0])  # to the side, in artcg's frame
+        set_cards(obj, cards.vertices + offset, cards.quads, cards.uv)
+        if material is not None and obj.data.materials[:] != [material]:
+            obj.data.materials.clear()
+            obj.data.materials.append(material)
+        obj["artcg_target_trial"] = t["trial"]
+        return obj
+
+    def advance(self):
+        """The next target; False when the last one was done."""
+        self.trial += 1
+        return self.trial < len(self.targets)
+
+    def finish(self):
+        """Remove the target hair."""
+        obj = bpy.data.objects.get(TARGET)
+        if obj is not None:
+            _remove(obj, bpy.data.meshes)
+
