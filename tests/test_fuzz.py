@@ -90,6 +90,7 @@ def test_mutated_obj_files_load_extract_or_are_refused(tmp_path):
                 # a per-file error from the mesh stages, not an exception type leaking through
                 assert "Error:" not in str(exc), exc
                 assert path.name in str(exc)
+    print("OBJ mutations:", counts)
     assert counts["refused"] >= 30 and counts["extracted"] >= 100, counts
 
 
@@ -169,6 +170,7 @@ def test_mutated_datasets_load_train_or_are_refused(dataset_file, tmp_path):
             n, S = ds.strands.shape[:2]
             assert np.isfinite(ds.strands).all() and ds.roots.shape == (S, 3) and len(ds.names) == n
         counts[_outcome(path, load)] += 1
+    print("dataset mutations:", counts)
     assert counts["refused"] >= 100 and counts["loaded"] >= 10, counts
 
 
@@ -235,6 +237,7 @@ def test_mutated_model_files_load_decode_or_are_refused(run_dir, tmp_path):
             assert np.isfinite(strands).all()
         counts[_outcome(run, load)] += 1
         shutil.rmtree(run)
+    print("model mutations:", counts)
     assert counts["refused"] >= 80 and counts["loaded"] >= 30, counts
 
 
@@ -265,4 +268,5 @@ def test_mutated_decoder_metadata_loads_decodes_or_is_refused(run_dir, tmp_path)
             strands, variance, likelihood = Runtime(path).decode(np.zeros((1, 2)))
             assert np.isfinite(strands).all()
         counts[_outcome(path, load)] += 1
+    print("decoder metadata mutations:", counts)
     assert counts["refused"] > 100, counts
