@@ -192,9 +192,9 @@ def cmd_activity(args):
     from .experiment import read_logs, write_report
     from .generate import Source
 
-    source = Source(args.run_dir)
     if not os.path.isdir(args.run_dir):
         raise InputError(f"{args.run_dir}: give the run directory (its activity.jsonl is read)")
+    source = Source(args.run_dir)
     paths = [os.path.join(args.run_dir, "activity.jsonl")] if os.path.isfile(
         os.path.join(args.run_dir, "activity.jsonl")) else []
     records, problems = read_logs(paths + list(args.logs or []))
