@@ -186,9 +186,13 @@ def cmd_serve(args):
     return 0
 
 
+SHOWN_PROBLEMS = 20  # skipped log lines printed; the report lists them all
+
+
 def cmd_activity(args):
     import os
 
+    from . import activity
     from .experiment import read_logs, write_report
     from .generate import Source
 
@@ -198,8 +202,18 @@ def cmd_activity(args):
     paths = [os.path.join(args.run_dir, "activity.jsonl")] if os.path.isfile(
         os.path.join(args.run_dir, "activity.jsonl")) else []
     records, problems = read_logs(paths + list(args.logs or []))
-    for p in problems:
+    kept = []
+    for rec in records:  # a log of another model (another latent space) is not this one's
+        why = activity.validate({k: v for k, v in rec.items() if k != "_source"}, source.latent_dim)
+        if why:
+            problems.append(f"{rec['_source']}: a record of another model? {why}; skipped")
+        else:
+            kept.append(rec)
+    records = kept
+    for p in problems[:SHOWN_PROBLEMS]:
         print(f"skipped: {p}", file=sys.stderr)
+    if len(problems) > SHOWN_PROBLEMS:
+        print(f"... and {len(problems) - SHOWN_PROBLEMS} more skipped (all in the report)", file=sys.stderr)
     if not records:
         raise InputError(f"{args.run_dir}: no activity records found (activity.jsonl, or --logs for the Blender "
                          "add-on's log folder)")

@@ -201,3 +201,24 @@ def test_trial_fields_of_a_selection_post_are_checked():
     rec = _record([[1, 1], [2, 2]], [2, 2], target=[3, 3], trial=0)
     assert activity.validate(dict(rec, trial=1.5)) == "trial must be an integer in [0, 10000)"
     assert activity.validate(dict(rec, session=None)) == "session must be a string"
+
+
+def test_activity_skips_records_of_another_model_and_text_that_is_not_a_log(run_dir, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    good = _record([[1, 1], [4, 5]], [4, 5])
+    other = dict(_record([[1, 1], [4, 5]], [4, 5]), latent=[0.0, 0.0, 0.0])  # a 3-D model's
+    (run / "activity.jsonl").write_text(json.dumps(good) + "\n" + json.dumps(other) + "\n")
+    notes = tmp_path / "notes.txt"
+    notes.write_text("\n".join(f"line {i}" for i in range(50)))
+    out = tmp_path / "report"
+    assert cli.main(["activity", str(run), "--logs", str(notes), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "notes.txt:1: not a complete JSON record" in err and "Traceback" not in err
+    assert "... and 31 more skipped" in err  # 20 shown of 51
+    report = json.loads((out / "report.json").read_text())
+    assert len(report["trials"]) == 1 and len(report["problems"]) == 51
+    assert any("another model?" in p and "latent must have 2 finite numbers" in p for p in report["problems"])
+    (tmp_path / "file").write_text("x")
+    assert cli.main(["activity", str(run), "--out", str(tmp_path / "file")]) == 1
+    assert "is a file; --out is the report folder" in capsys.readouterr().err
