@@ -2,7 +2,8 @@
 
 The server only hands out a fixed set of files — the page, the vendored
 front-end libraries, the model's decoder.onnx and manifold image, its metadata
-as JSON, the head mesh and the hair texture — and takes activity-log posts: the
+as JSON, the head mesh and the hair texture, and with ``--experiment`` the target
+renders, made in memory at start — and takes activity-log posts: the
 page sends what it knows of a selection (the cursor path, the chosen latent and
 pixel, the times), and the server writes the record of the one schema
 (:mod:`artcg.activity`) with the decode and the scalp repair of ``artcg
