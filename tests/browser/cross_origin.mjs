@@ -1,15 +1,9 @@
 // A page on another origin tries to write to artcg serve's log (as any web page the user visits could).
 //   node tests/browser/cross_origin.mjs EVIL_PAGE_URL TARGET_LOG_URL OUT.json
-import { writeFileSync } from "node:fs";
-
-import { launch } from "./chromium.mjs";
+import { drive } from "./chromium.mjs";
 
 const [pageUrl, target, out] = process.argv.slice(2);
-const browser = await launch();
-const result = { errors: [] };
-try {
-  const page = await browser.newPage();
-  page.on("pageerror", (e) => result.errors.push(String(e)));
+await drive(out, {}, async (page, result) => {
   await page.goto(pageUrl);
   result.attempts = await page.evaluate(async (url) => {
     const body = JSON.stringify({ started: "t", seconds: 1, cursor_path: [[0, 0]], latent: [0, 0], pixel: [0, 0] });
@@ -29,10 +23,4 @@ try {
     }
     return out;
   }, target);
-} catch (e) {
-  result.failure = String(e && e.stack || e);
-} finally {
-  await browser.close();
-}
-writeFileSync(out, JSON.stringify(result));
-if (result.failure) { console.error(result.failure); process.exit(1); }
+});

@@ -2,20 +2,14 @@
 //   node tests/browser/e2e.mjs URL OUT_DIR [MOVES]
 // Loads the page, moves the mouse across the manifold image, reads what the page decoded,
 // clicks to keep (the page POSTs the activity log), saves a screenshot; writes OUT_DIR/e2e.json.
-import { writeFileSync } from "node:fs";
 import { join } from "node:path";
 
-import { launch } from "./chromium.mjs";
+import { drive } from "./chromium.mjs";
 
 const [url, out, movesArg] = process.argv.slice(2);
 const moves = parseInt(movesArg || "60", 10);
 
-const browser = await launch();
-const result = { console: [], errors: [] };
-try {
-  const page = await browser.newPage({ viewport: { width: 1200, height: 640 } });
-  page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
-  page.on("pageerror", (e) => result.errors.push(String(e)));
+await drive(join(out, "e2e.json"), { viewport: { width: 1200, height: 640 } }, async (page, result) => {
   await page.goto(url);
   await page.waitForFunction(() => window.artcg && window.artcg.ready, null, { timeout: 60000 });
   const box = await page.locator("#manifold").boundingBox();
@@ -43,10 +37,4 @@ try {
   result.glb_name = download.suggestedFilename();
   await download.saveAs(join(out, "hair.glb"));
   await page.screenshot({ path: join(out, "browser.png") });
-} catch (e) {
-  result.failure = String(e && e.stack || e);
-} finally {
-  await browser.close();
-}
-writeFileSync(join(out, "e2e.json"), JSON.stringify(result));
-if (result.failure) { console.error(result.failure); process.exit(1); }
+});

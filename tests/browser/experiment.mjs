@@ -3,19 +3,15 @@
 //   node tests/browser/experiment.mjs URL OUT_DIR PATHS.json
 // PATHS.json: one list of [u, v] manifold-image pixels per trial (integers). Writes OUT_DIR/experiment.json
 // (the page's records and what it showed) and OUT_DIR/experiment.png (the page during the first trial).
-import { readFileSync, writeFileSync } from "node:fs";
+import { readFileSync } from "node:fs";
 import { join } from "node:path";
 
-import { launch } from "./chromium.mjs";
+import { drive } from "./chromium.mjs";
 
 const [url, out, pathsFile] = process.argv.slice(2);
 const paths = JSON.parse(readFileSync(pathsFile, "utf8"));
-const browser = await launch();
-const result = { console: [], errors: [], trials: [] };
-try {
-  const page = await browser.newPage({ viewport: { width: 1200, height: 900 } });
-  page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
-  page.on("pageerror", (e) => result.errors.push(String(e)));
+await drive(join(out, "experiment.json"), { viewport: { width: 1200, height: 900 } }, async (page, result) => {
+  result.trials = [];
   await page.goto(url);
   await page.waitForFunction(() => window.artcg && window.artcg.ready, null, { timeout: 60000 });
   const box = await page.locator("#manifold").boundingBox();
@@ -34,10 +30,4 @@ try {
   result.records = await page.evaluate(() => window.artcg.records.map((r) => ({ ...r, generative_input: null })));
   result.experiment = await page.evaluate(() => window.artcg.experiment);
   result.final_text = await page.locator("#trial").textContent();
-} catch (e) {
-  result.failure = String(e && e.stack || e);
-} finally {
-  await browser.close();
-}
-writeFileSync(join(out, "experiment.json"), JSON.stringify(result));
-if (result.failure) { console.error(result.failure); process.exit(1); }
+});
