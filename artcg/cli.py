@@ -38,7 +38,7 @@ def _port(text):
     return port
 
 
-def _int_in(lo, hi):
+def int_in(lo, hi):
     """An argparse type: an integer in [lo, hi] (no unbounded work, no empty pictures)."""
     def parse(text):
         try:
@@ -69,7 +69,7 @@ def _card_options(ap):
     ap.add_argument("--width", type=float, help="card width at the root, scalp radii (config cards.width)")
     ap.add_argument("--tip", type=float, help="tip width as a fraction of the root width")
     ap.add_argument("--profile", choices=("linear", "quadratic", "constant"), help="taper root -> tip")
-    ap.add_argument("--segments", type=_int_in(1, 256), help="quads along each card (level of detail, 1-256)")
+    ap.add_argument("--segments", type=int_in(1, 256), help="quads along each card (level of detail, 1-256)")
     ap.add_argument("--crossed", action="store_true", default=None, help="add a second ribbon at 90 degrees")
     ap.add_argument("--margin", type=float, help="scalp repair margin, scalp radii")
 
@@ -246,10 +246,10 @@ def main(argv=None):
     p = sub.add_parser("preview", help="the manifold image beside rendered thumbnails across it")
     p.add_argument("model", help="run directory or decoder.onnx")
     p.add_argument("--out", required=True, help="PNG to write")
-    p.add_argument("--grid", type=_int_in(1, 16), default=4, help="k: k x k thumbnails (1-16)")
+    p.add_argument("--grid", type=int_in(1, 16), default=4, help="k: k x k thumbnails (1-16)")
     p.add_argument("--at", choices=("grid", "peaks"), default="grid",
                    help="thumbnails at a grid over the window, or at the brightest likelihood peaks")
-    p.add_argument("--thumb", type=_int_in(32, 2048), default=192, help="thumbnail view size, pixels (32-2048)")
+    p.add_argument("--thumb", type=int_in(32, 2048), default=192, help="thumbnail view size, pixels (32-2048)")
     p.add_argument("--head", help="reference head mesh (silhouette and scalp repair)")
     _card_options(p)
     p.set_defaults(run=cmd_preview)
@@ -266,9 +266,9 @@ def main(argv=None):
     w.add_argument("--port", type=_port, default=8000, help="TCP port, 0-65535 (0: any free port)")
     w.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     w.add_argument("--head", help="reference head mesh to draw (default: the scalp sphere)")
-    w.add_argument("--experiment", type=_int_in(0, 50), default=0, metavar="N",
+    w.add_argument("--experiment", type=int_in(0, 50), default=0, metavar="N",
                    help="run the latent application experiment: N target hairstyles to find (1-50)")
-    w.add_argument("--seed", type=_int_in(0, 2**31 - 1), default=0, help="the experiment's choice of targets")
+    w.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0, help="the experiment's choice of targets")
     w.set_defaults(run=cmd_serve)
 
     a = sub.add_parser("activity", help="activity logs -> tables, path plots and an HTML report (experiments)")

@@ -14,19 +14,10 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from artcg.cli import int_in  # noqa: E402
 from artcg.config import ConfigError, load_config  # noqa: E402
 from artcg.dataset import describe, extract, save_dataset  # noqa: E402
 from artcg.files import InputError, check_output  # noqa: E402
-
-
-def _jobs(text):
-    try:
-        jobs = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 1 <= jobs <= MAX_JOBS:
-        raise argparse.ArgumentTypeError(f"{jobs} is not in [1, {MAX_JOBS}]")
-    return jobs
 
 
 MAX_JOBS = 64
@@ -38,7 +29,7 @@ def main(argv=None):
     ap.add_argument("--out", required=True, help="dataset .npz to write")
     ap.add_argument("--config", default=None, help="TOML config (default: built-in = configs/default.toml)")
     ap.add_argument("--head", default=None, help="reference head mesh: fits the scalp sphere, measures root distances")
-    ap.add_argument("--jobs", type=_jobs, default=1, help=f"worker processes (1-{MAX_JOBS})")
+    ap.add_argument("--jobs", type=int_in(1, MAX_JOBS), default=1, help=f"worker processes (1-{MAX_JOBS})")
     ap.add_argument("--mirror", action="store_true", default=None, help="add left-right mirrored copies")
     args = ap.parse_args(argv)
     try:
