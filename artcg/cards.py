@@ -93,28 +93,48 @@ def _norm(v):
     return np.sqrt(np.einsum("...c,...c->...", v, v))[..., None]
 
 
-def _unit(v):
-    return v / np.maximum(_norm(v), 1e-12)
+# Inside the card builder vectors are laid out (3, k, n): component, point along the strand,
+# strand; scalars per point (k, n). Every operand of a product, dot or cross is then a contiguous
+# run over all strands, also where it is sliced along the strand (about twice as fast as the
+# (n, k, 3) layout, where each is a strided view with a last axis of 3).
+
+def _dot3(a, b):
+    """Dot products over the leading axis of 3: (3, ...) x (3, ...) -> (...)."""
+    return np.einsum("c...,c...->...", a, b)
 
 
-def _cross(a, b):
-    """``np.cross`` over the last axis, written out: about twice as fast on these small arrays."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+def _norm3(v):
+    return np.sqrt(_dot3(v, v))
+
+
+def _unit3(v):
+    return v / np.maximum(_norm3(v), 1e-12)
+
+
+def _cross3(a, b):
+    """Cross products over the leading axis of 3 (broadcasting the rest)."""
+    x = a[1] * b[2]
+    out = np.empty((3,) + x.shape)
+    np.subtract(x, a[2] * b[1], out=out[0])
+    np.subtract(a[2] * b[0], a[0] * b[2], out=out[1])
+    np.subtract(a[0] * b[1], a[1] * b[0], out=out[2])
     return out
 
 
-def _tangents(strands):
-    """Unit tangents (S, K, 3): central differences inside, one-sided at the ends (``np.gradient``'s)."""
-    d = np.empty_like(strands)
-    d[:, 1:-1] = 0.5 * (strands[:, 2:] - strands[:, :-2])
-    d[:, 0] = strands[:, 1] - strands[:, 0]
-    d[:, -1] = strands[:, -1] - strands[:, -2]
-    return _unit(d)
+def _planes(v):
+    """(n, k, 3) -> (3, k, n), contiguous."""
+    return np.ascontiguousarray(np.asarray(v, np.float64).transpose(2, 1, 0))
+
+
+def _tangents(s):
+    """Unit tangents (3, k, n) of strands (3, k, n): central differences inside, one-sided at the ends
+    (``np.gradient``'s)."""
+    d = np.empty(s.shape)
+    np.subtract(s[:, 2:], s[:, :-2], out=d[:, 1:-1])
+    d[:, 1:-1] *= 0.5
+    np.subtract(s[:, 1], s[:, 0], out=d[:, 0])
+    np.subtract(s[:, -1], s[:, -2], out=d[:, -1])
+    return _unit3(d)
 
 
 def ribbon_frames(strands, scalp_center):
@@ -128,41 +148,49 @@ def ribbon_frames(strands, scalp_center):
     sides stay consistent through turns and cards never twist. normal = side x
     tangent, pointing away from the head.
     """
-    t = _tangents(strands)
-    radial = _unit(strands - np.asarray(scalp_center))
-    on_scalp = _cross(t, radial)
-    length = _norm(on_scalp)
-    strength = np.clip(length[..., 0] / TANGENT_BLEND, 0.0, 1.0)                   # (S, K)
-    on_scalp = on_scalp / np.maximum(length, 1e-12)
-    side = np.empty_like(t)
+    return tuple(f.transpose(2, 1, 0) for f in _frames(_planes(strands), scalp_center))
+
+
+def _frames(s, scalp_center):
+    """:func:`ribbon_frames` on strands laid out (3, k, n); returns tangent, side, normal, each (3, k, n)."""
+    t = _tangents(s)
+    radial = _unit3(s - np.asarray(scalp_center, np.float64)[:, None, None])
+    on_scalp = _cross3(t, radial)
+    length = _norm3(on_scalp)                                                     # (k, n)
+    strength = np.minimum(length / TANGENT_BLEND, 1.0)                            # in [0, 1]
+    on_scalp /= np.maximum(length, 1e-12)
+    side = np.empty(t.shape)
     # the first point: tangent to the scalp, or a horizontal side for a root heading straight out
-    first = _cross(t[:, 0], np.array([0.0, 1.0, 0.0]))
-    first = np.where(_norm(first) > 1e-9, _unit(first), [1.0, 0.0, 0.0])
-    side[:, 0] = _unit(strength[:, :1] * on_scalp[:, 0] + (1.0 - strength[:, :1]) * first)
+    first = _cross3(t[:, 0], np.array([0.0, 1.0, 0.0])[:, None])
+    first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0])[:, None])
+    side[:, 0] = _unit3(strength[0] * on_scalp[:, 0] + (1.0 - strength[0]) * first)
     # Where every later point has its full scalp side (strength 1, the usual case), each side is
     # +-on_scalp with the sign of its dot with the previous side: a running product of signs. The
     # strands with a point heading out of the scalp are carried along point by point.
-    dots = np.concatenate([np.einsum("sc,sc->s", side[:, 0], on_scalp[:, 1])[:, None],
-                           np.einsum("skc,skc->sk", on_scalp[:, 1:-1], on_scalp[:, 2:])], axis=1)  # (S, K-1)
-    fast = (strength[:, 1:] >= 1.0).all(1) & (dots != 0).all(1)
-    signs = np.cumprod(np.where(dots[fast] < 0, -1.0, 1.0), axis=1)
-    side[fast, 1:] = signs[..., None] * on_scalp[fast, 1:]
+    dots = np.empty((length.shape[0] - 1, length.shape[1]))
+    dots[0] = _dot3(side[:, 0], on_scalp[:, 1])
+    dots[1:] = _dot3(on_scalp[:, 1:-1], on_scalp[:, 2:])                          # (k-1, n)
+    fast = (strength[1:] >= 1.0).all(0) & (dots != 0).all(0)
     slow = np.flatnonzero(~fast)
+    fast = slice(None) if len(slow) == 0 else fast  # all of them, the usual case: no gather
+    signs = np.cumprod(np.where(dots[:, fast] < 0, -1.0, 1.0), axis=0)
+    side[:, 1:, fast] = signs * on_scalp[:, 1:, fast]
     for k in range(1, t.shape[1]):  # along the strand, vectorised over strands (K is small)
         if len(slow) == 0:
             break
-        prev, tk = side[slow, k - 1], t[slow, k]
-        carried = prev - np.einsum("sc,sc->s", prev, tk)[:, None] * tk
-        carried = np.where(_norm(carried) > 1e-9, _unit(carried), prev)
-        sign = np.where(np.einsum("sc,sc->s", on_scalp[slow, k], carried) < 0, -1.0, 1.0)[:, None]
-        w = strength[slow, k:k + 1]
-        side[slow, k] = _unit(w * sign * on_scalp[slow, k] + (1.0 - w) * carried)
-    normal = _cross(side, t)  # unit already: side is a unit vector across the unit tangent
+        prev, tk = side[:, k - 1, slow], t[:, k, slow]
+        carried = prev - _dot3(prev, tk) * tk
+        carried = np.where(_norm3(carried) > 1e-9, _unit3(carried), prev)
+        sign = np.where(_dot3(on_scalp[:, k, slow], carried) < 0, -1.0, 1.0)
+        w = strength[k, slow]
+        side[:, k, slow] = _unit3(w * sign * on_scalp[:, k, slow] + (1.0 - w) * carried)
+    normal = _cross3(side, t)  # unit already: side is a unit vector across the unit tangent
     # normals away from the head: flip the whole card (and its side, keeping handedness) if needed
-    out = np.sign(np.einsum("skc,skc->s", normal, radial))
+    out = np.sign(np.einsum("ckn,ckn->n", normal, radial))
     out[out == 0] = 1.0
-    out = out[:, None, None]
-    return t, side * out, normal * out
+    side *= out
+    normal *= out
+    return t, side, normal
 
 
 def card_widths(strands, across, width, seg):
@@ -175,33 +203,40 @@ def card_widths(strands, across, width, seg):
     turn of ``across`` stays under ``CURL`` times the quad's length, so a tight
     curl narrows the card instead of crossing its own edges.
     """
-    total = seg.sum(1, keepdims=True)
-    w = width * np.minimum(1.0, WIDTH_PER_LENGTH * total / np.maximum(width[:, :1], 1e-300))
-    turn = _norm(np.diff(across, axis=1))[..., 0]                                   # (n, K-1) ~ angle
+    return _widths(_planes(across), np.asarray(width).T, np.asarray(seg).T).T
+
+
+def _widths(across, width, seg):
+    """:func:`card_widths` in the builder's layout: ``across`` (3, K, n), ``width`` (K, n), ``seg`` (K-1, n)."""
+    total = seg.sum(0)
+    w = width * np.minimum(1.0, WIDTH_PER_LENGTH * total / np.maximum(width[0], 1e-300))
+    turn = _norm3(np.diff(across, axis=1))                                         # (K-1, n) ~ angle
     cap = 2.0 * CURL * seg / np.maximum(turn, 1e-12)                                 # full width per quad
-    point_cap = np.minimum(np.concatenate([cap, cap[:, -1:]], 1), np.concatenate([cap[:, :1], cap], 1))
+    point_cap = np.empty(w.shape)
+    point_cap[0], point_cap[-1] = cap[0], cap[-1]
+    np.minimum(cap[:-1], cap[1:], out=point_cap[1:-1])
     # points with no length on either side (a collapsed tail, e.g. a strand scalp repair ended early)
     # get no width: their quads shrink to nothing instead of folding about a point
     empty = seg <= 1e-9 * np.maximum(total, 1e-300)
-    pad = np.ones((len(seg), 1), bool)
-    lone = np.concatenate([empty, pad], 1) & np.concatenate([pad, empty], 1)
+    lone = np.empty(w.shape, bool)
+    lone[0], lone[-1] = empty[0], empty[-1]
+    np.logical_and(empty[:-1], empty[1:], out=lone[1:-1])
     return np.where(lone, 0.0, np.minimum(w, point_cap))
 
 
 def _triangle_normals(left, right):
     """Winding normals (not unit) of the two triangles of each quad (left_j, right_j, right_j+1, left_j+1)
-    of ribbons (n, k, 3): (left_j, right_j, right_j+1) and (left_j, right_j+1, left_j+1), each (n, k-1, 3)."""
+    of ribbons (3, k, n): (left_j, right_j, right_j+1) and (left_j, right_j+1, left_j+1), each (3, k-1, n)."""
     a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
     ac = c - a
-    return _cross(b - a, ac), _cross(ac, d - a)
+    return _cross3(b - a, ac), _cross3(ac, d - a)
 
 
 def _folded(n1, n2):
-    """From a ribbon's triangle normals (:func:`_triangle_normals`): (n, k-1) bool, quads whose two
-    triangles face opposite ways, and (n, k-2) bool, rows where two neighbouring quads do."""
+    """From a ribbon's triangle normals (:func:`_triangle_normals`): (k-1, n) bool, quads whose two
+    triangles face opposite ways, and (k-2, n) bool, rows where two neighbouring quads do."""
     quad = n1 + n2
-    return (np.einsum("nkc,nkc->nk", n1, n2) < 0,
-            np.einsum("nkc,nkc->nk", quad[:, :-1], quad[:, 1:]) < 0)
+    return _dot3(n1, n2) < 0, _dot3(quad[:, :-1], quad[:, 1:]) < 0
 
 
 def taper(v, profile="linear", tip=0.25):
@@ -252,56 +287,61 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         raise ValueError(f"strands must be (S, P >= 2, 3), got {strands.shape}")
     if not np.isfinite(strands).all():
         raise ValueError("strands contain NaN or infinite values")
-    seg_all = _norm(np.diff(strands, axis=1))[..., 0]                              # (S, P-1)
-    real = seg_all.sum(1) >= min_length * scalp_radius
-    s = strands[real]
+    planes = _planes(strands)                                                     # (3, P, S)
+    seg_all = _norm3(np.diff(planes, axis=1))                                     # (P-1, S)
+    real = seg_all.sum(0) >= min_length * scalp_radius
     k = strands.shape[1] if segments is None else int(segments) + 1
     if k < 2:
         raise ValueError(f"segments must be >= 1, got {segments}")
-    if segments is not None:
-        s = resample_arclength(s, k)
-    n = len(s)
+    if segments is None:
+        # (a boolean index along the last axis leaves a strided layout: copy it back to planes)
+        s, seg = np.ascontiguousarray(planes[..., real]), np.ascontiguousarray(seg_all[:, real])
+    else:
+        s = _planes(resample_arclength(strands[real], k))
+        seg = _norm3(np.diff(s, axis=1))
+    n = s.shape[2]
     empty = Cards(np.zeros((0, 3)), np.zeros((0, 4), np.int64), np.zeros((0, 2)), np.zeros((0, 3)),
                   np.zeros(0, np.int64), np.zeros((0, k)))
     if n == 0:
         return empty
-    _, side, normal = ribbon_frames(s, scalp_center)
-    seg = seg_all[real] if segments is None else _norm(np.diff(s, axis=1))[..., 0]  # (n, k-1)
-    v = arclength_fraction(s, seg)                                                # (n, k) 0 at root, 1 at tip
+    _, side, normal = _frames(s, scalp_center)
+    arc = np.zeros((k, n))                                                        # arc length from the root
+    np.cumsum(seg, axis=0, out=arc[1:])
+    v = arc / np.maximum(arc[-1], 1e-12)                                          # (k, n) 0 at root, 1 at tip
     if v_scale == "card":
         tex_v = v
     elif v_scale == "longest":  # constant texel density: v is arc length over the longest card's
-        arc = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
-        tex_v = arc / max(arc[:, -1].max(), 1e-12)
+        tex_v = arc / max(arc[-1].max(), 1e-12)
     else:
         raise ValueError(f"unknown v_scale {v_scale!r}; use one of {', '.join(V_SCALES)}")
-    asked = width * scalp_radius * taper(v, profile, tip)                         # (n, k)
+    asked = width * scalp_radius * taper(v, profile, tip)                         # (k, n)
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
     # per ribbon the same layout: per strand k rows of (left, right) vertices, u 0 | 1 across, v along
     uv = np.empty((n, k, 2, 2))
     uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
-    uv[:, :, :, 1] = tex_v[:, :, None]
+    uv[:, :, 0, 1] = uv[:, :, 1, 1] = tex_v.T
     uv = uv.reshape(-1, 2)
     left = (np.arange(n)[:, None] * k + np.arange(k - 1)[None, :]).reshape(-1) * 2  # (n (k-1),) left vertex
-    quad = np.stack([left, left + 1, left + 3, left + 2], axis=-1)   # its normal is across x tangent = ``facing``
+    quad = np.empty((len(left), 4), np.int64)  # its normal is across x tangent = ``facing``
+    quad[:, 0], quad[:, 1], quad[:, 2], quad[:, 3] = left, left + 1, left + 3, left + 2
     owner = np.repeat(np.flatnonzero(real), k - 1)
+    e = np.diff(s, axis=1)
     parts = []
     for across, facing in ribbons:
-        w = card_widths(s, across, asked, seg)
+        w = _widths(across, asked, seg)
         # a quad whose two ends span opposite ways about its segment folds at any width (a hairpin
         # turn): it is pinched to a point at its narrower end, which leaves a triangle, never a bow-tie
-        e = np.diff(s, axis=1)
-        pinch = np.einsum("nkc,nkc->nk", _cross(across[:, :-1], e), _cross(across[:, 1:], e)) < 0
+        pinch = _dot3(_cross3(across[:, :-1], e), _cross3(across[:, 1:], e)) < 0
         if pinch.any():
-            at_end = w[:, 1:] <= w[:, :-1]
-            w[:, 1:][pinch & at_end] = 0.0
-            w[:, :-1][pinch & ~at_end] = 0.0
+            at_end = w[1:] <= w[:-1]
+            w[1:][pinch & at_end] = 0.0
+            w[:-1][pinch & ~at_end] = 0.0
         w, normals = _fold_free(s, across, facing, w)
-        half = 0.5 * w[..., None] * across
+        half = 0.5 * w * across
         verts = np.empty((n, k, 2, 3))
-        np.subtract(s, half, out=verts[:, :, 0])
-        np.add(s, half, out=verts[:, :, 1])
-        parts.append((verts.reshape(-1, 3), normals.reshape(-1, 3), w))
+        verts[:, :, 0] = (s - half).transpose(2, 1, 0)
+        verts[:, :, 1] = (s + half).transpose(2, 1, 0)
+        parts.append((verts.reshape(-1, 3), normals.reshape(-1, 3), np.ascontiguousarray(w.T)))
     if len(parts) == 1:
         (verts, normals, w), = parts
         return Cards(verts, quad, uv, normals, owner, w)
@@ -312,7 +352,8 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
 
 
 def _fold_free(s, across, facing, w):
-    """Widths (n, k) and vertex normals (n, k, 2, 3) of ribbons with no fold, crease or reversed normal.
+    """Widths (k, n) and vertex normals (n, k, 2, 3) of ribbons (3, k, n) with no fold, crease or
+    reversed normal.
 
     The last resort after :func:`card_widths`, on the few cards that still need
     it: a quad that folds is narrowed (its widths halved); a row where two
@@ -321,24 +362,24 @@ def _fold_free(s, across, facing, w):
     ``FOLD_PASSES`` rounds.
     """
     w = w.copy()
-    normals = np.empty(s.shape[:2] + (2, 3))
+    normals = np.empty((s.shape[2], s.shape[1], 2, 3))
     live = slice(None)  # all cards in the first pass, then those still in trouble
     for n_pass in range(FOLD_PASSES + 1):
-        half = 0.5 * w[live, :, None] * across[live]
-        n1, n2 = _triangle_normals(s[live] - half, s[live] + half)
-        normals[live], against = _vertex_normals(n1, n2, facing[live])
+        sl, wl = s[..., live], w[:, live]
+        half = 0.5 * wl * across[..., live]
+        n1, n2 = _triangle_normals(sl - half, sl + half)
+        normals[live], against = _vertex_normals(n1, n2, facing[..., live])
         bad, crease = _folded(n1, n2)
-        pinch = against.any(2)
-        pinch[:, 1:-1] |= crease
-        pinch &= w[live] > 0  # a row pinched already is a point: its quads are triangles that share nothing
-        trouble = bad.any(1) | pinch.any(1)
+        pinch = against.any(2).T
+        pinch[1:-1] |= crease
+        pinch &= wl > 0  # a row pinched already is a point: its quads are triangles that share nothing
+        trouble = bad.any(0) | pinch.any(0)
         if not trouble.any() or n_pass == FOLD_PASSES:
             break
-        sub = w[live]
-        shrink = np.ones_like(sub)
-        shrink[:, :-1][bad] = 0.5
-        shrink[:, 1:][bad] = 0.5
-        w[live] = np.where(pinch, 0.0, sub * shrink)
+        shrink = np.ones_like(wl)
+        shrink[:-1][bad] = 0.5
+        shrink[1:][bad] = 0.5
+        w[:, live] = np.where(pinch, 0.0, wl * shrink)
         live = np.flatnonzero(trouble) if isinstance(live, slice) else live[trouble]
     return w, normals
 
@@ -347,45 +388,46 @@ def _vertex_normals(n1, n2, facing):
     """Vertex normals (n, k, 2, 3) that agree with the winding of the triangles they touch, and (n, k, 2)
     bool: vertices where one touching triangle still faces away.
 
-    ``n1``, ``n2`` (n, k-1, 3) are the quads' triangle normals (:func:`_triangle_normals`). Each vertex
-    starts from the sum of its quads' unit winding normals (both triangles of each); where a triangle
-    touching it faces away from it (a sharp turn of the ribbon), that triangle's normal is added again,
-    up to ``NORMAL_PASSES`` times (a perceptron step: it converges when the triangles at the vertex lie
-    within a half-space), on the cards that need it. A vertex whose triangles have no area (zero width)
-    takes the frame normal ``facing``.
+    ``n1``, ``n2`` (3, k-1, n) are the quads' triangle normals (:func:`_triangle_normals`), ``facing``
+    (3, k, n) the frame normals. Each vertex starts from the sum of its quads' unit winding normals (both
+    triangles of each); where a triangle touching it faces away from it (a sharp turn of the ribbon),
+    that triangle's normal is added again, up to ``NORMAL_PASSES`` times (a perceptron step: it converges
+    when the triangles at the vertex lie within a half-space), on the cards that need it. A vertex whose
+    triangles have no area (zero width) takes the frame normal ``facing``.
     """
-    l1, l2 = _norm(n1), _norm(n2)
+    l1, l2 = _norm3(n1), _norm3(n2)
     t1, t2 = n1 / np.maximum(l1, 1e-12), n2 / np.maximum(l2, 1e-12)
-    has1, has2 = l1[..., 0] > 0.5e-12, l2[..., 0] > 0.5e-12  # triangles with area (a unit normal)
+    has1, has2 = l1 > 0.5e-12, l2 > 0.5e-12  # triangles with area (a unit normal)
     k = n1.shape[1] + 1
     quad = t1 + t2
-    start = np.empty(n1.shape[:1] + (k, 3))  # each row: the sum of the quads on either side of it
+    start = np.empty((3, k) + n1.shape[2:])  # each row: the sum of the quads on either side of it
     start[:, 0], start[:, -1] = quad[:, 0], quad[:, -1]
     np.add(quad[:, :-1], quad[:, 1:], out=start[:, 1:-1])
     # both sides of a row start alike: a card none of whose triangles faces away from its starting
     # normals (most cards) keeps them; the others take the perceptron steps
-    away = ((((np.einsum("nkc,nkc->nk", start[:, :-1], t1) <= 0) | (np.einsum("nkc,nkc->nk", start[:, 1:], t1) <= 0))
-             & has1)
-            | (((np.einsum("nkc,nkc->nk", start[:, :-1], t2) <= 0) | (np.einsum("nkc,nkc->nk", start[:, 1:], t2) <= 0))
-               & has2))
-    steps = np.flatnonzero(away.any(1))
-    out = np.empty(start.shape[:2] + (2, 3))
-    out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing)
+    before, after = start[:, :-1], start[:, 1:]
+    away = ((((_dot3(before, t1) <= 0) | (_dot3(after, t1) <= 0)) & has1)
+            | (((_dot3(before, t2) <= 0) | (_dot3(after, t2) <= 0)) & has2))
+    steps = np.flatnonzero(away.any(0))
+    out = np.empty(start.shape[:0:-1] + (2, 3))                                   # (n, k, 2, 3)
+    out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing).transpose(2, 1, 0)
     against = np.zeros(out.shape[:3], bool)
     if len(steps):
-        o, against[steps] = _perceptron(np.repeat(start[steps, :, None], 2, axis=2), t1[steps], t2[steps],
-                                        has1[steps], has2[steps])
-        out[steps] = _unit_or(o, facing[steps, :, None])
+        aos = lambda v: v[..., steps].transpose(2, 1, 0)  # noqa: E731  (the few cards that step, (m, k, 3))
+        o, against[steps] = _perceptron(np.repeat(aos(start)[:, :, None], 2, axis=2), aos(t1), aos(t2),
+                                        has1[:, steps].T, has2[:, steps].T)
+        out[steps] = np.moveaxis(_unit_or(np.moveaxis(o, -1, 0), aos(facing).transpose(2, 0, 1)[..., None]),
+                                 0, -1)
     return out, against
 
 
 def _unit_or(v, fallback):
-    """Unit vectors of v, and ``fallback`` (broadcast to v) where v has no length."""
-    n = _norm(v)
+    """Unit vectors of v (3, ...), and ``fallback`` (broadcast to v) where v has no length."""
+    n = _norm3(v)
     out = v / np.maximum(n, 1e-300)
-    none = n[..., 0] <= 1e-9
+    none = n <= 1e-9
     if none.any():
-        out[none] = np.broadcast_to(fallback, v.shape)[none]
+        out[:, none] = np.broadcast_to(fallback, v.shape)[:, none]
     return out
 
 
