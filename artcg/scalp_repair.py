@@ -78,12 +78,20 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
 
 def _clear_of_sphere(x, scalp):
     """(N,) bool: every segment of strands (N, P, 3) keeps at least the radius from the sphere's centre."""
-    a = x[:, :-1] - scalp.center
+    r2 = scalp.radius ** 2
+    d = x - scalp.center
+    d2 = np.einsum("nkc,nkc->nk", d, d)
     e = np.diff(x, axis=1)
     ee = np.einsum("nkc,nkc->nk", e, e)
+    # on a segment |(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >= min(|a|^2, |b|^2) - |e|^2 / 4:
+    # strands whose segments all clear the sphere by that bound (most) need no closest points
+    clear = ((np.minimum(d2[:, :-1], d2[:, 1:]) - 0.25 * ee) >= r2 * (1.0 + 1e-12)).all(1)
+    check = np.flatnonzero(~clear)
+    a, e, ee = d[check, :-1], e[check], ee[check]
     t = np.clip(-np.einsum("nkc,nkc->nk", a, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
     closest = a + t[..., None] * e
-    return (np.einsum("nkc,nkc->nk", closest, closest) >= scalp.radius ** 2).all(1)
+    clear[check] = (np.einsum("nkc,nkc->nk", closest, closest) >= r2).all(1)
+    return clear
 
 
 def _repair(x, scalp, m, smooth):
