@@ -115,8 +115,7 @@ def _repair(x, scalp, m, smooth):
             k = int(np.argmax(cut[i]))
             x[i, k + 1:] = x[i, k]
         if shortened.any():  # check them again (the others are unchanged)
-            pts, _ = _segment_samples(x[shortened])
-            cut[shortened] = scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+            cut[shortened] = (_sample_heights(x[shortened], scalp) < -scalp.radius * 1e-9).any(2)
     return x, cut, shortened
 
 
@@ -133,11 +132,25 @@ def _raise(points, scalp, m):
     return p + np.where(low, np.minimum(m, -RISE * h) - h, 0.0)[:, None] * normal
 
 
+SAMPLE_AT = (np.arange(SEGMENT_SAMPLES) + 1.0) / (SEGMENT_SAMPLES + 1.0)  # fractions along a segment
+
+
 def _segment_samples(x):
-    """(N, P-1, k, 3) points evenly inside each segment of strands x (N, P, 3)."""
-    t = (np.arange(SEGMENT_SAMPLES) + 1.0) / (SEGMENT_SAMPLES + 1.0)
+    """(N, P-1, k, 3) points evenly inside each segment of strands x (N, P, 3), and their fractions (k,)."""
     a, b = x[:, :-1, None, :], x[:, 1:, None, :]
-    return a + t[:, None] * (b - a), t
+    return a + SAMPLE_AT[:, None] * (b - a), SAMPLE_AT
+
+
+def _sample_heights(x, scalp):
+    """(N, P-1, k) heights (:meth:`Scalp.height`) of the :func:`_segment_samples` of strands x (N, P, 3)."""
+    if getattr(scalp, "head", None) is not None:
+        pts, _ = _segment_samples(x)
+        return scalp.height(pts.reshape(-1, 3)).reshape(pts.shape[:3])
+    # the sphere: |a + t e| - r from three dots per segment, without making the points
+    a = x[:, :-1] - scalp.center
+    e = np.diff(x, axis=1)
+    aa, ae, ee = (np.einsum("nkc,nkc->nk", u, v)[..., None] for u, v in ((a, a), (a, e), (e, e)))
+    return np.sqrt(np.maximum(aa + SAMPLE_AT * (2.0 * ae + SAMPLE_AT * ee), 0.0)) - scalp.radius
 
 
 def _radial_exit(points, scalp, step=0.1, refine=6):
@@ -189,17 +202,18 @@ def _lift_segments(x, scalp, m):
     moved = np.zeros(N, bool)  # strands with a segment inside in some pass: the others were clean, and stay
     for n_pass in range(SEGMENT_PASSES + 1):
         y = x[live]
-        pts, t = _segment_samples(y)
         # a sample inside rises to min(margin / 2, RISE x depth) above the surface: clear of it, so the
         # passes converge, and by 0 at depth 0, so the repair stays continuous
-        h = scalp.height(pts.reshape(-1, 3)).reshape(pts.shape[:3])
+        h = _sample_heights(y, scalp)
         bad = h < -scalp.radius * 1e-9
         hit = bad.any(2)
         moved[live[hit.any(1)]] = True
         if not hit.any() or n_pass == SEGMENT_PASSES:
             break
-        push = np.zeros(pts.shape)
-        q = pts[bad]
+        push = np.zeros(bad.shape + (3,))
+        seg, at = np.nonzero(bad.reshape(-1, bad.shape[2]))   # the samples inside (their points only)
+        a = y[:, :-1].reshape(-1, 3)[seg]
+        q = a + SAMPLE_AT[at, None] * (y[:, 1:].reshape(-1, 3)[seg] - a)
         target = np.minimum(0.5 * m, -RISE * h[bad])
         if n_pass < NEAREST_PASSES:  # along the nearest normal first (the smallest lift)
             lifted = q + (target - h[bad])[:, None] * scalp.height_and_normal(q)[1]
@@ -212,7 +226,7 @@ def _lift_segments(x, scalp, m):
         total = w.sum(2)
         wn = w / np.maximum(total, 1e-300)[..., None]
         d = np.einsum("nkj,nkjc->nkc", wn, push)                             # (n, P-1, 3)
-        tj = np.where(total > 0, wn @ t, 0.5)
+        tj = np.where(total > 0, wn @ SAMPLE_AT, 0.5)
         # a segment moves rigidly by d; the first one turns about its fixed root (its far end moves d / t)
         ends = np.zeros((len(y), P, 2, 3))
         ends[:, 1:, 0] = d                               # as the far end of segment k - 1
@@ -229,6 +243,5 @@ def _lift_segments(x, scalp, m):
     # sample's normal can still be below another's, and the raise in a strand's last pass can move it
     cut = np.zeros((N, P - 1), bool)
     if moved.any():
-        pts, _ = _segment_samples(x[moved])
-        cut[moved] = scalp.inside(pts.reshape(-1, 3)).reshape(pts.shape[:3]).any(2)
+        cut[moved] = (_sample_heights(x[moved], scalp) < -scalp.radius * 1e-9).any(2)
     return cut
