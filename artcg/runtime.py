@@ -88,6 +88,7 @@ class Runtime:
             raise ValueError(f"the graph takes {[(i.name, i.type) for i in inputs]}, not one {want} latent input")
         self.window = Window.from_dict(self.meta["manifold"])
         self._input = inputs[0].name
+        self._outputs = [o.name for o in self.session.get_outputs()[:3]]
 
     def decode(self, latent):
         """Decode latent points.
@@ -112,11 +113,23 @@ class Runtime:
         if np.abs(z).max() > np.finfo(self.dtype).max:
             raise ValueError(f"latent values beyond the {self.dtype} range of this decoder")
         z = np.ascontiguousarray(z, dtype=self.dtype)
+        first = self._run(z[:BATCH_CHUNK])  # checks the graph's outputs against the metadata
         if len(z) <= BATCH_CHUNK:
-            return self._run(z)
-        parts = [self._run(z[i:i + BATCH_CHUNK]) for i in range(0, len(z), BATCH_CHUNK)]
-        strands, variance, likelihood = (np.concatenate(o) for o in zip(*parts))
-        return strands, variance, likelihood
+            return first
+        # the other chunks: onnxruntime writes each chunk's outputs straight into its rows of the
+        # result (I/O binding), so a large batch is neither copied nor held twice while concatenating
+        out = tuple(np.empty((len(z),) + f.shape[1:], f.dtype) for f in first)
+        for o, f in zip(out, first):
+            o[:BATCH_CHUNK] = f
+        binding = self.session.io_binding()
+        for i in range(BATCH_CHUNK, len(z), BATCH_CHUNK):
+            part = z[i:i + BATCH_CHUNK]
+            binding.bind_cpu_input(self._input, part)
+            for name, o in zip(self._outputs, out):
+                rows = o[i:i + len(part)]
+                binding.bind_output(name, "cpu", 0, o.dtype.type, list(rows.shape), rows.ctypes.data)
+            self.session.run_with_iobinding(binding)
+        return out
 
     def _run(self, z):
         """One session.run, its outputs checked against the metadata's S and P."""
