@@ -325,13 +325,16 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     quad = np.empty((len(left), 4), np.int64)  # its normal is across x tangent = ``facing``
     quad[:, 0], quad[:, 1], quad[:, 2], quad[:, 3] = left, left + 1, left + 3, left + 2
     owner = np.repeat(np.flatnonzero(real), k - 1)
-    e = np.diff(s, axis=1)
+    e = s[:, 1:] - s[:, :-1]
+    ee = _dot3(e, e)
     parts = []
     for across, facing in ribbons:
         w = _widths(across, asked, seg)
         # a quad whose two ends span opposite ways about its segment folds at any width (a hairpin
-        # turn): it is pinched to a point at its narrower end, which leaves a triangle, never a bow-tie
-        pinch = _dot3(_cross3(across[:, :-1], e), _cross3(across[:, 1:], e)) < 0
+        # turn): it is pinched to a point at its narrower end, which leaves a triangle, never a bow-tie.
+        # (a x e).(b x e) < 0 for its ends' spans a, b, written as (a.b)(e.e) - (a.e)(b.e) (Binet-Cauchy)
+        a0, a1 = across[:, :-1], across[:, 1:]
+        pinch = _dot3(a0, a1) * ee < _dot3(a0, e) * _dot3(a1, e)
         if pinch.any():
             at_end = w[1:] <= w[:-1]
             w[1:][pinch & at_end] = 0.0
@@ -368,9 +371,8 @@ def _fold_free(s, across, facing, w):
         sl, wl = s[..., live], w[:, live]
         half = 0.5 * wl * across[..., live]
         n1, n2 = _triangle_normals(sl - half, sl + half)
-        normals[live], against = _vertex_normals(n1, n2, facing[..., live])
+        normals[live], pinch = _vertex_normals(n1, n2, facing[..., live])
         bad, crease = _folded(n1, n2)
-        pinch = against.any(2).T
         pinch[1:-1] |= crease
         pinch &= wl > 0  # a row pinched already is a point: its quads are triangles that share nothing
         trouble = bad.any(0) | pinch.any(0)
@@ -385,8 +387,8 @@ def _fold_free(s, across, facing, w):
 
 
 def _vertex_normals(n1, n2, facing):
-    """Vertex normals (n, k, 2, 3) that agree with the winding of the triangles they touch, and (n, k, 2)
-    bool: vertices where one touching triangle still faces away.
+    """Vertex normals (n, k, 2, 3) that agree with the winding of the triangles they touch, and (k, n)
+    bool: rows with a vertex where one touching triangle still faces away.
 
     ``n1``, ``n2`` (3, k-1, n) are the quads' triangle normals (:func:`_triangle_normals`), ``facing``
     (3, k, n) the frame normals. Each vertex starts from the sum of its quads' unit winding normals (both
@@ -411,13 +413,14 @@ def _vertex_normals(n1, n2, facing):
     steps = np.flatnonzero(away.any(0))
     out = np.empty(start.shape[:0:-1] + (2, 3))                                   # (n, k, 2, 3)
     out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing).transpose(2, 1, 0)
-    against = np.zeros(out.shape[:3], bool)
+    against = np.zeros(start.shape[1:], bool)
     if len(steps):
         aos = lambda v: v[..., steps].transpose(2, 1, 0)  # noqa: E731  (the few cards that step, (m, k, 3))
-        o, against[steps] = _perceptron(np.repeat(aos(start)[:, :, None], 2, axis=2), aos(t1), aos(t2),
-                                        has1[:, steps].T, has2[:, steps].T)
+        o, still = _perceptron(np.repeat(aos(start)[:, :, None], 2, axis=2), aos(t1), aos(t2),
+                               has1[:, steps].T, has2[:, steps].T)
         out[steps] = np.moveaxis(_unit_or(np.moveaxis(o, -1, 0), aos(facing).transpose(2, 0, 1)[..., None]),
                                  0, -1)
+        against[:, steps] = still.any(2).T
     return out, against
 
 
