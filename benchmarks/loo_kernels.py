@@ -7,7 +7,13 @@ model is trained on the rest with the default config and the given kernel,
 the left-out style is projected into its latent space and decoded; the error
 is the mean per-point distance in scalp radii. ``linear`` is probabilistic
 PCA, the baseline; ``mean`` predicts the mean hairstyle for everything (the
-floor any model must beat). Needs ../shared/data/makehuman-hair.
+floor any model must beat). Two oracle rows, which look at the left-out style,
+bound what decoding blends of training styles can give: ``nearest`` is the
+closest remaining style, ``blend`` the best blend of any two remaining styles
+(weights 0, 0.05, ..., 1) in the model's representation (``train.representation``,
+fitted to the remaining styles) and in world points. A GP-LVM's decode is such a
+blend, so a LOO error far below ``blend`` is not to be expected.
+Needs ../shared/data/makehuman-hair.
 """
 
 import argparse
@@ -23,6 +29,7 @@ sys.path.insert(0, ROOT)
 from artcg.config import load_config  # noqa: E402
 from artcg.dataset import extract  # noqa: E402
 from artcg.evaluate import leave_one_out, loo_groups, point_distance, reconstruction  # noqa: E402
+from artcg.representation import Representation  # noqa: E402
 from artcg.training import train_model  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
@@ -35,6 +42,31 @@ def mean_baseline(strands, names):
         rest = np.setdiff1d(np.arange(len(strands)), group)
         errs.extend(point_distance(strands[rest].mean(0)[None], strands[group]))
     return float(np.mean(errs))
+
+
+def blend_bounds(strands, roots, center, radius, names, kind, steps=21):
+    """Oracle LOO errors (mean over styles, scalp radii): nearest remaining style, and the best blend
+    (1 - w) a + w b of two remaining styles, in features of representation ``kind`` and in world points."""
+    w = np.linspace(0.0, 1.0, steps)[:, None]
+    nearest, feature, world = [], [], []
+    for group in loo_groups(names):
+        rest = np.setdiff1d(np.arange(len(strands)), group)
+        rep = Representation(kind, roots, center, radius).fit(strands[rest])
+        f = rep.encode(strands[rest])
+        pairs = [(a, b) for i, a in enumerate(range(len(rest))) for b in range(i + 1, len(rest))]
+        for i in group:
+            target = strands[i][None]
+            nearest.append(point_distance(strands[rest], target).min())
+            best_f = best_w = np.inf
+            for a, b in pairs:
+                fb = (1.0 - w) * f[a] + w * f[b]                                  # (steps, d)
+                best_f = min(best_f, point_distance(rep.decode(fb), target).min())
+                sb = (1.0 - w[..., None, None]) * strands[rest[a]] + w[..., None, None] * strands[rest[b]]
+                best_w = min(best_w, point_distance(sb, target).min())
+            feature.append(best_f)
+            world.append(best_w)
+    return {"nearest": float(np.mean(nearest)) / radius, "blend": float(np.mean(feature)) / radius,
+            "blend_world": float(np.mean(world)) / radius}
 
 
 def main():
@@ -56,6 +88,11 @@ def main():
     base = mean_baseline(strands, names)
     print(f"{'kernel':<14} {'LOO':>8} {'vs linear':>10} {'train err':>10} {'nll':>12} {'s':>6}  per style (LOO)")
     print(f"{'mean':<14} {base:>8.4f}")
+    bound = blend_bounds(strands, ds.roots, ds.scalp_center, r, names, cfg["train"]["representation"])
+    print(f"{'nearest':<14} {bound['nearest']:>8.4f}   oracle: the closest remaining style")
+    print(f"{'blend':<14} {bound['blend']:>8.4f}   oracle: best two-style blend, {cfg['train']['representation']} "
+          f"features ({(bound['blend'] / bound['nearest'] - 1) * 100:+.1f} % vs nearest); in world points "
+          f"{bound['blend_world']:.4f} ({(bound['blend_world'] / bound['nearest'] - 1) * 100:+.1f} %)")
     rows = {}
     for spec in args.kernels.split(","):
         cfg["train"].update(kernel=spec, latent_dim=args.latent_dim, model=args.model, prior=args.prior)
@@ -70,7 +107,8 @@ def main():
               f"{time.perf_counter() - t0:>6.1f}  {per}", flush=True)
     best = min(rows, key=rows.get)
     print(f"loo_kernels: best={best} loo={rows[best]:.4f} linear={rows.get('linear', float('nan')):.4f} "
-          f"mean={base:.4f}")
+          f"mean={base:.4f} nearest={bound['nearest']:.4f} blend={bound['blend']:.4f} "
+          f"blend_world={bound['blend_world']:.4f}")
 
 
 if __name__ == "__main__":
