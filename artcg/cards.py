@@ -108,7 +108,7 @@ def _norm3(v):
 
 
 def _unit3(v):
-    return v / np.maximum(_norm3(v), 1e-12)
+    return v * (1.0 / np.maximum(_norm3(v), 1e-12))  # one division per vector, not per component
 
 
 def _cross3(a, b):
@@ -161,7 +161,9 @@ def _frames(s, scalp_center):
     on_scalp /= np.maximum(length, 1e-12)
     side = np.empty(t.shape)
     # the first point: tangent to the scalp, or a horizontal side for a root heading straight out
-    first = _cross3(t[:, 0], np.array([0.0, 1.0, 0.0])[:, None])
+    first = np.zeros(t.shape[::2])                                                 # t x +Y = (-t_z, 0, t_x)
+    np.negative(t[2, 0], out=first[0])
+    first[2] = t[0, 0]
     first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0])[:, None])
     side[:, 0] = _unit3(strength[0] * on_scalp[:, 0] + (1.0 - strength[0]) * first)
     # Where every later point has its full scalp side (strength 1, the usual case), each side is
@@ -398,7 +400,7 @@ def _vertex_normals(n1, n2, facing):
     triangles have no area (zero width) takes the frame normal ``facing``.
     """
     l1, l2 = _norm3(n1), _norm3(n2)
-    t1, t2 = n1 / np.maximum(l1, 1e-12), n2 / np.maximum(l2, 1e-12)
+    t1, t2 = n1 * (1.0 / np.maximum(l1, 1e-12)), n2 * (1.0 / np.maximum(l2, 1e-12))
     has1, has2 = l1 > 0.5e-12, l2 > 0.5e-12  # triangles with area (a unit normal)
     k = n1.shape[1] + 1
     quad = t1 + t2
@@ -427,7 +429,7 @@ def _vertex_normals(n1, n2, facing):
 def _unit_or(v, fallback):
     """Unit vectors of v (3, ...), and ``fallback`` (broadcast to v) where v has no length."""
     n = _norm3(v)
-    out = v / np.maximum(n, 1e-300)
+    out = v * (1.0 / np.maximum(n, 1e-300))
     none = n <= 1e-9
     if none.any():
         out[:, none] = np.broadcast_to(fallback, v.shape)[:, none]
