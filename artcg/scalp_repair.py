@@ -60,11 +60,12 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     x = x.reshape(-1, shape[-2], 3)
     m = margin * scalp.radius
     flat = x.reshape(-1, 3)
-    inside = scalp.inside(flat).reshape(x.shape[:2]) if len(flat) else np.zeros(x.shape[:2], bool)
+    h = scalp.height(flat).reshape(x.shape[:2]) if len(flat) else np.zeros(x.shape[:2])
+    inside = h < -scalp.radius * 1e-9  # Scalp.inside, from the heights (the sphere's test below reuses them)
     # against the sphere a strand with every point and every segment outside is left exactly as it is
     # (each step below would move it by 0), so only the others are repaired
     todo = np.arange(len(x)) if getattr(scalp, "head", None) is not None else \
-        np.flatnonzero(inside.any(1) | ~_clear_of_sphere(x, scalp))
+        np.flatnonzero(inside.any(1) | ~_clear_of_sphere(x, h + scalp.radius, scalp))
     cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
     shortened = np.zeros(len(x), bool)
     if len(todo):
@@ -76,18 +77,19 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
                               "strands_shortened": float(shortened.mean()) if len(x) else 0.0}
 
 
-def _clear_of_sphere(x, scalp):
-    """(N,) bool: every segment of strands (N, P, 3) keeps at least the radius from the sphere's centre."""
+def _clear_of_sphere(x, radii, scalp):
+    """(N,) bool: every segment of strands (N, P, 3) keeps at least the radius from the sphere's centre.
+
+    ``radii`` (N, P): the points' distances from the centre."""
     r2 = scalp.radius ** 2
-    d = x - scalp.center
-    d2 = np.einsum("nkc,nkc->nk", d, d)
-    e = np.diff(x, axis=1)
+    d2 = radii * radii
+    e = x[:, 1:] - x[:, :-1]
     ee = np.einsum("nkc,nkc->nk", e, e)
     # on a segment |(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >= min(|a|^2, |b|^2) - |e|^2 / 4:
     # strands whose segments all clear the sphere by that bound (most) need no closest points
     clear = ((np.minimum(d2[:, :-1], d2[:, 1:]) - 0.25 * ee) >= r2 * (1.0 + 1e-12)).all(1)
     check = np.flatnonzero(~clear)
-    a, e, ee = d[check, :-1], e[check], ee[check]
+    a, e, ee = x[check, :-1] - scalp.center, e[check], ee[check]
     t = np.clip(-np.einsum("nkc,nkc->nk", a, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
     closest = a + t[..., None] * e
     clear[check] = (np.einsum("nkc,nkc->nk", closest, closest) >= r2).all(1)
@@ -198,8 +200,8 @@ def _soft_power(sq):
 def _lift_segments(x, scalp, m):
     """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
     N, P, _ = x.shape
-    live = np.arange(N)
-    moved = np.zeros(N, bool)  # strands with a segment inside in some pass: the others were clean, and stay
+    live = np.arange(N)  # the strands to check: all, then those the last pass moved
+    cut = np.zeros((N, P - 1), bool)
     for n_pass in range(SEGMENT_PASSES + 1):
         y = x[live]
         # a sample inside rises to min(margin / 2, RISE x depth) above the surface: clear of it, so the
@@ -207,9 +209,12 @@ def _lift_segments(x, scalp, m):
         h = _sample_heights(y, scalp)
         bad = h < -scalp.radius * 1e-9
         hit = bad.any(2)
-        moved[live[hit.any(1)]] = True
-        if not hit.any() or n_pass == SEGMENT_PASSES:
+        rows = hit.any(1)
+        if not rows.any() or n_pass == SEGMENT_PASSES:
+            cut[live] = hit  # a strand clean when checked is not moved again: its check is final
             break
+        # only strands with a sample inside move (and are checked again in the next pass)
+        live, y, h, bad = live[rows], y[rows], h[rows], bad[rows]
         push = np.zeros(bad.shape + (3,))
         seg, at = np.nonzero(bad.reshape(-1, bad.shape[2]))   # the samples inside (their points only)
         a = y[:, :-1].reshape(-1, 3)[seg]
@@ -238,10 +243,4 @@ def _lift_segments(x, scalp, m):
         move = np.einsum("npj,npjc->npc", we, ends) / np.maximum(we.sum(2), 1e-300)[..., None]
         # a moved end can land low where the head curves: back to the margin
         x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
-        live = live[hit.any(1)]
-    # the final check covers every strand a pass moved: against a head mesh a point raised along one
-    # sample's normal can still be below another's, and the raise in a strand's last pass can move it
-    cut = np.zeros((N, P - 1), bool)
-    if moved.any():
-        cut[moved] = (_sample_heights(x[moved], scalp) < -scalp.radius * 1e-9).any(2)
     return cut
