@@ -111,10 +111,11 @@ def _unit3(v):
     return v * (1.0 / np.maximum(_norm3(v), 1e-12))  # one division per vector, not per component
 
 
-def _cross3(a, b):
-    """Cross products over the leading axis of 3 (broadcasting the rest)."""
+def _cross3(a, b, out=None):
+    """Cross products over the leading axis of 3 (broadcasting the rest), into ``out`` when given."""
     x = a[1] * b[2]
-    out = np.empty((3,) + x.shape)
+    if out is None:
+        out = np.empty((3,) + x.shape)
     np.subtract(x, a[2] * b[1], out=out[0])
     np.subtract(a[2] * b[0], a[0] * b[2], out=out[1])
     np.subtract(a[0] * b[1], a[1] * b[0], out=out[2])
@@ -228,15 +229,20 @@ def _widths(across, width, seg):
 
 def _triangle_normals(left, right):
     """Winding normals (not unit) of the two triangles of each quad (left_j, right_j, right_j+1, left_j+1)
-    of ribbons (3, k, n): (left_j, right_j, right_j+1) and (left_j, right_j+1, left_j+1), each (3, k-1, n)."""
+    of ribbons (3, k, n): (3, 2, k-1, n), [:, 0] of (left_j, right_j, right_j+1) and [:, 1] of
+    (left_j, right_j+1, left_j+1) (one array, so the steps after it treat both triangles at once)."""
     a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
     ac = c - a
-    return _cross3(b - a, ac), _cross3(ac, d - a)
+    out = np.empty((3, 2) + ac.shape[1:])
+    _cross3(b - a, ac, out=out[:, 0])
+    _cross3(ac, d - a, out=out[:, 1])
+    return out
 
 
-def _folded(n1, n2):
+def _folded(tri):
     """From a ribbon's triangle normals (:func:`_triangle_normals`): (k-1, n) bool, quads whose two
     triangles face opposite ways, and (k-2, n) bool, rows where two neighbouring quads do."""
+    n1, n2 = tri[:, 0], tri[:, 1]
     quad = n1 + n2
     return _dot3(n1, n2) < 0, _dot3(quad[:, :-1], quad[:, 1:]) < 0
 
@@ -372,9 +378,9 @@ def _fold_free(s, across, facing, w):
     for n_pass in range(FOLD_PASSES + 1):
         sl, wl = s[..., live], w[:, live]
         half = 0.5 * wl * across[..., live]
-        n1, n2 = _triangle_normals(sl - half, sl + half)
-        normals[live], pinch = _vertex_normals(n1, n2, facing[..., live])
-        bad, crease = _folded(n1, n2)
+        tri = _triangle_normals(sl - half, sl + half)
+        normals[live], pinch = _vertex_normals(tri, facing[..., live])
+        bad, crease = _folded(tri)
         pinch[1:-1] |= crease
         pinch &= wl > 0  # a row pinched already is a point: its quads are triangles that share nothing
         trouble = bad.any(0) | pinch.any(0)
@@ -388,38 +394,37 @@ def _fold_free(s, across, facing, w):
     return w, normals
 
 
-def _vertex_normals(n1, n2, facing):
+def _vertex_normals(tri, facing):
     """Vertex normals (n, k, 2, 3) that agree with the winding of the triangles they touch, and (k, n)
     bool: rows with a vertex where one touching triangle still faces away.
 
-    ``n1``, ``n2`` (3, k-1, n) are the quads' triangle normals (:func:`_triangle_normals`), ``facing``
+    ``tri`` (3, 2, k-1, n) are the quads' triangle normals (:func:`_triangle_normals`), ``facing``
     (3, k, n) the frame normals. Each vertex starts from the sum of its quads' unit winding normals (both
     triangles of each); where a triangle touching it faces away from it (a sharp turn of the ribbon),
     that triangle's normal is added again, up to ``NORMAL_PASSES`` times (a perceptron step: it converges
     when the triangles at the vertex lie within a half-space), on the cards that need it. A vertex whose
     triangles have no area (zero width) takes the frame normal ``facing``.
     """
-    l1, l2 = _norm3(n1), _norm3(n2)
-    t1, t2 = n1 * (1.0 / np.maximum(l1, 1e-12)), n2 * (1.0 / np.maximum(l2, 1e-12))
-    has1, has2 = l1 > 0.5e-12, l2 > 0.5e-12  # triangles with area (a unit normal)
-    k = n1.shape[1] + 1
-    quad = t1 + t2
-    start = np.empty((3, k) + n1.shape[2:])  # each row: the sum of the quads on either side of it
+    length = _norm3(tri)                                                           # (2, k-1, n)
+    unit = tri * (1.0 / np.maximum(length, 1e-12))
+    has = length > 0.5e-12  # triangles with area (a unit normal)
+    k = tri.shape[2] + 1
+    quad = unit[:, 0] + unit[:, 1]
+    start = np.empty((3, k) + tri.shape[3:])  # each row: the sum of the quads on either side of it
     start[:, 0], start[:, -1] = quad[:, 0], quad[:, -1]
     np.add(quad[:, :-1], quad[:, 1:], out=start[:, 1:-1])
     # both sides of a row start alike: a card none of whose triangles faces away from its starting
     # normals (most cards) keeps them; the others take the perceptron steps
-    before, after = start[:, :-1], start[:, 1:]
-    away = ((((_dot3(before, t1) <= 0) | (_dot3(after, t1) <= 0)) & has1)
-            | (((_dot3(before, t2) <= 0) | (_dot3(after, t2) <= 0)) & has2))
+    before, after = start[:, None, :-1], start[:, None, 1:]
+    away = (((_dot3(before, unit) <= 0) | (_dot3(after, unit) <= 0)) & has).any(0)     # (k-1, n)
     steps = np.flatnonzero(away.any(0))
     out = np.empty(start.shape[:0:-1] + (2, 3))                                   # (n, k, 2, 3)
     out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing).transpose(2, 1, 0)
     against = np.zeros(start.shape[1:], bool)
     if len(steps):
         aos = lambda v: v[..., steps].transpose(2, 1, 0)  # noqa: E731  (the few cards that step, (m, k, 3))
-        o, still = _perceptron(np.repeat(aos(start)[:, :, None], 2, axis=2), aos(t1), aos(t2),
-                               has1[:, steps].T, has2[:, steps].T)
+        o, still = _perceptron(np.repeat(aos(start)[:, :, None], 2, axis=2), aos(unit[:, 0]), aos(unit[:, 1]),
+                               has[0][:, steps].T, has[1][:, steps].T)
         out[steps] = np.moveaxis(_unit_or(np.moveaxis(o, -1, 0), aos(facing).transpose(2, 0, 1)[..., None]),
                                  0, -1)
         against[:, steps] = still.any(2).T

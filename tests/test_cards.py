@@ -239,7 +239,7 @@ def test_curls_and_stubs_narrow_their_cards_instead_of_folding():
     import artcg.cards as cardmod
     left = curl - 0.075 * R * ribbon_frames(curl[None], C)[1][0]
     right = curl + 0.075 * R * ribbon_frames(curl[None], C)[1][0]
-    assert cardmod._folded(*cardmod._triangle_normals(cardmod._planes(left[None]), cardmod._planes(right[None])))[0].any()
+    assert cardmod._folded(cardmod._triangle_normals(cardmod._planes(left[None]), cardmod._planes(right[None])))[0].any()
 
 
 def test_decoded_hair_has_no_folded_cards_and_no_reversed_normals(tmp_path_factory):
