@@ -161,12 +161,17 @@ def _frames(s, scalp_center):
     strength = np.minimum(length / TANGENT_BLEND, 1.0)                            # in [0, 1]
     on_scalp /= np.maximum(length, 1e-12)
     side = np.empty(t.shape)
-    # the first point: tangent to the scalp, or a horizontal side for a root heading straight out
-    first = np.zeros(t.shape[::2])                                                 # t x +Y = (-t_z, 0, t_x)
-    np.negative(t[2, 0], out=first[0])
-    first[2] = t[0, 0]
-    first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0])[:, None])
-    side[:, 0] = _unit3(strength[0] * on_scalp[:, 0] + (1.0 - strength[0]) * first)
+    # the first point: tangent to the scalp, or (blended in) a horizontal side for a root heading
+    # straight out; roots with their full scalp side (all of them, usually) just take it
+    weak = np.flatnonzero(strength[0] < 1.0)
+    side[:, 0] = on_scalp[:, 0]
+    if len(weak):
+        tw, sw = t[:, 0, weak], strength[0, weak]
+        first = np.zeros(tw.shape)                                                 # t x +Y = (-t_z, 0, t_x)
+        np.negative(tw[2], out=first[0])
+        first[2] = tw[0]
+        first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0])[:, None])
+        side[:, 0, weak] = _unit3(sw * on_scalp[:, 0, weak] + (1.0 - sw) * first)
     # Where every later point has its full scalp side (strength 1, the usual case), each side is
     # +-on_scalp with the sign of its dot with the previous side: a running product of signs. The
     # strands with a point heading out of the scalp are carried along point by point.
@@ -189,10 +194,10 @@ def _frames(s, scalp_center):
         side[:, k, slow] = _unit3(w * sign * on_scalp[:, k, slow] + (1.0 - w) * carried)
     normal = _cross3(side, t)  # unit already: side is a unit vector across the unit tangent
     # normals away from the head: flip the whole card (and its side, keeping handedness) if needed
-    out = np.sign(np.einsum("ckn,ckn->n", normal, radial))
-    out[out == 0] = 1.0
-    side *= out
-    normal *= out
+    flip = np.flatnonzero(np.einsum("ckn,ckn->n", normal, radial) < 0)
+    if len(flip):
+        side[..., flip] *= -1.0
+        normal[..., flip] *= -1.0
     return t, side, normal
 
 
@@ -220,11 +225,14 @@ def _widths(across, width, seg):
     np.minimum(cap[:-1], cap[1:], out=point_cap[1:-1])
     # points with no length on either side (a collapsed tail, e.g. a strand scalp repair ended early)
     # get no width: their quads shrink to nothing instead of folding about a point
+    w = np.minimum(w, point_cap)
     empty = seg <= 1e-9 * np.maximum(total, 1e-300)
-    lone = np.empty(w.shape, bool)
-    lone[0], lone[-1] = empty[0], empty[-1]
-    np.logical_and(empty[:-1], empty[1:], out=lone[1:-1])
-    return np.where(lone, 0.0, np.minimum(w, point_cap))
+    if empty.any():
+        lone = np.empty(w.shape, bool)
+        lone[0], lone[-1] = empty[0], empty[-1]
+        np.logical_and(empty[:-1], empty[1:], out=lone[1:-1])
+        w[lone] = 0.0
+    return w
 
 
 def _triangle_normals(left, right):
