@@ -63,7 +63,7 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     h = scalp.height(flat).reshape(x.shape[:2]) if len(flat) else np.zeros(x.shape[:2])
     inside = h < -scalp.radius * 1e-9  # Scalp.inside, from the heights (the sphere's test below reuses them)
     # against the sphere a strand with every point and every segment outside is left exactly as it is
-    # (each step below would move it by 0), so only the others are repaired
+    # (each step below would move it by 0), so only the others (and a few clear ones) are repaired
     todo = np.arange(len(x)) if getattr(scalp, "head", None) is not None else \
         np.flatnonzero(inside.any(1) | ~_clear_of_sphere(x, h + scalp.radius, scalp))
     cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
@@ -78,22 +78,17 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
 
 
 def _clear_of_sphere(x, radii, scalp):
-    """(N,) bool: every segment of strands (N, P, 3) keeps at least the radius from the sphere's centre.
+    """(N,) bool: strands (N, P, 3) whose every segment surely keeps the radius from the sphere's centre.
 
-    ``radii`` (N, P): the points' distances from the centre."""
-    r2 = scalp.radius ** 2
-    d2 = radii * radii
+    ``radii`` (N, P): the points' distances from the centre. On a segment
+    ``|(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >= min(|a|^2, |b|^2) - |b - a|^2 / 4``,
+    so a strand whose segments clear the sphere by that bound (most) cannot be moved by the repair.
+    The others are repaired; those among them that were clear after all come out of it unchanged
+    (no point and no segment sample is inside), so no closest points are needed.
+    """
     e = x[:, 1:] - x[:, :-1]
-    ee = np.einsum("nkc,nkc->nk", e, e)
-    # on a segment |(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >= min(|a|^2, |b|^2) - |e|^2 / 4:
-    # strands whose segments all clear the sphere by that bound (most) need no closest points
-    clear = ((np.minimum(d2[:, :-1], d2[:, 1:]) - 0.25 * ee) >= r2 * (1.0 + 1e-12)).all(1)
-    check = np.flatnonzero(~clear)
-    a, e, ee = x[check, :-1] - scalp.center, e[check], ee[check]
-    t = np.clip(-np.einsum("nkc,nkc->nk", a, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
-    closest = a + t[..., None] * e
-    clear[check] = (np.einsum("nkc,nkc->nk", closest, closest) >= r2).all(1)
-    return clear
+    low = np.minimum(radii[:, :-1], radii[:, 1:])
+    return (low * low - 0.25 * np.einsum("nkc,nkc->nk", e, e) >= scalp.radius ** 2 * (1.0 + 1e-12)).all(1)
 
 
 def _repair(x, scalp, m, smooth):
