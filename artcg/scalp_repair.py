@@ -96,10 +96,12 @@ def _repair(x, scalp, m, smooth):
     y = _raise(x.reshape(-1, 3), scalp, m).reshape(x.shape)
     # smoothing weight per strand: how far it was moved, up to the margin (0 for a strand left alone,
     # so the weight, and the repair, change continuously with the strand)
-    weight = np.minimum(1.0, np.linalg.norm(y - x, axis=-1).max(1) / max(m, 1e-300))[:, None, None]
+    moved = y - x
+    weight = np.minimum(1.0, np.sqrt(np.einsum("npc,npc->np", moved, moved)).max(1) / max(m, 1e-300))
+    half = (0.5 * weight)[:, None, None]
     for _ in range(smooth):
         mid = 0.5 * (y[:, :-2] + y[:, 2:])
-        y[:, 1:-1] += 0.5 * weight * (mid - y[:, 1:-1])
+        y[:, 1:-1] += half * (mid - y[:, 1:-1])
         y = _raise(y.reshape(-1, 3), scalp, m).reshape(y.shape)
     x = y
     shortened = np.zeros(len(x), bool)
@@ -130,6 +132,8 @@ def _raise(points, scalp, m):
 
 
 SAMPLE_AT = (np.arange(SEGMENT_SAMPLES) + 1.0) / (SEGMENT_SAMPLES + 1.0)  # fractions along a segment
+# |a + t e|^2 = |a|^2 + 2 t a.e + t^2 |e|^2 at each sample: (|a|^2, a.e, |e|^2) @ this
+_SQUARED_AT = np.stack([np.ones(SEGMENT_SAMPLES), 2.0 * SAMPLE_AT, SAMPLE_AT ** 2])
 
 
 def _segment_samples(x):
@@ -145,9 +149,14 @@ def _sample_heights(x, scalp):
         return scalp.height(pts.reshape(-1, 3)).reshape(pts.shape[:3])
     # the sphere: |a + t e| - r from three dots per segment, without making the points
     a = x[:, :-1] - scalp.center
-    e = np.diff(x, axis=1)
-    aa, ae, ee = (np.einsum("nkc,nkc->nk", u, v)[..., None] for u, v in ((a, a), (a, e), (e, e)))
-    return np.sqrt(np.maximum(aa + SAMPLE_AT * (2.0 * ae + SAMPLE_AT * ee), 0.0)) - scalp.radius
+    e = x[:, 1:] - x[:, :-1]
+    dots = np.empty(e.shape)
+    for i, (u, v) in enumerate(((a, a), (a, e), (e, e))):
+        np.einsum("nkc,nkc->nk", u, v, out=dots[..., i])
+    h = (dots.reshape(-1, 3) @ _SQUARED_AT).reshape(e.shape[:2] + (SEGMENT_SAMPLES,))
+    np.sqrt(np.maximum(h, 0.0, out=h), out=h)
+    h -= scalp.radius
+    return h
 
 
 def _radial_exit(points, scalp, step=0.1, refine=6):
