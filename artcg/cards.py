@@ -235,15 +235,20 @@ def _widths(across, width, seg):
     return w
 
 
-def _triangle_normals(left, right):
+def _triangle_normals(span, e):
     """Winding normals (not unit) of the two triangles of each quad (left_j, right_j, right_j+1, left_j+1)
-    of ribbons (3, k, n): (3, 2, k-1, n), [:, 0] of (left_j, right_j, right_j+1) and [:, 1] of
-    (left_j, right_j+1, left_j+1) (one array, so the steps after it treat both triangles at once)."""
-    a, b, c, d = left[:, :-1], right[:, :-1], right[:, 1:], left[:, 1:]
-    ac = c - a
-    out = np.empty((3, 2) + ac.shape[1:])
-    _cross3(b - a, ac, out=out[:, 0])
-    _cross3(ac, d - a, out=out[:, 1])
+    of ribbons with left = s - span / 2, right = s + span / 2: (3, 2, k-1, n), [:, 0] of
+    (left_j, right_j, right_j+1) and [:, 1] of (left_j, right_j+1, left_j+1) (one array, so the steps
+    after it treat both triangles at once).
+
+    ``span`` (3, k, n) is the full width vector at each point, ``e`` (3, k-1, n) the strand's segments.
+    With h the half span: (right_j - left_j) x (right_j+1 - left_j) = 2 h_j x (e_j + h_j+1), and
+    (right_j+1 - left_j) x (left_j+1 - left_j) = 2 h_j+1 x (e_j + h_j).
+    """
+    out = np.empty((3, 2) + e.shape[1:])
+    half = 0.5 * span
+    _cross3(span[:, :-1], e + half[:, 1:], out=out[:, 0])
+    _cross3(span[:, 1:], e + half[:, :-1], out=out[:, 1])
     return out
 
 
@@ -355,7 +360,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
             at_end = w[1:] <= w[:-1]
             w[1:][pinch & at_end] = 0.0
             w[:-1][pinch & ~at_end] = 0.0
-        w, normals = _fold_free(s, across, facing, w)
+        w, normals = _fold_free(e, across, facing, w)
         half = 0.5 * w * across
         verts = np.empty((n, k, 2, 3))
         verts[:, :, 0] = (s - half).transpose(2, 1, 0)
@@ -370,9 +375,9 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
                  parts[0][2])
 
 
-def _fold_free(s, across, facing, w):
+def _fold_free(e, across, facing, w):
     """Widths (k, n) and vertex normals (n, k, 2, 3) of ribbons (3, k, n) with no fold, crease or
-    reversed normal.
+    reversed normal; ``e`` (3, k-1, n) are the strands' segments.
 
     The last resort after :func:`card_widths`, on the few cards that still need
     it: a quad that folds is narrowed (its widths halved); a row where two
@@ -381,12 +386,11 @@ def _fold_free(s, across, facing, w):
     ``FOLD_PASSES`` rounds.
     """
     w = w.copy()
-    normals = np.empty((s.shape[2], s.shape[1], 2, 3))
+    normals = np.empty((across.shape[2], across.shape[1], 2, 3))
     live = slice(None)  # all cards in the first pass, then those still in trouble
     for n_pass in range(FOLD_PASSES + 1):
-        sl, wl = s[..., live], w[:, live]
-        half = 0.5 * wl * across[..., live]
-        tri = _triangle_normals(sl - half, sl + half)
+        wl = w[:, live]
+        tri = _triangle_normals(wl * across[..., live], e[..., live])
         normals[live], pinch = _vertex_normals(tri, facing[..., live])
         bad, crease = _folded(tri)
         pinch[1:-1] |= crease

@@ -237,9 +237,9 @@ def test_curls_and_stubs_narrow_their_cards_instead_of_folding():
     assert w[1].max() == pytest.approx(0.5 * length)  # a card is at most half as wide as its strand is long
     # the same curl with the limits off would fold: the test has something to catch
     import artcg.cards as cardmod
-    left = curl - 0.075 * R * ribbon_frames(curl[None], C)[1][0]
-    right = curl + 0.075 * R * ribbon_frames(curl[None], C)[1][0]
-    assert cardmod._folded(cardmod._triangle_normals(cardmod._planes(left[None]), cardmod._planes(right[None])))[0].any()
+    span = cardmod._planes(0.15 * R * ribbon_frames(curl[None], C)[1])
+    e = np.diff(cardmod._planes(curl[None]), axis=1)
+    assert cardmod._folded(cardmod._triangle_normals(span, e))[0].any()
 
 
 def test_decoded_hair_has_no_folded_cards_and_no_reversed_normals(tmp_path_factory):
