@@ -88,6 +88,7 @@ class Runtime:
             raise ValueError(f"the graph takes {[(i.name, i.type) for i in inputs]}, not one {want} latent input")
         self.window = Window.from_dict(self.meta["manifold"])
         self._input = inputs[0].name
+        self._largest = float(np.finfo(self.dtype).max)
         self._outputs = [o.name for o in self.session.get_outputs()[:3]]
 
     def decode(self, latent):
@@ -108,9 +109,10 @@ class Runtime:
             z = z[None, :]
         if z.ndim != 2 or z.shape[1] != self.latent_dim or z.shape[0] == 0:
             raise ValueError(f"latent must be (B, {self.latent_dim}) with B >= 1, got shape {np.shape(latent)}")
-        if not np.isfinite(z).all():
+        largest = np.abs(z).max()  # NaN if any is NaN
+        if not np.isfinite(largest):
             raise ValueError("latent contains NaN or infinite values")
-        if np.abs(z).max() > np.finfo(self.dtype).max:
+        if largest > self._largest:
             raise ValueError(f"latent values beyond the {self.dtype} range of this decoder")
         z = np.ascontiguousarray(z, dtype=self.dtype)
         first = self._run(z[:BATCH_CHUNK])  # checks the graph's outputs against the metadata
@@ -135,7 +137,7 @@ class Runtime:
         """One session.run, its outputs checked against the metadata's S and P."""
         out = self.session.run(None, {self._input: z})
         B, (S, P) = len(z), self.shape
-        got = [np.shape(o) for o in out[:3]]
+        got = [getattr(o, "shape", None) for o in out[:3]]
         if len(out) < 3 or got != [(B, S, P, 3), (B,), (B,)]:
             raise InputError(f"{self.path}: the graph returned outputs of shapes {got}, but its metadata "
                              f"says strands (B, {S}, {P}, 3), variance (B,), likelihood (B,); the file is "
