@@ -131,8 +131,7 @@ def _tangents(s):
     """Unit tangents (3, k, n) of strands (3, k, n): central differences inside, one-sided at the ends
     (``np.gradient``'s)."""
     d = np.empty(s.shape)
-    np.subtract(s[:, 2:], s[:, :-2], out=d[:, 1:-1])
-    d[:, 1:-1] *= 0.5
+    np.subtract(s[:, 2:], s[:, :-2], out=d[:, 1:-1])  # (halving it would not change its direction)
     np.subtract(s[:, 1], s[:, 0], out=d[:, 0])
     np.subtract(s[:, -1], s[:, -2], out=d[:, -1])
     return _unit3(d)
@@ -178,9 +177,11 @@ def _frames(s, scalp_center):
     dots = np.empty((length.shape[0] - 1, length.shape[1]))
     dots[0] = _dot3(side[:, 0], on_scalp[:, 1])
     dots[1:] = _dot3(on_scalp[:, 1:-1], on_scalp[:, 2:])                          # (k-1, n)
-    fast = (strength[1:] >= 1.0).all(0) & (dots != 0).all(0)
-    slow = np.flatnonzero(~fast)
-    fast = slice(None) if len(slow) == 0 else fast  # all of them, the usual case: no gather
+    if (strength[1:] >= 1.0).all() and (dots != 0).all():  # all of them, the usual case: no gather
+        fast, slow = slice(None), np.zeros(0, np.int64)
+    else:
+        fast = (strength[1:] >= 1.0).all(0) & (dots != 0).all(0)
+        slow = np.flatnonzero(~fast)
     signs = np.cumprod(np.where(dots[:, fast] < 0, -1.0, 1.0), axis=0)
     side[:, 1:, fast] = signs * on_scalp[:, 1:, fast]
     for k in range(1, t.shape[1]):  # along the strand, vectorised over strands (K is small)
@@ -306,10 +307,10 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     strands = np.asarray(strands, np.float64)
     if strands.ndim != 3 or strands.shape[-1] != 3 or strands.shape[1] < 2:
         raise ValueError(f"strands must be (S, P >= 2, 3), got {strands.shape}")
-    if not np.isfinite(strands).all():
+    if not np.isfinite(strands.sum()) and not np.isfinite(strands).all():  # (a finite sum: all are)
         raise ValueError("strands contain NaN or infinite values")
     planes = _planes(strands)                                                     # (3, P, S)
-    seg_all = _norm3(np.diff(planes, axis=1))                                     # (P-1, S)
+    seg_all = _norm3(planes[:, 1:] - planes[:, :-1])                              # (P-1, S)
     real = seg_all.sum(0) >= min_length * scalp_radius
     k = strands.shape[1] if segments is None else int(segments) + 1
     if k < 2:
@@ -319,7 +320,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         s, seg = np.ascontiguousarray(planes[..., real]), np.ascontiguousarray(seg_all[:, real])
     else:
         s = _planes(resample_arclength(strands[real], k))
-        seg = _norm3(np.diff(s, axis=1))
+        seg = _norm3(s[:, 1:] - s[:, :-1])
     n = s.shape[2]
     empty = Cards(np.zeros((0, 3)), np.zeros((0, 4), np.int64), np.zeros((0, 2)), np.zeros((0, 3)),
                   np.zeros(0, np.int64), np.zeros((0, k)))
