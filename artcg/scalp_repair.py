@@ -218,17 +218,20 @@ def _lift_segments(x, scalp, m):
             cut[live] = hit  # a strand clean when checked is not moved again: its check is final
             break
         # only strands with a sample inside move (and are checked again in the next pass)
-        live, y, h, bad = live[rows], y[rows], h[rows], bad[rows]
+        if not rows.all():
+            live, y, h, bad = live[rows], y[rows], h[rows], bad[rows]
         push = np.zeros(bad.shape + (3,))
         seg, at = np.nonzero(bad.reshape(-1, bad.shape[2]))   # the samples inside (their points only)
-        a = y[:, :-1].reshape(-1, 3)[seg]
-        q = a + SAMPLE_AT[at, None] * (y[:, 1:].reshape(-1, 3)[seg] - a)
-        target = np.minimum(0.5 * m, -RISE * h[bad])
+        start = seg + seg // (P - 1)                            # segment -> its first point in y's rows
+        flat = y.reshape(-1, 3)
+        a = flat[start]
+        q = a + SAMPLE_AT[at, None] * (flat[start + 1] - a)
+        hb = h[bad]
+        target = np.minimum(0.5 * m, -RISE * hb)
         if n_pass < NEAREST_PASSES:  # along the nearest normal first (the smallest lift)
-            lifted = q + (target - h[bad])[:, None] * scalp.height_and_normal(q)[1]
+            push[bad] = (target - hb)[:, None] * scalp.height_and_normal(q)[1]
         else:  # then radially, which cannot be pushed back and forth between two sides of a nose or an ear
-            lifted = _radial_exit(q, scalp) + target[:, None] * scalp.outward(q)
-        push[bad] = lifted - q
+            push[bad] = _radial_exit(q, scalp) + target[:, None] * scalp.outward(q) - q
         # the segment's lift: its samples' lifts weighted by a high power of their size (a soft
         # maximum: the deepest dominates), not an argmax, so the lift changes smoothly with the strand
         w = _soft_power(np.einsum("nkjc,nkjc->nkj", push, push))             # (n, P-1, k)
