@@ -219,16 +219,16 @@ def _widths(across, width, seg):
     """:func:`card_widths` in the builder's layout: ``across`` (3, K, n), ``width`` (K, n), ``seg`` (K-1, n)."""
     total = seg.sum(0)
     w = width * np.minimum(1.0, WIDTH_PER_LENGTH * total / np.maximum(width[0], 1e-300))
-    turn = _norm3(np.diff(across, axis=1))                                         # (K-1, n) ~ angle
+    turn = _norm3(across[:, 1:] - across[:, :-1])                                  # (K-1, n) ~ angle
     cap = 2.0 * CURL * seg / np.maximum(turn, 1e-12)                                 # full width per quad
     point_cap = np.empty(w.shape)
     point_cap[0], point_cap[-1] = cap[0], cap[-1]
     np.minimum(cap[:-1], cap[1:], out=point_cap[1:-1])
     # points with no length on either side (a collapsed tail, e.g. a strand scalp repair ended early)
     # get no width: their quads shrink to nothing instead of folding about a point
-    w = np.minimum(w, point_cap)
-    empty = seg <= 1e-9 * np.maximum(total, 1e-300)
-    if empty.any():
+    np.minimum(w, point_cap, out=w)
+    if seg.min() <= 1e-9 * total.max():  # (else no segment is empty)
+        empty = seg <= 1e-9 * np.maximum(total, 1e-300)
         lone = np.empty(w.shape, bool)
         lone[0], lone[-1] = empty[0], empty[-1]
         np.logical_and(empty[:-1], empty[1:], out=lone[1:-1])
