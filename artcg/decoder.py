@@ -109,19 +109,27 @@ class Decoder(nn.Module):
             else:
                 alpha = post.alpha * model.scale
             # the representation's linear part is applied here, once, to the mean and to alpha's rows,
-            # so the product below yields lifted values and the graph runs only its non-linear finish
+            # so the products below yield lifted values and the graph runs only its non-linear finish;
+            # one (alpha, mean) pair per lifted part, so the graph need not split one product's output
+            self.to_strands = model.representation.decoder(dtype)                        # its finish: lifted -> world
             lift = model.representation.decoder(torch.float64).lift
-            self.register_buffer("alpha", lift(alpha.double(), offset=False).to(dtype))   # (n, lifted)
-            mean = torch.from_numpy(np.asarray(model.mean, np.float64))
-            self.register_buffer("mean", lift(mean).to(dtype))                           # (lifted,)
+            alpha = lift(alpha.double(), offset=False)
+            parts = self.to_strands.lifted_parts(alpha.shape[-1])
+            alpha = alpha.split(parts, dim=-1)                                            # (n, part) each
+            mean = lift(torch.from_numpy(np.asarray(model.mean, np.float64))).split(parts)  # (part,) each
+            self.parts = len(parts)
+            for i, (a, m) in enumerate(zip(alpha, mean)):
+                self.register_buffer(f"alpha{i}", a.contiguous().to(dtype))
+                self.register_buffer(f"mean{i}", m.contiguous().to(dtype))
             self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
             self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
-            self.to_strands = model.representation.decoder(dtype)                        # its finish: lifted -> world
 
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
         w = Ks @ self.factor                                               # (B, r)
-        strands = self.to_strands.finish((w if self.whitened else Ks) @ self.alpha + self.mean)      # (B, S, P, 3)
+        c = w if self.whitened else Ks
+        strands = self.to_strands.finish_parts(*(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}")
+                                                 for i in range(self.parts)))      # (B, S, P, 3)
         prior = self.kernel.diag(latent)
         v = (prior - (w * w).sum(-1)).clamp_min(0.0)
         return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0)

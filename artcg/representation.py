@@ -154,9 +154,16 @@ class FeatureDecoder(torch.nn.Module):
     Decoding is a linear part, :meth:`lift`, then a non-linear :meth:`finish`.
     ``lift`` takes features to the start points and the log-map vectors in world
     coordinates; the exported decoder applies it once to its constants (the
-    mean and the rows of alpha), so the graph's matrix product yields lifted
-    values directly. ``finish`` is plain ONNX: element-wise maths, Relu, Sin,
-    Cos and one CumSum along each strand.
+    mean and the rows of alpha), so the graph's matrix products yield lifted
+    values directly (one product per part of :meth:`lifted_parts`, so the graph
+    does not split them). ``finish`` is plain ONNX: element-wise maths, Relu,
+    Sin, Cos and one CumSum along each strand.
+
+    Lifted values are laid out point-major: start (3, S), tangent vectors
+    (P-1, 3, S), lengths (P-1, S). Every product then broadcasts over whole
+    runs of S roots, and the CumSum along the strand adds whole (3, S) blocks
+    (onnxruntime runs a CumSum over a last axis of P, or products over a last
+    axis of 3, several times slower).
     """
 
     def __init__(self, rep, dtype=torch.float64):
@@ -168,16 +175,17 @@ class FeatureDecoder(torch.nn.Module):
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
-            # lifted values are laid out (component, S, ...): each product broadcasts over the batch or the
-            # component, never along a last axis of 3, which onnxruntime runs slowly
             self.register_buffer("frame", torch.as_tensor(rep.frames, dtype=dtype))          # (S, 3 axes, 3 comp)
             a = torch.as_tensor(rep.axes, dtype=dtype)                                        # (S, P-1, 3 axes, 3 comp)
             self.register_buffer("tangent", a[:, :, :2] / torch.as_tensor(rep.reach, dtype=dtype)[..., None, None])
-            self.register_buffer("typical", a[:, :, 2].permute(2, 0, 1).contiguous())        # (3, S, P-1)
+            self.register_buffer("typical", a[:, :, 2].permute(1, 2, 0).contiguous())        # (P-1, 3, S)
 
-    def lifted_size(self):
-        """Length of a lifted vector: start (3, S), tangent vector (3, S, P-1), lengths (S, P-1)."""
-        return self.S * 3 if self.kind == "world" else self.S * (3 + 4 * (self.P - 1))
+    def lifted_parts(self, size):
+        """Lengths of the parts of a lifted vector of length ``size``: start (3 S), tangent vectors
+        (3 S (P-1)), lengths (S (P-1)); for ``world`` one part, the points (``size``)."""
+        if self.kind == "world":
+            return [size]
+        return [3 * self.S, 3 * self.S * (self.P - 1), self.S * (self.P - 1)]
 
     def lift(self, feats, offset=True):
         """The linear part: features (..., S * P * 3) -> lifted (..., lifted_size()).
@@ -193,27 +201,32 @@ class FeatureDecoder(torch.nn.Module):
         if offset:
             start = start + self.roots.T
         v = f[..., P + 2:].reshape(*f.shape[:-1], P - 1, 2)                                 # reach * log map
-        t = torch.einsum("...ska,skac->...csk", v, self.tangent)                            # (..., 3, S, P-1)
+        t = torch.einsum("...ska,skac->...kcs", v, self.tangent)                            # (..., P-1, 3, S)
+        lengths = f[..., 3:P + 2].transpose(-1, -2)                                         # (..., P-1, S)
         lead = feats.shape[:-1]
-        return torch.cat([start.reshape(*lead, -1), t.reshape(*lead, -1), f[..., 3:P + 2].reshape(*lead, -1)], -1)
+        return torch.cat([start.reshape(*lead, -1), t.reshape(*lead, -1), lengths.reshape(*lead, -1)], -1)
 
     def finish(self, lifted):
         """The non-linear part: lifted (B, lifted_size()) -> strands (B, S, P, 3)."""
-        B = lifted.shape[0]
+        return self.finish_parts(*torch.split(lifted, self.lifted_parts(lifted.shape[-1]), dim=-1))
+
+    def finish_parts(self, *parts):
+        """:meth:`finish` of a lifted vector given as its :meth:`lifted_parts`, each (B, length)."""
+        B = parts[0].shape[0]
         if self.kind == "world":
-            return lifted.reshape(B, self.S, -1, 3)
+            return parts[0].reshape(B, self.S, -1, 3)
         S, P = self.S, self.P
-        M = S * (P - 1)
-        start = lifted[:, :3 * S].reshape(B, 3, S, 1)
-        t = lifted[:, 3 * S:3 * S + 3 * M].reshape(B, 3, S, P - 1)          # log map, world components
-        lengths = torch.relu(lifted[:, 3 * S + 3 * M:]).reshape(B, 1, S, P - 1)
+        start, t, lengths = parts
+        start = start.reshape(B, 1, 3, S)
+        t = t.reshape(B, P - 1, 3, S)                                        # log map, world components
+        lengths = torch.relu(lengths).reshape(B, P - 1, 1, S)
         # |t| is the angle theta: the tangent axes are orthonormal. Clamped > 0, so sin(theta) / theta
         # stays finite (an added epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
-        theta = torch.sqrt((t * t).sum(1, keepdim=True).clamp_min(1e-12))
+        theta = torch.sqrt((t * t).sum(2, keepdim=True).clamp_min(1e-12))
         # exp map at the typical direction d: u = t / theta * sin theta + d cos theta
         seg = t * (torch.sin(theta) / theta * lengths) + (torch.cos(theta) * lengths) * self.typical
-        points = torch.cumsum(torch.cat([start, seg], dim=3), dim=3)                       # (B, 3, S, P)
-        return points.permute(0, 2, 3, 1)                                                    # (B, S, P, 3)
+        points = torch.cumsum(torch.cat([start, seg], dim=1), dim=1)                       # (B, P, 3, S)
+        return points.permute(0, 3, 1, 2)                                                    # (B, S, P, 3)
 
     def forward(self, feats):
         return self.finish(self.lift(feats))

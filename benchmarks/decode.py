@@ -154,9 +154,10 @@ def main():
     model = load_model(tmp)
     n, (S, P) = len(model.names), model.shape
     import onnx
-    biggest = max(np.prod(t.dims) for t in onnx.load(path).graph.initializer) * 4
+    # alpha: the (n, part) matrices alpha0, alpha1, ..., one per lifted part
+    alpha = sum(np.prod(t.dims) for t in onnx.load(path).graph.initializer if t.name.startswith("alpha"))
     print(f"model: rbf, n={n}, S={S}, P={P} ({S * P * 3:,} values), decoder {os.path.getsize(path) / 1e6:.2f} MB "
-          f"(alpha alone {biggest / 1e6:.2f} MB float32)")
+          f"(alpha alone {alpha * 4 / 1e6:.2f} MB float32)")
     rng = np.random.default_rng(0)
     lo, hi = model.X.min(0), model.X.max(0)
     one32 = rng.uniform(lo, hi, (1, model.latent_dim)).astype(np.float32)
