@@ -107,8 +107,13 @@ def _norm3(v):
     return np.sqrt(_dot3(v, v))
 
 
-def _unit3(v):
-    return v * (1.0 / np.maximum(_norm3(v), 1e-12))  # one division per vector, not per component
+def _unit3(v, inplace=False):
+    """Unit vectors of v (3, ...) (of a temporary: in place); one division per vector, not per component."""
+    scale = 1.0 / np.maximum(_norm3(v), 1e-12)
+    if inplace:
+        v *= scale
+        return v
+    return v * scale
 
 
 def _cross3(a, b, out=None):
@@ -116,9 +121,14 @@ def _cross3(a, b, out=None):
     x = a[1] * b[2]
     if out is None:
         out = np.empty((3,) + x.shape)
-    np.subtract(x, a[2] * b[1], out=out[0])
-    np.subtract(a[2] * b[0], a[0] * b[2], out=out[1])
-    np.subtract(a[0] * b[1], a[1] * b[0], out=out[2])
+    y = a[2] * b[1]  # one scratch plane besides x, reused for each component
+    np.subtract(x, y, out=out[0])
+    np.multiply(a[2], b[0], out=x)
+    np.multiply(a[0], b[2], out=y)
+    np.subtract(x, y, out=out[1])
+    np.multiply(a[0], b[1], out=x)
+    np.multiply(a[1], b[0], out=y)
+    np.subtract(x, y, out=out[2])
     return out
 
 
@@ -134,7 +144,7 @@ def _tangents(s):
     np.subtract(s[:, 2:], s[:, :-2], out=d[:, 1:-1])  # (halving it would not change its direction)
     np.subtract(s[:, 1], s[:, 0], out=d[:, 0])
     np.subtract(s[:, -1], s[:, -2], out=d[:, -1])
-    return _unit3(d)
+    return _unit3(d, inplace=True)
 
 
 def ribbon_frames(strands, scalp_center):
@@ -154,7 +164,7 @@ def ribbon_frames(strands, scalp_center):
 def _frames(s, scalp_center):
     """:func:`ribbon_frames` on strands laid out (3, k, n); returns tangent, side, normal, each (3, k, n)."""
     t = _tangents(s)
-    radial = _unit3(s - np.asarray(scalp_center, np.float64)[:, None, None])
+    radial = _unit3(s - np.asarray(scalp_center, np.float64)[:, None, None], inplace=True)
     on_scalp = _cross3(t, radial)
     length = _norm3(on_scalp)                                                     # (k, n)
     strength = np.minimum(length / TANGENT_BLEND, 1.0)                            # in [0, 1]
