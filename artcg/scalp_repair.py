@@ -204,7 +204,9 @@ def _soft_power(sq):
 def _lift_segments(x, scalp, m):
     """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
     N, P, _ = x.shape
+    head = getattr(scalp, "head", None) is not None
     live = np.arange(N)  # the strands to check: all, then those the last pass moved
+    moved = np.zeros(N, bool)
     cut = np.zeros((N, P - 1), bool)
     for n_pass in range(SEGMENT_PASSES + 1):
         y = x[live]
@@ -215,10 +217,15 @@ def _lift_segments(x, scalp, m):
         hit = bad.any(2)
         rows = hit.any(1)
         if not rows.any() or n_pass == SEGMENT_PASSES:
-            cut[live] = hit  # a strand clean when checked is not moved again: its check is final
+            cut[live] = hit
             break
-        # only strands with a sample inside move (and are checked again in the next pass)
-        if not rows.all():
+        moved[live[rows]] = True
+        # Against the sphere only the strands with a sample inside move, and only they are checked again:
+        # the raise below would leave the others where they are (a radially raised point stays out), so
+        # a strand's clean check is final. Against a head mesh that raise can still move a point of a clean
+        # strand (raised along one sample's normal, it may be below another's): every checked strand takes
+        # it, and every strand a pass moved is checked once more at the end.
+        if not head and not rows.all():
             live, y, h, bad = live[rows], y[rows], h[rows], bad[rows]
         push = np.zeros(bad.shape + (3,))
         seg, at = np.nonzero(bad.reshape(-1, bad.shape[2]))   # the samples inside (their points only)
@@ -250,4 +257,8 @@ def _lift_segments(x, scalp, m):
         move = np.einsum("npj,npjc->npc", we, ends) / np.maximum(we.sum(2), 1e-300)[..., None]
         # a moved end can land low where the head curves: back to the margin
         x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
+        if head:
+            live = live[rows]
+    if head and moved.any():
+        cut[moved] = (_sample_heights(x[moved], scalp) < -scalp.radius * 1e-9).any(2)
     return cut
