@@ -131,3 +131,17 @@ def browser_prereqs():
     if not os.path.isfile("/usr/bin/chromium"):
         missing.append("/usr/bin/chromium (apt-get install chromium)")
     return missing
+
+
+def run_browser_driver(name, out_dir, *args, timeout=300):
+    """Run the Playwright driver ``tests/browser/<name>.mjs`` with ``args`` and return the result it wrote
+    to ``out_dir/<name>.json``; fails with the driver's stderr and the page's errors when it exits non-zero."""
+    import json
+    import subprocess
+
+    res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", f"{name}.mjs"), *map(str, args)],
+                         capture_output=True, text=True, timeout=timeout)
+    path = os.path.join(str(out_dir), f"{name}.json")
+    out = json.loads(open(path).read()) if os.path.exists(path) else {}
+    assert res.returncode == 0, (res.stderr[-2000:], out.get("errors"))
+    return out

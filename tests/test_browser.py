@@ -15,7 +15,7 @@ import threading
 import numpy as np
 import pytest
 
-from conftest import browser_prereqs, small_decoder
+from conftest import browser_prereqs, run_browser_driver, small_decoder
 from artcg.runtime import Runtime
 from artcg import activity
 from artcg.config import resolved
@@ -128,10 +128,7 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
         pytest.skip("browser test needs " + ", ".join(missing) + "; bash .ci/extras installs them")
     url = f"http://127.0.0.1:{server.server_address[1]}/"
     before = len(log_lines(server))
-    res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "e2e.mjs"), url, str(tmp_path), "60"],
-                         capture_output=True, text=True, timeout=300)
-    out = json.loads((tmp_path / "e2e.json").read_text()) if (tmp_path / "e2e.json").exists() else {}
-    assert res.returncode == 0, (res.stderr[-2000:], out.get("errors"))
+    out = run_browser_driver("e2e", tmp_path, url, tmp_path, 60)
     assert not out["errors"], out["errors"]
     os.makedirs(ARTIFACTS, exist_ok=True)
     shutil.copy(tmp_path / "browser.png", os.path.join(ARTIFACTS, "browser.png"))
@@ -194,13 +191,10 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
     try:
         url = f"http://127.0.0.1:{httpd.server_address[1]}/view.html?glb=/hair.glb"
-        res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "glb.mjs"), url, str(tmp_path)],
-                             capture_output=True, text=True, timeout=300)
+        out = run_browser_driver("glb", tmp_path, url, tmp_path)
     finally:
         httpd.shutdown()
         httpd.server_close()
-    out = json.loads((tmp_path / "glb.json").read_text()) if (tmp_path / "glb.json").exists() else {}
-    assert res.returncode == 0, (res.stderr[-2000:], out.get("errors"))
     assert not out["errors"], out["errors"]
     m = out["view"]["material"]
     assert m["map"] and m["mapSize"] == [256, 1024] and m["doubleSided"] and m["uv"] and m["normals"]

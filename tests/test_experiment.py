@@ -5,14 +5,13 @@ import json
 import math
 import os
 import shutil
-import subprocess
 import threading
 import urllib.request
 
 import numpy as np
 import pytest
 
-from conftest import browser_prereqs, small_decoder
+from conftest import browser_prereqs, run_browser_driver, small_decoder
 from artcg import activity, cli
 from artcg.experiment import FOUND, choose_targets, read_logs, summary, trial_figures
 from artcg.generate import Source
@@ -157,14 +156,11 @@ def test_an_experiment_of_three_targets_end_to_end(run_dir, tmp_path):
         assert len(targets) == 3
         paths = _scripted_paths(targets)
         (tmp_path / "paths.json").write_text(json.dumps(paths))
-        res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "experiment.mjs"),
-                              f"http://127.0.0.1:{srv.server_address[1]}/", str(tmp_path), str(tmp_path / "paths.json")],
-                             capture_output=True, text=True, timeout=300)
+        out = run_browser_driver("experiment", tmp_path, f"http://127.0.0.1:{srv.server_address[1]}/", tmp_path,
+                                 tmp_path / "paths.json")
     finally:
         srv.shutdown()
         srv.server_close()
-    out = json.loads((tmp_path / "experiment.json").read_text()) if (tmp_path / "experiment.json").exists() else {}
-    assert res.returncode == 0, (res.stderr[-2000:], out.get("errors"))
     assert not out["errors"] and out["posts"] == [200, 200, 200]
     assert [t["target_src"] for t in out["trials"]] == [f"/experiment/target-{k}.png" for k in range(3)]
     assert out["trials"][0]["shown"].startswith("Target 1 of 3") and out["final_text"].startswith("Done")
