@@ -59,45 +59,50 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     shape = x.shape
     x = x.reshape(-1, shape[-2], 3)
     m = margin * scalp.radius
-    flat = x.reshape(-1, 3)
-    h = scalp.height(flat).reshape(x.shape[:2]) if len(flat) else np.zeros(x.shape[:2])
-    inside = h < -scalp.radius * 1e-9  # Scalp.inside, from the heights (the sphere's test below reuses them)
     # against the sphere a strand with every point and every segment outside is left exactly as it is
     # (each step below would move it by 0), so only the others (and a few clear ones) are repaired
-    todo = np.arange(len(x)) if getattr(scalp, "head", None) is not None else \
-        np.flatnonzero(inside.any(1) | ~_clear_of_sphere(x, h + scalp.radius, scalp))
+    todo = np.arange(len(x)) if getattr(scalp, "head", None) is not None or x.shape[1] < 2 else \
+        np.flatnonzero(~_clear_of_sphere(x, scalp))
     cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
     shortened = np.zeros(len(x), bool)
+    inside = after = 0  # points inside (Scalp.inside): only repaired strands can have any
     if len(todo):
-        x[todo], cut[todo], shortened[todo] = _repair(x[todo], scalp, m, smooth)
-    # only repaired strands can have moved: against the sphere the others had no point inside
-    after = float(scalp.inside(x[todo].reshape(-1, 3)).sum() / max(inside.size, 1)) if len(todo) else 0.0
-    return x.reshape(shape), {"inside_before": float(inside.mean()) if inside.size else 0.0, "inside_after": after,
-                              "segments_inside_after": float(cut.mean()) if cut.size else 0.0,
-                              "strands_shortened": float(shortened.mean()) if len(x) else 0.0}
+        x[todo], cut[todo], shortened[todo], inside = _repair(x[todo], scalp, m, smooth)
+        after = np.count_nonzero(scalp.inside(x[todo].reshape(-1, 3)))
+    # (count_nonzero: a bool array's mean converts it to floats first)
+    return x.reshape(shape), {"inside_before": inside / max(x.shape[0] * x.shape[1], 1),
+                              "inside_after": after / max(x.shape[0] * x.shape[1], 1),
+                              "segments_inside_after": np.count_nonzero(cut) / max(cut.size, 1),
+                              "strands_shortened": np.count_nonzero(shortened) / max(len(x), 1)}
 
 
-def _clear_of_sphere(x, radii, scalp):
-    """(N,) bool: strands (N, P, 3) whose every segment surely keeps the radius from the sphere's centre.
+def _clear_of_sphere(x, scalp):
+    """(N,) bool: strands (N, P >= 2, 3) whose every point and segment surely keeps the radius from the
+    sphere's centre.
 
-    ``radii`` (N, P): the points' distances from the centre. On a segment
-    ``|(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >= min(|a|^2, |b|^2) - |b - a|^2 / 4``,
-    so a strand whose segments clear the sphere by that bound (most) cannot be moved by the repair.
+    On a segment ``|(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >=
+    min(|a|^2, |b|^2) - |b - a|^2 / 4`` (a, b from the centre), so a strand whose segments clear the
+    sphere by that bound (most) cannot be moved by the repair, and has no point inside either.
     The others are repaired; those among them that were clear after all come out of it unchanged
     (no point and no segment sample is inside), so no closest points are needed.
     """
-    e = x[:, 1:] - x[:, :-1]
-    low = np.minimum(radii[:, :-1], radii[:, 1:])
-    return (low * low - 0.25 * np.einsum("nkc,nkc->nk", e, e) >= scalp.radius ** 2 * (1.0 + 1e-12)).all(1)
+    d = x - scalp.center
+    sq = np.einsum("npc,npc->np", d, d)
+    e = d[:, 1:] - d[:, :-1]
+    low = np.minimum(sq[:, :-1], sq[:, 1:])
+    low -= 0.25 * np.einsum("nkc,nkc->nk", e, e)
+    return (low >= scalp.radius ** 2 * (1.0 + 1e-12)).all(1)
 
 
 def _repair(x, scalp, m, smooth):
-    """The repair of strands (N, P, 3): (repaired, (N, P-1) segments still cut, (N,) shortened)."""
-    y = _raise(x.reshape(-1, 3), scalp, m).reshape(x.shape)
+    """The repair of strands (N, P, 3): (repaired, (N, P-1) segments still cut, (N,) shortened,
+    how many points were inside)."""
+    y, inside = _raise(x.reshape(-1, 3), scalp, m, count=True)
+    y = y.reshape(x.shape)
     # smoothing weight per strand: how far it was moved, up to the margin (0 for a strand left alone,
     # so the weight, and the repair, change continuously with the strand)
     moved = y - x
-    weight = np.minimum(1.0, np.sqrt(np.einsum("npc,npc->np", moved, moved)).max(1) / max(m, 1e-300))
+    weight = np.minimum(1.0, np.sqrt(np.einsum("npc,npc->np", moved, moved).max(1)) / max(m, 1e-300))
     half = (0.5 * weight)[:, None, None]
     for _ in range(smooth):
         mid = 0.5 * (y[:, :-2] + y[:, 2:])
@@ -115,20 +120,31 @@ def _repair(x, scalp, m, smooth):
             x[i, k + 1:] = x[i, k]
         if shortened.any():  # check them again (the others are unchanged)
             cut[shortened] = (_sample_heights(x[shortened], scalp) < -scalp.radius * 1e-9).any(2)
-    return x, cut, shortened
+    return x, cut, shortened, inside
 
 
-def _raise(points, scalp, m):
-    """(N, 3) points inside the head moved out along the normal to min(m, RISE * depth) above it.
+def _raise(points, scalp, m, count=False):
+    """(N, 3) points inside the head moved out along the normal to min(m, RISE * depth) above it
+    (and, with ``count``, how many were inside).
 
     Points outside are not moved, and a point just inside moves just out: the
     move grows from 0 with the depth, so repair is continuous in the strands.
     """
     p = np.asarray(points, np.float64).reshape(-1, 3)
+    if getattr(scalp, "head", None) is None:  # the sphere: the normal is d / |d|, d from the centre
+        d = p - scalp.center
+        n = np.sqrt(np.einsum("ij,ij->i", d, d))
+        h = n - scalp.radius
+        # a move of exactly 0 for the points outside (no gathers: this runs on every point several times)
+        low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
+        d *= np.where(low, (np.minimum(m, -RISE * h) - h) / np.maximum(n, 1e-12), 0.0)[:, None]
+        d += p
+        return (d, np.count_nonzero(low)) if count else d
     h, normal = scalp.height_and_normal(p)
-    low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
+    low = h < -scalp.radius * 1e-9
     # a move of exactly 0 for the others (no gathers: this runs on every point several times a repair)
-    return p + np.where(low, np.minimum(m, -RISE * h) - h, 0.0)[:, None] * normal
+    out = p + np.where(low, np.minimum(m, -RISE * h) - h, 0.0)[:, None] * normal
+    return (out, np.count_nonzero(low)) if count else out
 
 
 SAMPLE_AT = (np.arange(SEGMENT_SAMPLES) + 1.0) / (SEGMENT_SAMPLES + 1.0)  # fractions along a segment
