@@ -26,6 +26,13 @@ WIDTH_PER_LENGTH = 0.5  # a card is at most this many times as wide as its stran
 CURL = 0.5              # half-width x turn of the side (radians) <= CURL x quad length: no bow-ties
 NORMAL_PASSES = 2       # perceptron steps that turn a vertex normal toward the triangles it faces away from
 FOLD_PASSES = 10        # last resort: halve the width at quads that still fold, this many times
+MIN_WIDTH = 1e-3        # scalp radii: a card narrower than this is a point (the rounding of float32
+                        # vertices, ~1e-6 r for a head far from the origin, would decide its winding)
+# Card geometry is built in float32, what glTF buffers and GPUs hold: about 1e-6 r from a float64
+# build, and the builder's arrays (a few thousand values each) are half the bytes to stream
+FLOAT = np.float32
+_TINY = 1e-30           # a floor for lengths before dividing (1e-300 is 0 in float32)
+_MINUS, _PLUS = FLOAT(-1.0), FLOAT(1.0)
 
 
 @dataclass
@@ -35,6 +42,7 @@ class Cards:
     vertices (V, 3) mesh units; quads (F, 4) vertex indices, counter-clockwise seen
     from the side the ``normals`` (V, 3) point to; uv (V, 2); strand (F,) index of
     the strand each quad belongs to; width (S_real, K) card width at each sample.
+    Vertices, normals, uv and width are float32 (:data:`FLOAT`).
     """
 
     vertices: np.ndarray
@@ -120,7 +128,7 @@ def _cross3(a, b, out=None):
     """Cross products over the leading axis of 3 (broadcasting the rest), into ``out`` when given."""
     x = a[1] * b[2]
     if out is None:
-        out = np.empty((3,) + x.shape)
+        out = np.empty((3,) + x.shape, x.dtype)
     y = a[2] * b[1]  # one scratch plane besides x, reused for each component
     np.subtract(x, y, out=out[0])
     np.multiply(a[2], b[0], out=x)
@@ -132,15 +140,25 @@ def _cross3(a, b, out=None):
     return out
 
 
-def _planes(v):
-    """(n, k, 3) -> (3, k, n), contiguous."""
-    return np.ascontiguousarray(np.asarray(v, np.float64).transpose(2, 1, 0))
+def _planes(v, origin=None):
+    """(n, k, 3) -> (3, k, n), contiguous, in :data:`FLOAT`; less ``origin`` (3,) when given.
+
+    The builder takes points relative to the scalp centre: float32 then keeps
+    their differences (segments, and so normals and arc lengths) to about 1e-8 r
+    however far the head sits from the origin.
+    """
+    v = np.asarray(v).transpose(2, 1, 0)
+    if origin is None:
+        return np.ascontiguousarray(v, FLOAT)
+    out = np.empty(v.shape, FLOAT)
+    np.subtract(v, np.asarray(origin, np.float64)[:, None, None], out=out, casting="same_kind")
+    return out
 
 
 def _tangents(s):
     """Unit tangents (3, k, n) of strands (3, k, n): central differences inside, one-sided at the ends
     (``np.gradient``'s)."""
-    d = np.empty(s.shape)
+    d = np.empty(s.shape, s.dtype)
     np.subtract(s[:, 2:], s[:, :-2], out=d[:, 1:-1])  # (halving it would not change its direction)
     np.subtract(s[:, 1], s[:, 0], out=d[:, 0])
     np.subtract(s[:, -1], s[:, -2], out=d[:, -1])
@@ -158,33 +176,34 @@ def ribbon_frames(strands, scalp_center):
     sides stay consistent through turns and cards never twist. normal = side x
     tangent, pointing away from the head.
     """
-    return tuple(f.transpose(2, 1, 0) for f in _frames(_planes(strands), scalp_center))
+    return tuple(f.transpose(2, 1, 0) for f in _frames(_planes(strands, scalp_center)))
 
 
-def _frames(s, scalp_center):
-    """:func:`ribbon_frames` on strands laid out (3, k, n); returns tangent, side, normal, each (3, k, n)."""
+def _frames(s):
+    """:func:`ribbon_frames` on strands laid out (3, k, n) relative to the scalp centre; returns
+    tangent, side, normal, each (3, k, n)."""
     t = _tangents(s)
-    radial = _unit3(s - np.asarray(scalp_center, np.float64)[:, None, None], inplace=True)
+    radial = _unit3(s, inplace=False)
     on_scalp = _cross3(t, radial)
     length = _norm3(on_scalp)                                                     # (k, n)
     strength = np.minimum(length / TANGENT_BLEND, 1.0)                            # in [0, 1]
     on_scalp /= np.maximum(length, 1e-12)
-    side = np.empty(t.shape)
+    side = np.empty(t.shape, t.dtype)
     # the first point: tangent to the scalp, or (blended in) a horizontal side for a root heading
     # straight out; roots with their full scalp side (all of them, usually) just take it
     weak = np.flatnonzero(strength[0] < 1.0)
     side[:, 0] = on_scalp[:, 0]
     if len(weak):
         tw, sw = t[:, 0, weak], strength[0, weak]
-        first = np.zeros(tw.shape)                                                 # t x +Y = (-t_z, 0, t_x)
+        first = np.zeros(tw.shape, tw.dtype)                                                 # t x +Y = (-t_z, 0, t_x)
         np.negative(tw[2], out=first[0])
         first[2] = tw[0]
-        first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0])[:, None])
+        first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0], t.dtype)[:, None])
         side[:, 0, weak] = _unit3(sw * on_scalp[:, 0, weak] + (1.0 - sw) * first)
     # Where every later point has its full scalp side (strength 1, the usual case), each side is
     # +-on_scalp with the sign of its dot with the previous side: a running product of signs. The
     # strands with a point heading out of the scalp are carried along point by point.
-    dots = np.empty((length.shape[0] - 1, length.shape[1]))
+    dots = np.empty((length.shape[0] - 1, length.shape[1]), t.dtype)
     dots[0] = _dot3(side[:, 0], on_scalp[:, 1])
     dots[1:] = _dot3(on_scalp[:, 1:-1], on_scalp[:, 2:])                          # (k-1, n)
     if (strength[1:] >= 1.0).all() and (dots != 0).all():  # all of them, the usual case: no gather
@@ -192,7 +211,7 @@ def _frames(s, scalp_center):
     else:
         fast = (strength[1:] >= 1.0).all(0) & (dots != 0).all(0)
         slow = np.flatnonzero(~fast)
-    signs = np.cumprod(np.where(dots[:, fast] < 0, -1.0, 1.0), axis=0)
+    signs = np.cumprod(np.where(dots[:, fast] < 0, _MINUS, _PLUS), axis=0)
     side[:, 1:, fast] = signs * on_scalp[:, 1:, fast]
     for k in range(1, t.shape[1]):  # along the strand, vectorised over strands (K is small)
         if len(slow) == 0:
@@ -200,7 +219,7 @@ def _frames(s, scalp_center):
         prev, tk = side[:, k - 1, slow], t[:, k, slow]
         carried = prev - _dot3(prev, tk) * tk
         carried = np.where(_norm3(carried) > 1e-9, _unit3(carried), prev)
-        sign = np.where(_dot3(on_scalp[:, k, slow], carried) < 0, -1.0, 1.0)
+        sign = np.where(_dot3(on_scalp[:, k, slow], carried) < 0, _MINUS, _PLUS)
         w = strength[k, slow]
         side[:, k, slow] = _unit3(w * sign * on_scalp[:, k, slow] + (1.0 - w) * carried)
     normal = _cross3(side, t)  # unit already: side is a unit vector across the unit tangent
@@ -228,17 +247,17 @@ def card_widths(strands, across, width, seg):
 def _widths(across, width, seg):
     """:func:`card_widths` in the builder's layout: ``across`` (3, K, n), ``width`` (K, n), ``seg`` (K-1, n)."""
     total = seg.sum(0)
-    w = width * np.minimum(1.0, WIDTH_PER_LENGTH * total / np.maximum(width[0], 1e-300))
+    w = width * np.minimum(1.0, WIDTH_PER_LENGTH * total / np.maximum(width[0], _TINY))
     turn = _norm3(across[:, 1:] - across[:, :-1])                                  # (K-1, n) ~ angle
     cap = 2.0 * CURL * seg / np.maximum(turn, 1e-12)                                 # full width per quad
-    point_cap = np.empty(w.shape)
+    point_cap = np.empty(w.shape, w.dtype)
     point_cap[0], point_cap[-1] = cap[0], cap[-1]
     np.minimum(cap[:-1], cap[1:], out=point_cap[1:-1])
     # points with no length on either side (a collapsed tail, e.g. a strand scalp repair ended early)
     # get no width: their quads shrink to nothing instead of folding about a point
     np.minimum(w, point_cap, out=w)
     if seg.min() <= 1e-9 * total.max():  # (else no segment is empty)
-        empty = seg <= 1e-9 * np.maximum(total, 1e-300)
+        empty = seg <= 1e-9 * np.maximum(total, _TINY)
         lone = np.empty(w.shape, bool)
         lone[0], lone[-1] = empty[0], empty[-1]
         np.logical_and(empty[:-1], empty[1:], out=lone[1:-1])
@@ -256,7 +275,7 @@ def _triangle_normals(span, e):
     With h the half span: (right_j - left_j) x (right_j+1 - left_j) = 2 h_j x (e_j + h_j+1), and
     (right_j+1 - left_j) x (left_j+1 - left_j) = 2 h_j+1 x (e_j + h_j).
     """
-    out = np.empty((3, 2) + e.shape[1:])
+    out = np.empty((3, 2) + e.shape[1:], e.dtype)
     half = 0.5 * span
     _cross3(span[:, :-1], e + half[:, 1:], out=out[:, 0])
     _cross3(span[:, 1:], e + half[:, :-1], out=out[:, 1])
@@ -308,18 +327,21 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         card ("longest").
 
     Widths are limited so cards never fold (:func:`card_widths`); where a quad
-    still folds, its width is halved, up to ``FOLD_PASSES`` times.
+    still folds, its width is halved, up to ``FOLD_PASSES`` times. A width under
+    ``MIN_WIDTH`` scalp radii is 0 (the card narrows to a point there).
 
     Returns
     -------
     Cards
     """
-    strands = np.asarray(strands, np.float64)
+    strands = np.asarray(strands)
+    if not np.issubdtype(strands.dtype, np.floating):
+        strands = strands.astype(np.float64)
     if strands.ndim != 3 or strands.shape[-1] != 3 or strands.shape[1] < 2:
         raise ValueError(f"strands must be (S, P >= 2, 3), got {strands.shape}")
     if not np.isfinite(strands.sum()) and not np.isfinite(strands).all():  # (a finite sum: all are)
         raise ValueError("strands contain NaN or infinite values")
-    planes = _planes(strands)                                                     # (3, P, S)
+    planes = _planes(strands, scalp_center)                                       # (3, P, S) from the centre
     seg_all = _norm3(planes[:, 1:] - planes[:, :-1])                              # (P-1, S)
     real = seg_all.sum(0) >= min_length * scalp_radius
     k = strands.shape[1] if segments is None else int(segments) + 1
@@ -329,15 +351,15 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         # (a boolean index along the last axis leaves a strided layout: copy it back to planes)
         s, seg = np.ascontiguousarray(planes[..., real]), np.ascontiguousarray(seg_all[:, real])
     else:
-        s = _planes(resample_arclength(strands[real], k))
+        s = _planes(resample_arclength(strands[real], k), scalp_center)
         seg = _norm3(s[:, 1:] - s[:, :-1])
     n = s.shape[2]
-    empty = Cards(np.zeros((0, 3)), np.zeros((0, 4), np.int64), np.zeros((0, 2)), np.zeros((0, 3)),
-                  np.zeros(0, np.int64), np.zeros((0, k)))
+    empty = Cards(np.zeros((0, 3), FLOAT), np.zeros((0, 4), np.int64), np.zeros((0, 2), FLOAT),
+                  np.zeros((0, 3), FLOAT), np.zeros(0, np.int64), np.zeros((0, k), FLOAT))
     if n == 0:
         return empty
-    _, side, normal = _frames(s, scalp_center)
-    arc = np.zeros((k, n))                                                        # arc length from the root
+    _, side, normal = _frames(s)
+    arc = np.zeros((k, n), FLOAT)                                                        # arc length from the root
     np.cumsum(seg, axis=0, out=arc[1:])
     v = arc / np.maximum(arc[-1], 1e-12)                                          # (k, n) 0 at root, 1 at tip
     if v_scale == "card":
@@ -346,10 +368,10 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         tex_v = arc / max(arc[-1].max(), 1e-12)
     else:
         raise ValueError(f"unknown v_scale {v_scale!r}; use one of {', '.join(V_SCALES)}")
-    asked = width * scalp_radius * taper(v, profile, tip)                         # (k, n)
+    asked = float(width) * float(scalp_radius) * taper(v, profile, float(tip))                         # (k, n)
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
     # per ribbon the same layout: per strand k rows of (left, right) vertices, u 0 | 1 across, v along
-    uv = np.empty((n, k, 2, 2))
+    uv = np.empty((n, k, 2, 2), FLOAT)
     uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
     uv[:, :, 0, 1] = uv[:, :, 1, 1] = tex_v.T
     uv = uv.reshape(-1, 2)
@@ -359,6 +381,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     owner = np.repeat(np.flatnonzero(real), k - 1)
     e = s[:, 1:] - s[:, :-1]
     ee = _dot3(e, e)
+    world = s + np.asarray(scalp_center, FLOAT)[:, None, None]  # (the vertices' points: back from the centre)
     parts = []
     for across, facing in ribbons:
         w = _widths(across, asked, seg)
@@ -371,11 +394,11 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
             at_end = w[1:] <= w[:-1]
             w[1:][pinch & at_end] = 0.0
             w[:-1][pinch & ~at_end] = 0.0
-        w, normals = _fold_free(e, across, facing, w)
+        w, normals = _fold_free(e, across, facing, w, MIN_WIDTH * float(scalp_radius))
         half = 0.5 * w * across
-        verts = np.empty((n, k, 2, 3))
-        verts[:, :, 0] = (s - half).transpose(2, 1, 0)
-        verts[:, :, 1] = (s + half).transpose(2, 1, 0)
+        verts = np.empty((n, k, 2, 3), FLOAT)
+        verts[:, :, 0] = (world - half).transpose(2, 1, 0)
+        verts[:, :, 1] = (world + half).transpose(2, 1, 0)
         parts.append((verts.reshape(-1, 3), normals.reshape(-1, 3), np.ascontiguousarray(w.T)))
     if len(parts) == 1:
         (verts, normals, w), = parts
@@ -386,9 +409,9 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
                  parts[0][2])
 
 
-def _fold_free(e, across, facing, w):
+def _fold_free(e, across, facing, w, floor):
     """Widths (k, n) and vertex normals (n, k, 2, 3) of ribbons (3, k, n) with no fold, crease or
-    reversed normal; ``e`` (3, k-1, n) are the strands' segments.
+    reversed normal; ``e`` (3, k-1, n) are the strands' segments. Widths below ``floor`` are 0.
 
     The last resort after :func:`card_widths`, on the few cards that still need
     it: a quad that folds is narrowed (its widths halved); a row where two
@@ -396,8 +419,8 @@ def _fold_free(e, across, facing, w):
     vertex normal cannot face all its triangles, is pinched to a point. Up to
     ``FOLD_PASSES`` rounds.
     """
-    w = w.copy()
-    normals = np.empty((across.shape[2], across.shape[1], 2, 3))
+    w = np.where(w < floor, 0.0, w)
+    normals = np.empty((across.shape[2], across.shape[1], 2, 3), across.dtype)
     live = slice(None)  # all cards in the first pass, then those still in trouble
     for n_pass in range(FOLD_PASSES + 1):
         wl = w[:, live]
@@ -412,7 +435,8 @@ def _fold_free(e, across, facing, w):
         shrink = np.ones_like(wl)
         shrink[:-1][bad] = 0.5
         shrink[1:][bad] = 0.5
-        w[:, live] = np.where(pinch, 0.0, wl * shrink)
+        wl *= shrink
+        w[:, live] = np.where(pinch | (wl < floor), 0.0, wl)
         live = np.flatnonzero(trouble) if isinstance(live, slice) else live[trouble]
     return w, normals
 
@@ -433,7 +457,7 @@ def _vertex_normals(tri, facing):
     has = length > 0.5e-12  # triangles with area (a unit normal)
     k = tri.shape[2] + 1
     quad = unit[:, 0] + unit[:, 1]
-    start = np.empty((3, k) + tri.shape[3:])  # each row: the sum of the quads on either side of it
+    start = np.empty((3, k) + tri.shape[3:], tri.dtype)  # each row: the sum of the quads on either side of it
     start[:, 0], start[:, -1] = quad[:, 0], quad[:, -1]
     np.add(quad[:, :-1], quad[:, 1:], out=start[:, 1:-1])
     # both sides of a row start alike: a card none of whose triangles faces away from its starting
@@ -441,7 +465,7 @@ def _vertex_normals(tri, facing):
     before, after = start[:, None, :-1], start[:, None, 1:]
     away = (((_dot3(before, unit) <= 0) | (_dot3(after, unit) <= 0)) & has).any(0)     # (k-1, n)
     steps = np.flatnonzero(away.any(0))
-    out = np.empty(start.shape[:0:-1] + (2, 3))                                   # (n, k, 2, 3)
+    out = np.empty(start.shape[:0:-1] + (2, 3), start.dtype)                                   # (n, k, 2, 3)
     out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing).transpose(2, 1, 0)
     against = np.zeros(start.shape[1:], bool)
     if len(steps):
@@ -457,7 +481,7 @@ def _vertex_normals(tri, facing):
 def _unit_or(v, fallback):
     """Unit vectors of v (3, ...), and ``fallback`` (broadcast to v) where v has no length."""
     n = _norm3(v)
-    out = v * (1.0 / np.maximum(n, 1e-300))
+    out = v * (1.0 / np.maximum(n, _TINY))
     none = n <= 1e-9
     if none.any():
         out[:, none] = np.broadcast_to(fallback, v.shape)[:, none]

@@ -219,7 +219,7 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
     stubs; crossed cards, level of detail, taper profiles and constant texel density."""
     if shutil.which("node") is None:
         pytest.skip("needs node; bash .ci/extras installs it")
-    from artcg.cards import hair_cards
+    from artcg.cards import MIN_WIDTH, hair_cards
 
     rng = np.random.default_rng(4)
     C, R, S, P = np.array([0.0, 1.6, 0.05]), 0.1, 40, 10
@@ -240,6 +240,10 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
         {"margin": 0.05, "smooth": 0, "min_length": 0.01,
          "cards": {"width": 0.3, "tip": 0.5, "profile": "quadratic", "segments": 4, "crossed": True,
                    "v_scale": "longest"}},
+        # hair-thin cards: their tips fall under cards.MIN_WIDTH and end in points
+        {"margin": 0.02, "smooth": 3, "min_length": 0.08,
+         "cards": {"width": 0.004, "tip": 0.1, "profile": "linear", "segments": 0, "crossed": False,
+                   "v_scale": "card"}},
     ]
     (tmp_path / "in.json").write_text(json.dumps({"S": S, "P": P, "C": C.tolist(), "R": R,
                                                    "strands": hang.ravel().tolist(), "cases": cases}))
@@ -256,6 +260,9 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
         cards = hair_cards(ours, C, R, c["width"], c["tip"], c["profile"], c["segments"] or None, c["crossed"],
                            case["min_length"], c["v_scale"])
         assert np.array_equal(np.asarray(got["quads"]), cards.quads)
+        if c["width"] < 0.01:  # the case that reaches the floor
+            assert (cards.width == 0).any() and (cards.width[cards.width > 0] >= MIN_WIDTH * R).all()
         assert np.abs(np.asarray(got["positions"]).reshape(-1, 3) - cards.vertices).max() <= 1e-5 * R  # float32
-        assert np.abs(np.asarray(got["normals"]).reshape(-1, 3) - cards.normals).max() <= 1e-5
+        # (Python builds cards in float32, the port in doubles: normals of thin, turning quads round most)
+        assert np.abs(np.asarray(got["normals"]).reshape(-1, 3) - cards.normals).max() <= 1e-4
         assert np.abs(np.asarray(got["uv"]).reshape(-1, 2) - cards.uv).max() <= 1e-6

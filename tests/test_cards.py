@@ -63,7 +63,8 @@ def test_taper_is_monotone(profile):
     assert cards.width[:, 0] == pytest.approx(0.2 * R)
     assert cards.width[:, -1] == pytest.approx((1.0 if profile == "constant" else 0.3) * 0.2 * R)
     left, right = cards.vertices.reshape(len(cards.width), -1, 2, 3).transpose(2, 0, 1, 3)
-    np.testing.assert_allclose(np.linalg.norm(right - left, axis=-1), cards.width, rtol=1e-9)
+    # float32 vertices (FLOAT), 1.65 from the origin: each coordinate rounds by up to 6e-8 = 6e-7 r
+    np.testing.assert_allclose(np.linalg.norm(right - left, axis=-1), cards.width, rtol=0, atol=2e-6 * R)
     with pytest.raises(ValueError, match="unknown taper profile"):
         taper(np.zeros(3), "cubic")
 
@@ -75,8 +76,9 @@ def test_ribbons_lie_on_the_scalp_without_twist():
     radial = (s - C) / np.linalg.norm(s - C, axis=-1, keepdims=True)
     steep = np.linalg.norm(np.cross(t, radial), axis=-1) < TANGENT_BLEND  # nearly radial: side carried along
     assert steep.any() and not steep.all()  # the test covers both
-    assert np.abs(np.einsum("skc,skc->sk", side, radial))[~steep].max() < 1e-9   # tangent to the scalp
-    assert np.abs(np.einsum("skc,skc->sk", side, t)).max() < 1e-9        # across the strand
+    # (frames are float32, FLOAT: 1e-6 is some ten roundings)
+    assert np.abs(np.einsum("skc,skc->sk", side, radial))[~steep].max() < 1e-6   # tangent to the scalp
+    assert np.abs(np.einsum("skc,skc->sk", side, t)).max() < 1e-6        # across the strand
     assert (np.einsum("skc,skc->sk", normal[:, 1:], normal[:, :-1]) > 0).all()  # no twist
     assert (np.einsum("skc,skc->s", normal, radial) > 0).all()           # facing away from the head
 
@@ -204,7 +206,7 @@ def test_v_scale_longest_keeps_texel_density_constant():
     v = cards.uv[:, 1].reshape(n, k, 2)[..., 0]
     arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(s, axis=1), axis=-1), 1)], 1)
     ratio = v[:, 1:] / arc[:, 1:]
-    np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-9)  # one v per unit length on every card
+    np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-5)  # one v per unit length on every card (float32)
     assert v.max() == pytest.approx(1.0) and v[2, -1] < 0.5
     with pytest.raises(ValueError, match="unknown v_scale"):
         hair_cards(s, C, R, v_scale="metres")

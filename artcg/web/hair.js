@@ -137,6 +137,7 @@ export function pushOutside(src, S, P, C, R, margin, smooth) {
 
 // ---- artcg.cards (constants and steps as there)
 const TANGENT_BLEND = 0.3, WIDTH_PER_LENGTH = 0.5, CURL = 0.5, NORMAL_PASSES = 2, FOLD_PASSES = 10;
+const MIN_WIDTH = 1e-3;  // scalp radii: narrower is a point (cards.MIN_WIDTH)
 
 function taper(v, profile, tip) {
   if (profile === "linear") return 1 - (1 - tip) * v;
@@ -321,8 +322,9 @@ function vertexNormals(facing, K, work) {  // _vertex_normals: work.out (K x 2 x
   }
 }
 
-function foldFree(p, po, across, facing, K, work) {  // _fold_free for one strand: work.w, work.out
+function foldFree(p, po, across, facing, K, floor, work) {  // _fold_free for one strand: work.w, work.out
   const { w, w2, pinch, against, bad, crease } = work;
+  for (let k = 0; k < K; k++) if (w[k] < floor) w[k] = 0;
   for (let pass = 0; pass <= FOLD_PASSES; pass++) {
     triangleNormals(p, po, across, w, K, work);
     vertexNormals(facing, K, work);
@@ -335,7 +337,10 @@ function foldFree(p, po, across, facing, K, work) {  // _fold_free for one stran
     if (!trouble || pass === FOLD_PASSES) break;
     for (let k = 0; k < K; k++) w2[k] = 1;
     for (let k = 0; k < K - 1; k++) if (bad[k]) { w2[k] = 0.5; w2[k + 1] = 0.5; }
-    for (let k = 0; k < K; k++) w[k] = pinch[k] ? 0 : w[k] * w2[k];
+    for (let k = 0; k < K; k++) {
+      w[k] *= w2[k];
+      if (pinch[k] || w[k] < floor) w[k] = 0;
+    }
   }
 }
 
@@ -393,7 +398,7 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
       }
       for (let k = 0; k < K - 1; k++) if (pinch[k] && atEnd[k]) w[k + 1] = 0;
       for (let k = 0; k < K - 1; k++) if (pinch[k] && !atEnd[k]) w[k] = 0;
-      foldFree(p, po, across, facing, K, work);
+      foldFree(p, po, across, facing, K, MIN_WIDTH * R, work);
       const base = (ribbon * n + s) * K * 2;
       for (let k = 0; k < K; k++) {
         const tv = cards.v_scale === "longest" ? arc[k] / longest : v[k];
