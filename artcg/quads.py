@@ -12,7 +12,9 @@ vertex as "``k - 4`` diagonals", and solve by unit propagation. A pole
 (interior valence 3 or 5) breaks its count; the contradiction it causes is
 traced back along the chain of implications to the count that started it,
 which is dropped, and that connected piece is solved again. What stays open
-is solved as a maximum-cardinality matching weighted by shape.
+is solved as a maximum-cardinality matching weighted by shape. Last, where the
+pairing still breaks vertex counts, the triangles nearby are re-paired by
+best-shape matching, kept where that breaks fewer counts with better shapes.
 """
 
 from __future__ import annotations
@@ -227,6 +229,7 @@ class _Solver:
                     self._blame(trigger)
 
 _POLE_PASSES = 32
+_REMATCH_RINGS = 2  # rings of triangles around a broken count that a local re-matching may re-pair
 
 
 def _pieces(cand_tris, cand_ok, n_tri):
@@ -267,16 +270,11 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
     state = np.full(n_edge, REAL, np.int8)
     state[cand_edge[cand_ok]] = UNKNOWN
 
-    edge_tris = np.bincount(tri_edges.ravel(), minlength=n_edge)
-    tri_deg = np.bincount(edges.ravel(), minlength=n_vert)
-    boundary = np.zeros(n_vert, bool)
-    boundary[edges[edge_tris != 2].ravel()] = True
-    # an interior vertex of quad valence 4 carries tri_deg - 4 diagonals.
-    # Poles (valence 3 or 5) make that count wrong and the error runs along
+    # Poles (valence 3 or 5) make their vertex's count wrong and the error runs along
     # the row until it meets the grid elsewhere, so where propagation meets a
     # contradiction, the count that started the chain of implications is
     # dropped and that piece of the mesh is solved again.
-    need = np.where(boundary, -1, tri_deg - 4)
+    need = _needed_diagonals(edges, tri_edges, n_vert)
     # one pass over the whole mesh; then only the connected pieces that met a
     # contradiction are solved again, each with its blamed counts dropped
     solver = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need)
@@ -297,9 +295,10 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
                 sub = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need_p)
                 sub.propagate([(tri, -1) for tri in tris_p.tolist()],
                               [(v, -1) for v in verts_p[need_p[verts_p] >= 0].tolist()])
-                if not sub.suspects:
+                fresh = [v for v in sub.suspects if need_p[v] >= 0]
+                if not fresh:  # (solving again with the same counts would give the same result)
                     break
-                need_p[sub.suspects] = -1
+                need_p[fresh] = -1
             final_state[edges_p] = np.asarray(sub.state, np.int8)[edges_p]
             final_match[tris_p] = np.asarray(sub.match, np.int64)[tris_p]
     # what propagation left open (around poles) is solved as a
@@ -321,5 +320,82 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
         if match[ta] < 0 and match[tb] < 0:
             match[ta], match[tb] = c, c
 
+    match = _rematch_broken_counts(t, edges, cand_tris, cand_edge, cand_score, cand_ok, need, match)
     used = np.unique(match[match >= 0])
     return QuadRecovery(cand_quads[used], t[match < 0], cand_tris[used])
+
+
+def _needed_diagonals(edges, tri_edges, n_vert):
+    """(V,) diagonals each vertex carries if its quad valence is 4: its triangle edges - 4 (-1 on the
+    boundary, where no count holds)."""
+    edge_tris = np.bincount(tri_edges.ravel(), minlength=len(edges))
+    boundary = np.zeros(n_vert, bool)
+    boundary[edges[edge_tris != 2].ravel()] = True
+    return np.where(boundary, -1, np.bincount(edges.ravel(), minlength=n_vert) - 4)
+
+
+def _diagonal_counts(edges, cand_edge, match, n_vert):
+    """(V,) how many diagonals (paired candidates' shared edges) meet at each vertex."""
+    used = np.unique(match[match >= 0])
+    return np.bincount(edges[cand_edge[used]].ravel(), minlength=n_vert)
+
+
+def _rematch_broken_counts(t, edges, cand_tris, cand_edge, cand_score, cand_ok, need, match):
+    """Re-pair the triangles around vertices whose diagonal count the pairing breaks, where that helps.
+
+    Poles break their counts in the true quads too, but a count dropped for a
+    pole can let propagation settle a consistent, wrong run of pairings beside
+    it (skinny "quads" across real grid edges). Around every broken count,
+    ``_REMATCH_RINGS`` rings of triangles (with their partners) are re-paired
+    by a maximum-cardinality, best-shape matching, one connected region at a
+    time. A region keeps its new pairs only when it pairs as many triangles,
+    breaks no more counts, fits no worse shapes, and is better in one of the
+    two (the true quads satisfy every count but the poles' and are the better
+    shaped): otherwise nothing changes.
+
+    ``match`` (T,): candidate index of each triangle's pair, or -1. Returns the new one.
+    """
+    n_tri, n_vert = len(t), len(need)
+    counts = _diagonal_counts(edges, cand_edge, match, n_vert)
+    broken = (need >= 0) & (counts != need)
+    if not broken.any():
+        return match
+    from scipy.sparse import coo_matrix, csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    incidence = csr_matrix((np.ones(3 * n_tri), (t.ravel(), np.repeat(np.arange(n_tri), 3))), shape=(n_vert, n_tri))
+    verts, tris = broken.astype(np.float64), np.zeros(n_tri)
+    for _ in range(_REMATCH_RINGS):  # triangles touching the region's vertices, then their vertices
+        tris = incidence.T @ verts
+        verts = incidence @ (tris > 0).astype(np.float64)
+    region = tris > 0
+    paired = region & (match >= 0)
+    partner = cand_tris[match[paired]]
+    region[partner.ravel()] = True  # a triangle is re-paired with its partner
+    inside = np.flatnonzero(cand_ok & region[cand_tris[:, 0]] & region[cand_tris[:, 1]])
+    graph = coo_matrix((np.ones(len(inside)), (cand_tris[inside, 0], cand_tris[inside, 1])), shape=(n_tri, n_tri))
+    label = connected_components(graph, directed=False)[1]
+    label[~region] = -1
+    for piece in np.unique(label[region]).tolist():
+        tris_p = np.flatnonzero(label == piece)
+        cands = inside[label[cand_tris[inside, 0]] == piece]
+        if len(tris_p) < 4 or not len(cands):
+            continue
+        g = nx.Graph()
+        for c in cands.tolist():
+            g.add_edge(int(cand_tris[c, 0]), int(cand_tris[c, 1]), weight=float(cand_score[c]), cand=c)
+        new = match.copy()
+        new[tris_p] = -1
+        for a, b in nx.max_weight_matching(g, maxcardinality=True):
+            new[a] = new[b] = g.edges[a, b]["cand"]
+        old_pairs, new_pairs = np.unique(match[tris_p][match[tris_p] >= 0]), np.unique(new[tris_p][new[tris_p] >= 0])
+        if len(new_pairs) < len(old_pairs) or np.array_equal(old_pairs, new_pairs):
+            continue
+        new_counts = _diagonal_counts(edges, cand_edge, new, n_vert)
+        v = np.unique(t[tris_p])
+        v = v[need[v] >= 0]
+        before, after = int((counts[v] != need[v]).sum()), int((new_counts[v] != need[v]).sum())
+        old_shape, new_shape = cand_score[old_pairs].sum(), cand_score[new_pairs].sum()
+        if after <= before and new_shape >= old_shape - 1e-9 and (after < before or new_shape > old_shape + 1e-9):
+            match, counts = new, new_counts
+    return match

@@ -178,9 +178,10 @@ def test_makehuman_retriangulated_gives_the_same_strands(makehuman, makehuman_ds
     retri([*files, "--out", str(tmp_path), "--seed", "0"])
     tri = artcg.extract([tmp_path], head=head)
     assert list(tri.names) == list(makehuman_ds.names)
-    both = tri.real & makehuman_ds.real
-    d = np.linalg.norm(tri.strands - makehuman_ds.strands, axis=-1)[both].mean()
-    assert d / makehuman_ds.scalp_radius <= 0.01
+    for i, name in enumerate(tri.names):  # every style (fidelity.md: within 0.01 r of the quad original's)
+        both = tri.real[i] & makehuman_ds.real[i]
+        d = np.linalg.norm(tri.strands[i] - makehuman_ds.strands[i], axis=-1)[both].mean()
+        assert d / makehuman_ds.scalp_radius <= 0.01, name
 
 
 # --- pass-over selection: roots under a cap-like sheet ---------------------------------

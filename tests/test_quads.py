@@ -65,15 +65,50 @@ def test_pole_grid():
         assert rates(q, res.quads) == (1.0, 0.0)
 
 
+def test_a_run_of_wrong_pairs_beside_poles_is_re_paired():
+    """A helmet shell whose crown poles let propagation settle a consistent run of 16 wrong pairs
+    (found by searching seeds): the re-matching around broken counts recovers every quad."""
+    from artcg.synth import generate
+
+    shell = generate(1, seed=6, kinds=("shell",))[0]
+    res = recover_quads(shell.vertices, retriangulate(shell.faces, np.random.default_rng([6, 1, 7])))
+    assert rates(shell.faces, res.quads) == (1.0, 0.0) and len(res.triangles) == 0
+
+
+def test_rematch_repairs_broken_counts_and_keeps_a_right_pairing():
+    from artcg import quads
+
+    v = sheared_grid(6, 6)
+    q = grid_quads(6, 6)
+    t = retriangulate(q, np.random.default_rng(3))
+    edges, tri_edges, cand_tris, cand_edge, _, cand_score, cand_ok = quads._candidates(v, t)
+    need = quads._needed_diagonals(edges, tri_edges, len(v))
+    truth = recover_quads(v, t)
+    assert rates(q, truth.quads) == (1.0, 0.0)
+    index = {frozenset(p): c for c, p in enumerate(cand_tris.tolist())}
+    right = np.full(len(t), -1)
+    for a, b in truth.pairs.tolist():
+        right[a] = right[b] = index[frozenset((a, b))]
+    args = (t, edges, cand_tris, cand_edge, cand_score, cand_ok, need)
+    assert np.array_equal(quads._rematch_broken_counts(*args, right), right)  # nothing broken: unchanged
+    # break two quads in the middle: one triangle of each paired across the real edge between them,
+    # their partners left alone
+    a0, b0 = truth.pairs[14]
+    c = next(c for c in np.flatnonzero((cand_tris == b0).any(1)) if c != right[b0] and cand_ok[c])
+    x = int(cand_tris[c][cand_tris[c] != b0][0])
+    y = int(cand_tris[right[x]][cand_tris[right[x]] != x][0])
+    wrong = right.copy()
+    wrong[[a0, y]] = -1
+    wrong[[b0, x]] = c
+    assert quads._diagonal_counts(edges, cand_edge, wrong, len(v)).tolist() != \
+        quads._diagonal_counts(edges, cand_edge, right, len(v)).tolist()
+    assert np.array_equal(quads._rematch_broken_counts(*args, wrong), right)
+
+
 def test_makehuman_retriangulated(makehuman):
     files, _ = makehuman
-    recalls = []
     for path in files:
         mesh = load_mesh(path)
         tris = retriangulate(mesh.quads, np.random.default_rng(0))
         res = recover_quads(mesh.vertices, tris)
-        recall, false = rates(mesh.quads, res.quads)
-        assert recall >= 0.97, (path, recall)
-        assert false <= 0.01, (path, false)
-        recalls.append(recall)
-    assert np.mean(recalls) >= 0.97
+        assert rates(mesh.quads, res.quads) == (1.0, 0.0), path
