@@ -24,8 +24,10 @@ GPy's single-latent predict time / ours.
 """
 
 import argparse
+import atexit
 import json
 import os
+import shutil
 import subprocess
 import statistics
 import sys
@@ -67,10 +69,11 @@ def prepared_model(representation="root_frame"):
     ``representation``: the default "root_frame", or "world" for the anchor (a graph that is only
     the kernel, one matrix product and a reshape: the floor any representation's decode sits on).
 
-    The folder holds model.npz / model.json, decoder.onnx and its images.
-    A child process keeps torch (and its idle thread pool) out of the measuring process.
+    The folder holds model.npz / model.json, decoder.onnx and its images; it is removed when the
+    process exits. A child process keeps torch (and its idle thread pool) out of the measuring process.
     """
-    folder = tempfile.mkdtemp()
+    folder = tempfile.mkdtemp(prefix="artcg-bench-")
+    atexit.register(shutil.rmtree, folder, True)
     subprocess.run([sys.executable, os.path.abspath(__file__), "--prepare", folder, representation], check=True)
     return folder
 
