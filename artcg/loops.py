@@ -450,6 +450,7 @@ class HairFlow:
         self.vertices, self.quads = vertices, quads
         self.scalp = scalp
         self.turn = TURN * scalp.radius
+        self._over_index = None  # (height, quads near the scalp, their largest size, KD-tree) for over()
         n_v = len(self.vertices)
         self.potential = np.zeros(n_v)
         self.tubes, self.tube_of = [], np.zeros((0, 2), np.int64)
@@ -532,20 +533,22 @@ class HairFlow:
         if len(self.quads) == 0 or len(points) == 0:
             return out
         corners = self.vertices[self.quads]
-        centre = corners.mean(axis=1)
-        c, r = self.scalp.center, self.scalp.radius
-        idx = np.flatnonzero(np.linalg.norm(centre - c, axis=1) <= r + height)
+        c = self.scalp.center
+        if self._over_index is None or self._over_index[0] != height:  # one KD-tree per height, reused
+            centre = corners.mean(axis=1)
+            idx = np.flatnonzero(np.linalg.norm(centre - c, axis=1) <= self.scalp.radius + height)
+            # a quad's centre can lie up to its own size from the hit: widen the search by the largest
+            size = np.linalg.norm(corners[idx, 2] - corners[idx, 0], axis=1).max() if len(idx) else 0.0
+            self._over_index = (height, idx, size, cKDTree(self.scalp.project(centre[idx])) if len(idx) else None)
+        _, idx, size, tree = self._over_index
         if len(idx) == 0:
             return out
-        # a quad's centre can lie up to its own size from the hit: widen the search by the largest
-        size = np.linalg.norm(corners[idx, 2] - corners[idx, 0], axis=1).max()
-        tree = cKDTree(self.scalp.project(centre[idx]))
         cand = [idx[np.asarray(k, np.int64)] for k in tree.query_ball_point(self.scalp.project(points),
                                                                                vicinity + size)]
         dirs = points - c
         dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-300)
         for ray, quad, s, t, dist in zip(*_ray_quads(c, dirs, corners, cand)):
-            if dist <= r + height:
+            if dist <= self.scalp.radius + height:
                 out[ray].append((int(quad), float(s), float(t)))
         return out
 
