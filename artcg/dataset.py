@@ -406,7 +406,7 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     key = hashlib.sha1(json.dumps({k: cfg[k] for k in (*EXTRACTION_TABLES, "augment")},
                                  sort_keys=True).encode()).hexdigest()[:10]
     name = f"synth{VERSION}-{count}-s{seed}"
-    path = os.path.join(folder, f"{name}-{key}.npz")
+    path = os.path.join(folder, f"{name}-x{EXTRACTION_VERSION}-{key}.npz")
     if os.path.isfile(path):
         return load_dataset(path), path
     mesh_dir = os.path.join(folder, name)
@@ -416,6 +416,11 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     ds = extract([mesh_dir], cfg, head=head, progress=progress)
     save_dataset(path, ds)
     return ds, path
+
+
+# bump when extraction changes the strands a mesh gives, so cached default data (synthetic_dataset) is
+# rebuilt: 2 = quad re-matching around broken counts and streamlines spread beside repeated ones
+EXTRACTION_VERSION = 2
 
 
 def save_dataset(path, ds: Dataset):

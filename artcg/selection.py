@@ -28,6 +28,8 @@ from .augment import mirror_strands
 from .loops import rising_part
 
 OPERATORS = ("nearest", "average", "unique")
+REPEAT = 0.005     # scalp radii: a streamline whose far half lies this close to a line taken already repeats it
+SPREAD_POINTS = 2  # ... and the root then tries the streamlines through this many points beside it
 
 
 def select_strands(resampled, roots, scalp, operator="nearest", vicinity=0.3):
@@ -181,6 +183,14 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
 def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mirrored=False):
     """Streamlines of the hair over roots that have no strand yet (the longest layer's).
 
+    Roots in a row along one flow line (down the middle of a sheet that fans out
+    from the crown, say) would all take that line's tail, and the hair between
+    it and the next line would get none. So a streamline whose far half repeats
+    one already taken (within ``REPEAT`` r) is traded for the streamline
+    through one of ``SPREAD_POINTS`` points beside the root (across the flow,
+    up to half the vicinity away, on the scalp) that lies farthest from those
+    taken: still the sheet's own flow, from within the root's cell.
+
     Parameters
     ----------
     flow : artcg.loops.HairFlow of the source mesh
@@ -198,20 +208,28 @@ def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mir
     at = roots[missing]
     if mirrored:
         at = mirror_strands([at], scalp.center)[0]
-    out = {}
-    # first points and 8-point shapes of the lines chosen so far
-    taken_start, taken_shape, n_taken = np.zeros((len(missing), 3)), np.zeros((len(missing), 8, 3)), 0
-    for g, layers in zip(missing.tolist(), flow.over(at, vicinity, height)):
+    # each root's layers' streamlines; of the layers over a root the long hair shows (a ponytail's
+    # tail over its cap, cards over a shell)
+    found = []
+    for layers in flow.over(at, vicinity, height):
         lines = [flow.streamline(quad, s, t) for quad, s, t in layers]
         lines = [(line, np.linalg.norm(np.diff(line, axis=0), axis=1).sum()) for line in lines]
         lines = [(line, length) for line, length in lines if length >= min_length]
+        longest = max((length for _, length in lines), default=0.0)
+        found.append([line for line, length in lines if length >= 0.8 * longest])
+    # the points beside each root a repeating streamline may be traded for, all looked up at once
+    beside = [_beside(lines[0], point, scalp, vicinity) if lines else np.zeros((0, 3))
+              for lines, point in zip(found, at)]
+    hits = flow.over(np.concatenate(beside), vicinity, height) if len(at) else []
+    beside_hits = np.split(np.arange(len(hits)), np.cumsum([len(b) for b in beside])[:-1]) if len(at) else []
+    out = {}
+    # first points and 8-point shapes of the lines chosen so far
+    taken_start, taken_shape, n_taken = np.zeros((len(missing), 3)), np.zeros((len(missing), 8, 3)), 0
+    for g, lines, near_hits in zip(missing.tolist(), found, beside_hits):
         if not lines:
             continue
-        # of the layers over a root the long hair shows (a ponytail's tail over its cap,
-        # cards over a shell); among layers about as long, the one least like what the
-        # neighbouring roots took, so a thick bundle is spread through, not traced on one face
-        longest = max(length for _, length in lines)
-        lines = [line for line, length in lines if length >= 0.8 * longest]
+        # among layers about as long, the one least like what the neighbouring roots took,
+        # so a thick bundle is spread through, not traced on one face
         best = lines[0]
         if len(lines) > 1 and n_taken:
             near = np.linalg.norm(taken_start[:n_taken] - best[0], axis=1) <= 2 * vicinity
@@ -219,10 +237,61 @@ def streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mir
                 shapes = np.stack([_even(line, 8) for line in lines])  # (L, 8, 3)
                 sep = np.linalg.norm(shapes[:, None] - taken_shape[:n_taken][near][None], axis=3).mean(axis=2)
                 best = lines[int(np.argmax(sep.min(axis=1)))]
+        if n_taken:
+            best = _spread(flow, best, [hits[k] for k in near_hits], taken_shape[:n_taken], scalp, min_length)
         taken_start[n_taken], taken_shape[n_taken] = best[0], _even(best, 8)
         n_taken += 1
         out[g] = mirror_strands([best], scalp.center)[0] if mirrored else best
     return out
+
+
+def _beside(line, point, scalp, vicinity):
+    """(SPREAD_POINTS, 3) points on the scalp beside ``point``, across the flow of ``line`` there (a
+    point along it would give the same line again): up to half the vicinity to either side, far ones first."""
+    c = scalp.center
+    n = (point - c) / max(np.linalg.norm(point - c), 1e-300)
+    across = np.cross(n, line[min(1, len(line) - 1)] - line[0])
+    if np.linalg.norm(across) < 1e-12 * scalp.radius:
+        across = np.cross(n, [0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    across /= np.linalg.norm(across)
+    steps = vicinity * np.linspace(0.5, 0.5 / (SPREAD_POINTS // 2), SPREAD_POINTS // 2)
+    return scalp.project(point + np.stack([steps, -steps], 1).reshape(-1, 1) * across)
+
+
+def _spread(flow, line, candidates, taken, scalp, min_length):
+    """``line``, or, when its far half repeats one of the ``taken`` (T, 8, 3) shapes, the streamline
+    through one of the ``candidates`` (per point beside the root, its layers' (quad, s, t)) whose far
+    half lies farthest from theirs (at least ``min_length`` long), when that is farther than
+    ``line``'s. See :func:`streamlines_over`."""
+    reach = REPEAT * scalp.radius
+    lo, hi = taken.min(axis=1) - reach, taken.max(axis=1) + reach  # the taken lines' boxes, widened
+
+    def separation(candidate):
+        """How far its far half lies from the nearest taken line: mean point-to-polyline distance
+        (lines whose box does not reach it count as ``reach`` away)."""
+        p = _even(candidate, 8)[4:]                                               # (4, 3)
+        near = np.flatnonzero(((lo <= p.max(axis=0)) & (hi >= p.min(axis=0))).all(axis=1))
+        if not len(near):
+            return reach
+        a, e = taken[near, :-1], np.diff(taken[near], axis=1)                     # segments (T, 7, 3)
+        d = p[None, :, None] - a[:, None]                                         # (T, 4, 7, 3)
+        f = np.clip(np.einsum("tpkc,tkc->tpk", d, e) / np.maximum(np.einsum("tkc,tkc->tk", e, e), 1e-300)[:, None],
+                    0.0, 1.0)
+        gap = np.linalg.norm(d - f[..., None] * e[:, None], axis=3).min(axis=2)   # (T, 4)
+        return min(gap.mean(axis=1).min(), reach)
+
+    best, best_sep = line, separation(line)
+    if best_sep >= reach:
+        return line
+    for layers in candidates:
+        for quad, s, t in layers:
+            candidate = flow.streamline(quad, s, t)
+            if np.linalg.norm(np.diff(candidate, axis=0), axis=1).sum() < min_length:
+                continue
+            sep = separation(candidate)
+            if sep > best_sep:
+                best, best_sep = candidate, sep
+    return best
 
 
 def _even(line, n):

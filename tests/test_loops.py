@@ -151,3 +151,37 @@ def test_nothing_over_a_root_gives_no_hit():
 
 def test_no_quads_no_strands():
     assert pivotal_strands(np.zeros((3, 3)), np.zeros((0, 4), int), SCALP) == []
+
+
+def test_roots_in_a_row_along_one_flow_line_spread_over_the_sheet(monkeypatch):
+    """A sheet fanning out down the back: roots in a column down its middle line would all take that
+    line's tail and leave the hair beside it bare; each takes a line of the sheet beside it instead."""
+    from artcg import selection
+
+    v, q = sheet(np.linspace(10, 110, 21), np.linspace(135, 225, 7))  # loops every 15 degrees round
+    flow = HairFlow(v, q, SCALP)
+    roots = sphere_point(np.linspace(22, 62, 5), 181.0, 1.0)  # (inside quads, not on their corners)
+    args = (flow, roots, np.zeros(len(roots), bool), SCALP, 0.3, 2.0, 0.08)
+    spread = selection.streamlines_over(*args)
+    monkeypatch.setattr(selection, "REPEAT", 0.0)  # the repeat test off: every root keeps its own line
+    plain = selection.streamlines_over(*args)
+    assert sorted(spread) == sorted(plain) == list(range(5))
+
+    def far_half(line):
+        return selection._even(line, 8)[4:]
+
+    def azimuth(points):
+        return np.degrees(np.arctan2(points[:, 0], points[:, 2])) % 360
+
+    # without it: one tail, down the line through the roots, five times
+    assert all(np.abs(azimuth(plain[g]) - 181.0).max() < 1e-6 for g in plain)
+    # with it: no two far halves within REPEAT of each other, each a line of the sheet (an iso-azimuth
+    # line down to the sheet's tip) from within half the vicinity of its root
+    tails = [far_half(spread[g]) for g in range(5)]
+    gaps = [np.linalg.norm(a - b, axis=1).mean() for i, a in enumerate(tails) for b in tails[:i]]
+    assert min(gaps) >= selection.REPEAT
+    for g in range(5):  # the first keeps the line through it, the others take lines beside it
+        phi = azimuth(spread[g])
+        assert np.ptp(phi) < 1e-6 and (abs(phi[0] - 181.0) > 1.0) == (g > 0)
+        assert np.linalg.norm(spread[g][0] / np.linalg.norm(spread[g][0]) - roots[g]) <= 0.16
+        assert np.isclose(polar(spread[g][-1:])[0], 110.0, atol=0.5)  # (on the chord of the tip row)
