@@ -183,7 +183,7 @@ def _frames(s):
     """:func:`ribbon_frames` on strands laid out (3, k, n) relative to the scalp centre; returns
     tangent, side, normal, each (3, k, n)."""
     t = _tangents(s)
-    radial = _unit3(s, inplace=False)
+    radial = _unit3(s)
     on_scalp = _cross3(t, radial)
     length = _norm3(on_scalp)                                                     # (k, n)
     strength = np.minimum(length / TANGENT_BLEND, 1.0)                            # in [0, 1]

@@ -360,8 +360,7 @@ def _rematch_broken_counts(t, edges, cand_tris, cand_edge, cand_score, cand_ok, 
     broken = (need >= 0) & (counts != need)
     if not broken.any():
         return match
-    from scipy.sparse import coo_matrix, csr_matrix
-    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse import csr_matrix
 
     incidence = csr_matrix((np.ones(3 * n_tri), (t.ravel(), np.repeat(np.arange(n_tri), 3))), shape=(n_vert, n_tri))
     verts, tris = broken.astype(np.float64), np.zeros(n_tri)
@@ -372,10 +371,10 @@ def _rematch_broken_counts(t, edges, cand_tris, cand_edge, cand_score, cand_ok, 
     paired = region & (match >= 0)
     partner = cand_tris[match[paired]]
     region[partner.ravel()] = True  # a triangle is re-paired with its partner
-    inside = np.flatnonzero(cand_ok & region[cand_tris[:, 0]] & region[cand_tris[:, 1]])
-    graph = coo_matrix((np.ones(len(inside)), (cand_tris[inside, 0], cand_tris[inside, 1])), shape=(n_tri, n_tri))
-    label = connected_components(graph, directed=False)[1]
+    inside = cand_ok & region[cand_tris[:, 0]] & region[cand_tris[:, 1]]
+    label = _pieces(cand_tris, inside, n_tri)
     label[~region] = -1
+    inside = np.flatnonzero(inside)
     for piece in np.unique(label[region]).tolist():
         tris_p = np.flatnonzero(label == piece)
         cands = inside[label[cand_tris[inside, 0]] == piece]
