@@ -59,26 +59,54 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     shape = x.shape
     x = x.reshape(-1, shape[-2], 3)
     m = margin * scalp.radius
+    # the repair works on coordinate planes (3, points, strands): every step is then a contiguous run over
+    # the strands, also where it slices along them, instead of a strided view with a last axis of 3
+    X = np.array(x.transpose(2, 1, 0), order="C")
     # against the sphere a strand with every point and every segment outside is left exactly as it is
     # (each step below would move it by 0), so only the others (and a few clear ones) are repaired
     todo = np.arange(len(x)) if getattr(scalp, "head", None) is not None or x.shape[1] < 2 else \
-        np.flatnonzero(~_clear_of_sphere(x, scalp))
-    cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
-    shortened = np.zeros(len(x), bool)
-    inside = after = 0  # points inside (Scalp.inside): only repaired strands can have any
+        np.flatnonzero(~_clear_of_sphere(X, scalp))
+    cut = 0
+    shortened = inside = after = 0  # points inside: only repaired strands can have any
     if len(todo):
-        x[todo], cut[todo], shortened[todo], inside = _repair(x[todo], scalp, m, smooth)
-        after = np.count_nonzero(scalp.inside(x[todo].reshape(-1, 3)))
+        Y, cut, shortened, inside = _repair(X[:, :, todo], scalp, m, smooth)
+        x[todo] = Y.transpose(2, 1, 0)
+        after = np.count_nonzero(_heights(Y, scalp) < -scalp.radius * 1e-9)
+        cut, shortened = np.count_nonzero(cut), np.count_nonzero(shortened)
     # (count_nonzero: a bool array's mean converts it to floats first)
-    return x.reshape(shape), {"inside_before": inside / max(x.shape[0] * x.shape[1], 1),
-                              "inside_after": after / max(x.shape[0] * x.shape[1], 1),
-                              "segments_inside_after": np.count_nonzero(cut) / max(cut.size, 1),
-                              "strands_shortened": np.count_nonzero(shortened) / max(len(x), 1)}
+    n_points = max(x.shape[0] * x.shape[1], 1)
+    return x.reshape(shape), {"inside_before": inside / n_points,
+                              "inside_after": after / n_points,
+                              "segments_inside_after": cut / max(x.shape[0] * (x.shape[1] - 1), 1),
+                              "strands_shortened": shortened / max(len(x), 1)}
 
 
-def _clear_of_sphere(x, scalp):
-    """(N,) bool: strands (N, P >= 2, 3) whose every point and segment surely keeps the radius from the
-    sphere's centre.
+def _from_center(X, scalp):
+    """Planes X (3, ...) relative to the scalp centre."""
+    return X - scalp.center.reshape((3,) + (1,) * (X.ndim - 1))
+
+
+def _dot(a, b):
+    """(...) dot products of planes a, b (3, ...)."""
+    return np.einsum("i...,i...->...", a, b)
+
+
+def _points(X):
+    """(M, 3) points (a view) of planes X (3, ...)."""
+    return X.reshape(3, -1).T
+
+
+def _heights(X, scalp):
+    """(...) heights (:meth:`Scalp.height`) of the points of planes X (3, ...)."""
+    if getattr(scalp, "head", None) is not None:
+        return scalp.height(_points(X)).reshape(X.shape[1:])
+    d = _from_center(X, scalp)
+    return np.sqrt(_dot(d, d)) - scalp.radius
+
+
+def _clear_of_sphere(X, scalp):
+    """(N,) bool: strands, planes X (3, P >= 2, N), whose every point and segment surely keeps the radius
+    from the sphere's centre.
 
     On a segment ``|(1 - t) a + t b|^2 = (1 - t) |a|^2 + t |b|^2 - t (1 - t) |b - a|^2 >=
     min(|a|^2, |b|^2) - |b - a|^2 / 4`` (a, b from the centre), so a strand whose segments clear the
@@ -86,90 +114,91 @@ def _clear_of_sphere(x, scalp):
     The others are repaired; those among them that were clear after all come out of it unchanged
     (no point and no segment sample is inside), so no closest points are needed.
     """
-    d = x - scalp.center
-    sq = np.einsum("npc,npc->np", d, d)
+    d = _from_center(X, scalp)
+    sq = _dot(d, d)
     e = d[:, 1:] - d[:, :-1]
-    low = np.minimum(sq[:, :-1], sq[:, 1:])
-    low -= 0.25 * np.einsum("nkc,nkc->nk", e, e)
-    return (low >= scalp.radius ** 2 * (1.0 + 1e-12)).all(1)
+    low = np.minimum(sq[:-1], sq[1:])
+    low -= 0.25 * _dot(e, e)
+    return (low >= scalp.radius ** 2 * (1.0 + 1e-12)).all(0)
 
 
-def _repair(x, scalp, m, smooth):
-    """The repair of strands (N, P, 3): (repaired, (N, P-1) segments still cut, (N,) shortened,
-    how many points were inside)."""
-    y, inside = _raise(x.reshape(-1, 3), scalp, m, count=True)
-    y = y.reshape(x.shape)
+def _repair(X, scalp, m, smooth):
+    """The repair of strands, planes X (3, P, N): (repaired planes, (P-1, N) segments still cut,
+    (N,) shortened, how many points were inside)."""
+    Y, inside = _raise(X, scalp, m, count=True)
     # smoothing weight per strand: how far it was moved, up to the margin (0 for a strand left alone,
     # so the weight, and the repair, change continuously with the strand)
-    moved = y - x
-    weight = np.minimum(1.0, np.sqrt(np.einsum("npc,npc->np", moved, moved).max(1)) / max(m, 1e-300))
-    half = (0.5 * weight)[:, None, None]
+    moved = Y - X
+    half = 0.5 * np.minimum(1.0, np.sqrt(_dot(moved, moved).max(0)) / max(m, 1e-300))
     for _ in range(smooth):
-        mid = 0.5 * (y[:, :-2] + y[:, 2:])
-        y[:, 1:-1] += half * (mid - y[:, 1:-1])
-        y = _raise(y.reshape(-1, 3), scalp, m).reshape(y.shape)
-    x = y
-    shortened = np.zeros(len(x), bool)
-    cut = np.zeros((len(x), max(x.shape[1] - 1, 0)), bool)
-    if x.shape[1] > 1:
-        cut = _lift_segments(x, scalp, m)
+        mid = 0.5 * (Y[:, :-2] + Y[:, 2:])
+        Y[:, 1:-1] += half * (mid - Y[:, 1:-1])
+        Y = _raise(Y, scalp, m)
+    _, P, N = Y.shape
+    shortened = np.zeros(N, bool)
+    cut = np.zeros((max(P - 1, 0), N), bool)
+    if P > 1:
+        cut = _lift_segments(Y, scalp, m)
         # the last resort: a strand still cutting through ends where its first cut segment starts
-        shortened = cut.any(1)
+        shortened = cut.any(0)
         for i in np.flatnonzero(shortened):
-            k = int(np.argmax(cut[i]))
-            x[i, k + 1:] = x[i, k]
+            k = int(np.argmax(cut[:, i]))
+            Y[:, k + 1:, i] = Y[:, k, i, None]
         if shortened.any():  # check them again (the others are unchanged)
-            cut[shortened] = (_sample_heights(x[shortened], scalp) < -scalp.radius * 1e-9).any(2)
-    return x, cut, shortened, inside
+            cut[:, shortened] = (_sample_heights(Y[:, :, shortened], scalp) < -scalp.radius * 1e-9).any(0)
+    return Y, cut, shortened, inside
 
 
-def _raise(points, scalp, m, count=False):
-    """(N, 3) points inside the head moved out along the normal to min(m, RISE * depth) above it
-    (and, with ``count``, how many were inside).
+def _raise(X, scalp, m, count=False):
+    """Points of planes X (3, ...) inside the head moved out along the normal to min(m, RISE * depth)
+    above it (and, with ``count``, how many were inside).
 
     Points outside are not moved, and a point just inside moves just out: the
     move grows from 0 with the depth, so repair is continuous in the strands.
     """
-    p = np.asarray(points, np.float64).reshape(-1, 3)
     if getattr(scalp, "head", None) is None:  # the sphere: the normal is d / |d|, d from the centre
-        d = p - scalp.center
-        n = np.sqrt(np.einsum("ij,ij->i", d, d))
+        d = _from_center(X, scalp)
+        n = np.sqrt(_dot(d, d))
         h = n - scalp.radius
         # a move of exactly 0 for the points outside (no gathers: this runs on every point several times)
         low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
-        d *= np.where(low, (np.minimum(m, -RISE * h) - h) / np.maximum(n, 1e-12), 0.0)[:, None]
-        d += p
+        d *= np.where(low, (np.minimum(m, -RISE * h) - h) / np.maximum(n, 1e-12), 0.0)
+        d += X
         return (d, np.count_nonzero(low)) if count else d
-    h, normal = scalp.height_and_normal(p)
+    h, normal = scalp.height_and_normal(_points(X))
     low = h < -scalp.radius * 1e-9
     # a move of exactly 0 for the others (no gathers: this runs on every point several times a repair)
-    out = p + np.where(low, np.minimum(m, -RISE * h) - h, 0.0)[:, None] * normal
+    out = X + (np.where(low, np.minimum(m, -RISE * h) - h, 0.0)[:, None] * normal).T.reshape(X.shape)
     return (out, np.count_nonzero(low)) if count else out
 
 
 SAMPLE_AT = (np.arange(SEGMENT_SAMPLES) + 1.0) / (SEGMENT_SAMPLES + 1.0)  # fractions along a segment
-# |a + t e|^2 = |a|^2 + 2 t a.e + t^2 |e|^2 at each sample: (|a|^2, a.e, |e|^2) @ this
-_SQUARED_AT = np.stack([np.ones(SEGMENT_SAMPLES), 2.0 * SAMPLE_AT, SAMPLE_AT ** 2])
+# |a + t e|^2 = |a|^2 + 2 t a.e + t^2 |e|^2 at each sample: this @ (|a|^2, a.e, |e|^2)
+_SQUARED_AT = np.stack([np.ones(SEGMENT_SAMPLES), 2.0 * SAMPLE_AT, SAMPLE_AT ** 2], axis=1)
+
+
+def _samples(X):
+    """Planes (3, k, P-1, N) of points evenly inside each segment of strands, planes X (3, P, N)."""
+    a = X[:, None, :-1]
+    return a + SAMPLE_AT[:, None, None] * (X[:, None, 1:] - a)
 
 
 def _segment_samples(x):
     """(N, P-1, k, 3) points evenly inside each segment of strands x (N, P, 3), and their fractions (k,)."""
-    a, b = x[:, :-1, None, :], x[:, 1:, None, :]
-    return a + SAMPLE_AT[:, None] * (b - a), SAMPLE_AT
+    return _samples(np.asarray(x, np.float64).transpose(2, 1, 0)).transpose(3, 2, 1, 0), SAMPLE_AT
 
 
-def _sample_heights(x, scalp):
-    """(N, P-1, k) heights (:meth:`Scalp.height`) of the :func:`_segment_samples` of strands x (N, P, 3)."""
+def _sample_heights(X, scalp):
+    """(k, P-1, N) heights (:meth:`Scalp.height`) of the :func:`_samples` of strands, planes X (3, P, N)."""
     if getattr(scalp, "head", None) is not None:
-        pts, _ = _segment_samples(x)
-        return scalp.height(pts.reshape(-1, 3)).reshape(pts.shape[:3])
+        return _heights(_samples(X), scalp)
     # the sphere: |a + t e| - r from three dots per segment, without making the points
-    a = x[:, :-1] - scalp.center
-    e = x[:, 1:] - x[:, :-1]
-    dots = np.empty(e.shape)
+    a = _from_center(X[:, :-1], scalp)
+    e = X[:, 1:] - X[:, :-1]
+    dots = np.empty((3,) + e.shape[1:])
     for i, (u, v) in enumerate(((a, a), (a, e), (e, e))):
-        np.einsum("nkc,nkc->nk", u, v, out=dots[..., i])
-    h = (dots.reshape(-1, 3) @ _SQUARED_AT).reshape(e.shape[:2] + (SEGMENT_SAMPLES,))
+        np.einsum("i...,i...->...", u, v, out=dots[i])
+    h = (_SQUARED_AT @ dots.reshape(3, -1)).reshape((SEGMENT_SAMPLES,) + e.shape[1:])
     np.sqrt(np.maximum(h, 0.0, out=h), out=h)
     h -= scalp.radius
     return h
@@ -217,23 +246,24 @@ def _soft_power(sq):
     return sq2 * sq2
 
 
-def _lift_segments(x, scalp, m):
-    """Lift segments of x (N, P, 3), in place, until none dips into the head; returns (N, P-1) still inside."""
-    N, P, _ = x.shape
+def _lift_segments(X, scalp, m):
+    """Lift segments of strands, planes X (3, P, N), in place, until none dips into the head; returns
+    (P-1, N) still inside."""
+    _, P, N = X.shape
     head = getattr(scalp, "head", None) is not None
     live = np.arange(N)  # the strands to check: all, then those the last pass moved
     moved = np.zeros(N, bool)
-    cut = np.zeros((N, P - 1), bool)
+    cut = np.zeros((P - 1, N), bool)
     for n_pass in range(SEGMENT_PASSES + 1):
-        y = x[live]
+        y = X[:, :, live]
         # a sample inside rises to min(margin / 2, RISE x depth) above the surface: clear of it, so the
         # passes converge, and by 0 at depth 0, so the repair stays continuous
-        h = _sample_heights(y, scalp)
+        h = _sample_heights(y, scalp)                       # (k, P-1, n)
         bad = h < -scalp.radius * 1e-9
-        hit = bad.any(2)
-        rows = hit.any(1)
+        hit = bad.any(0)
+        rows = hit.any(0)
         if not rows.any() or n_pass == SEGMENT_PASSES:
-            cut[live] = hit
+            cut[:, live] = hit
             break
         moved[live[rows]] = True
         # Against the sphere only the strands with a sample inside move, and only they are checked again:
@@ -242,39 +272,38 @@ def _lift_segments(x, scalp, m):
         # strand (raised along one sample's normal, it may be below another's): every checked strand takes
         # it, and every strand a pass moved is checked once more at the end.
         if not head and not rows.all():
-            live, y, h, bad = live[rows], y[rows], h[rows], bad[rows]
-        push = np.zeros(bad.shape + (3,))
-        seg, at = np.nonzero(bad.reshape(-1, bad.shape[2]))   # the samples inside (their points only)
-        start = seg + seg // (P - 1)                            # segment -> its first point in y's rows
-        flat = y.reshape(-1, 3)
-        a = flat[start]
-        q = a + SAMPLE_AT[at, None] * (flat[start + 1] - a)
+            live, y, h, bad = live[rows], y[:, :, rows], h[:, :, rows], bad[:, :, rows]
+        at, seg, col = np.nonzero(bad)                      # the samples inside (their points only)
+        a = y[:, seg, col]
+        q = (a + SAMPLE_AT[at] * (y[:, seg + 1, col] - a)).T
         hb = h[bad]
         target = np.minimum(0.5 * m, -RISE * hb)
         if n_pass < NEAREST_PASSES:  # along the nearest normal first (the smallest lift)
-            push[bad] = (target - hb)[:, None] * scalp.height_and_normal(q)[1]
+            lift = (target - hb)[:, None] * scalp.height_and_normal(q)[1]
         else:  # then radially, which cannot be pushed back and forth between two sides of a nose or an ear
-            push[bad] = _radial_exit(q, scalp) + target[:, None] * scalp.outward(q) - q
+            lift = _radial_exit(q, scalp) + target[:, None] * scalp.outward(q) - q
+        push = np.zeros((3,) + bad.shape)
+        push[:, bad] = lift.T
         # the segment's lift: its samples' lifts weighted by a high power of their size (a soft
         # maximum: the deepest dominates), not an argmax, so the lift changes smoothly with the strand
-        w = _soft_power(np.einsum("nkjc,nkjc->nkj", push, push))             # (n, P-1, k)
-        total = w.sum(2)
-        wn = w / np.maximum(total, 1e-300)[..., None]
-        d = np.einsum("nkj,nkjc->nkc", wn, push)                             # (n, P-1, 3)
-        tj = np.where(total > 0, wn @ SAMPLE_AT, 0.5)
+        w = _soft_power(_dot(push, push))                   # (k, P-1, n)
+        total = w.sum(0)
+        w /= np.maximum(total, 1e-300)
+        d = np.einsum("kpn,ckpn->cpn", w, push)             # (3, P-1, n)
+        tj = np.where(total > 0, np.tensordot(SAMPLE_AT, w, 1), 0.5)
         # a segment moves rigidly by d; the first one turns about its fixed root (its far end moves d / t)
-        ends = np.zeros((len(y), P, 2, 3))
-        ends[:, 1:, 0] = d                               # as the far end of segment k - 1
-        ends[:, 1, 0] = d[:, 0] / tj[:, :1]
-        ends[:, :-1, 1] = d                              # as the near end of segment k (never the root)
-        ends[:, 0, 1] = 0.0
+        ends = np.zeros((2, 3, P, len(live)))
+        ends[0, :, 1:] = d                               # as the far end of segment k - 1
+        ends[0, :, 1] = d[:, 0] / tj[0]
+        ends[1, :, :-1] = d                              # as the near end of segment k (never the root)
+        ends[1, :, 0] = 0.0
         # a point shared by two segments takes their lifts' soft maximum too
-        we = _soft_power(np.einsum("nkjc,nkjc->nkj", ends, ends))
-        move = np.einsum("npj,npjc->npc", we, ends) / np.maximum(we.sum(2), 1e-300)[..., None]
+        we = _soft_power(np.einsum("ecpn,ecpn->epn", ends, ends))
+        move = np.einsum("epn,ecpn->cpn", we, ends) / np.maximum(we.sum(0), 1e-300)
         # a moved end can land low where the head curves: back to the margin
-        x[live] = _raise((y + move).reshape(-1, 3), scalp, m).reshape(y.shape)
+        X[:, :, live] = _raise(y + move, scalp, m)
         if head:
             live = live[rows]
     if head and moved.any():
-        cut[moved] = (_sample_heights(x[moved], scalp) < -scalp.radius * 1e-9).any(2)
+        cut[:, moved] = (_sample_heights(X[:, :, moved], scalp) < -scalp.radius * 1e-9).any(0)
     return cut
