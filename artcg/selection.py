@@ -134,12 +134,20 @@ def pass_over(polylines, roots, real, scalp, vicinity, height, min_length):
 def continue_lines(lines, strands, reach, min_length, scalp, turn):
     """Lines that end where a strand begins off the scalp go on along it (a cap into its ponytail).
 
-    A line's end takes the nearest strand *starting* within ``reach`` that runs on
-    the same way (its first segment does not turn back against the line's last
-    one), is at least ``min_length`` long and ends further downstream. Only starts
-    count, so hair does not jump onto the middle of a neighbouring card, and only
-    starts more than ``reach`` off the head: a strand that begins on the scalp is
-    hair of its own (a card's tip can lie by another card's root).
+    A line's end may take a strand *starting* within ``reach`` of it, or within
+    ``reach`` of such a start (the pieces of one tail start side by side), that
+    runs on the same way (its first segment does not turn back against the
+    line's last one), is at least ``min_length`` long and ends further
+    downstream. Only starts count, so hair does not jump onto the middle of a
+    neighbouring card, and only starts more than ``reach`` off the head: a
+    strand that begins on the scalp is hair of its own (a card's tip can lie by
+    another card's root).
+
+    Lines whose ends gather in one place (the hair of a cap tied into a
+    ponytail) spread over the pieces they may take, as the hair does: lines
+    nearest a start first, each takes the start nearest it once every line
+    already on a start counts ``reach`` more. Taking the nearest start only, the
+    tail's pieces nearest the tie took every line and those behind them none.
 
     Parameters
     ----------
@@ -163,20 +171,38 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
     potential = scalp.flow_potential
     ok_strand = ((length >= min_length) & (potential(np.array([s_[-1] for s_ in strands])) > potential(starts))
                  & (scalp.distance(starts) > reach))
-    tree = cKDTree(starts)
+    # the pieces of one tail start side by side: a line may take a start within reach of its end, or
+    # within reach of such a start
+    ok = np.flatnonzero(ok_strand)
+    if not len(ok):
+        return lines
+    tree = cKDTree(starts[ok])
+    keys = list(lines)
+    cand, nearest = [], np.full(len(keys), np.inf)
+    for i, key in enumerate(keys):
+        line = lines[key]
+        near = tree.query_ball_point(line[-1], reach)
+        c = ok[np.unique(np.concatenate(tree.query_ball_point(starts[ok[near]], reach)))] if near else ok[:0]
+        c = c[first_step[c] @ (line[-1] - line[-2]) > 0]
+        cand.append(c)
+        if len(c):
+            nearest[i] = np.linalg.norm(starts[c] - line[-1], axis=1).min()
+    # lines nearest a start first; each takes the start nearest it once every line already on a start
+    # counts ``reach`` more, so lines gathered at a tie spread over its pieces
+    taken = np.zeros(len(strands))
     out = dict(lines)
-    for key, line in lines.items():
-        cand = np.asarray(tree.query_ball_point(line[-1], reach), np.int64)
-        if len(cand) == 0:
-            continue
-        cand = cand[ok_strand[cand] & (first_step[cand] @ (line[-1] - line[-2]) > 0)]
-        if len(cand) == 0:
-            continue
-        rest = strands[cand[np.argmin(np.linalg.norm(starts[cand] - line[-1], axis=1))]]
+    for i in np.argsort(nearest, kind="stable"):
+        c = cand[i]
+        if not len(c):
+            break  # (the rest have no start either: sorted by nearest, inf last)
+        line = lines[keys[i]]
+        j = c[np.argmin(np.linalg.norm(starts[c] - line[-1], axis=1) + reach * taken[c])]
+        taken[j] += 1
+        rest = strands[j]
         if np.linalg.norm(rest[0] - line[-1]) <= 1e-12 * max(1.0, np.abs(line).max()):
             rest = rest[1:]
         joined = np.concatenate([line, rest])
-        out[key] = rising_part(joined, potential(joined), turn)
+        out[keys[i]] = rising_part(joined, potential(joined), turn)
     return out
 
 

@@ -102,3 +102,37 @@ def test_sphere_fit_to_top_of_head():
     assert np.allclose(c, [1.0, 5.0, -1.0], atol=1e-6) and np.isclose(r, 2.0, rtol=1e-3)
     scalp = Scalp(c, r, head)
     assert scalp.distance(np.array([[1.0, 7.5, -1.0]]))[0] == pytest.approx(0.5, abs=0.02)
+
+
+def test_lines_gathered_at_a_tie_spread_over_the_tail_they_go_on_along():
+    """Cap lines that all end at one tie go on along every piece of the tail that starts there, not only the
+    piece nearest the tie; a piece that starts apart, or turns back, is never taken."""
+    from artcg.selection import continue_lines
+
+    scalp, reach = Scalp(np.zeros(3), 1.0), 0.12
+    polar = np.radians(np.linspace(20.0, 90.0, 12))
+    lines = {}
+    for i, az in enumerate(np.radians(np.linspace(178.0, 182.0, 8))):  # over the back, into one tie
+        lines[i] = 1.1 * np.stack([np.sin(polar) * np.sin(az), np.cos(polar), np.sin(polar) * np.cos(az)], 1)
+    down = np.linspace(0.0, 2.0, 10)[:, None] * np.array([0.0, -1.0, 0.0])
+    # six tail pieces whose starts lie side by side behind the tie, each within reach of the first, but only
+    # the first within reach of the line ends
+    tail = [np.array([0.0, 0.0, -1.2 - 0.022 * k]) + down for k in range(6)]
+    apart = np.array([0.0, 0.0, -1.45]) + down         # a piece of its own, out of reach of the tie's starts
+    back = np.array([0.03, 0.0, -1.21]) - down          # starts by the tie, but runs back up
+    strands = tail + [apart, back]
+    ends = np.array([line[-1] for line in lines.values()])
+    starts = np.array([s[0] for s in strands])
+    gap = np.linalg.norm(ends[:, None] - starts[None, :6], axis=2)
+    assert (gap.argmin(1) == 0).all() and (gap[:, 1:] > reach).all()  # the nearest rule would take piece 0 only
+
+    out = continue_lines(lines, strands, reach, 0.08, scalp, 0.05)
+    taken = []
+    for key, line in lines.items():
+        rest = out[key][len(line):]
+        assert len(rest), f"line {key} did not go on into the tail"
+        match = [j for j, s in enumerate(strands) if len(s) == len(rest) and np.allclose(s, rest)]
+        assert match, f"line {key} went on along something that is not one of the strands"
+        taken.append(match[0])
+    assert set(taken) == set(range(6))                  # the whole tail, and only the tail
+    assert max(np.bincount(taken)) == 2                 # 8 lines over 6 pieces: none takes more than 2
