@@ -155,6 +155,7 @@ def _raise(X, scalp, m, count=False):
 
     Points outside are not moved, and a point just inside moves just out: the
     move grows from 0 with the depth, so repair is continuous in the strands.
+    With none inside X itself is returned.
     """
     if getattr(scalp, "head", None) is None:  # the sphere: the normal is d / |d|, d from the centre
         d = _from_center(X, scalp)
@@ -162,6 +163,8 @@ def _raise(X, scalp, m, count=False):
         h = n - scalp.radius
         # a move of exactly 0 for the points outside (no gathers: this runs on every point several times)
         low = h < -scalp.radius * 1e-9  # rounding at the surface (a root on it) is not inside
+        if not low.any():  # (four raises in ten, after smoothing and after lifts)
+            return (X, 0) if count else X
         d *= np.where(low, (np.minimum(m, -RISE * h) - h) / np.maximum(n, 1e-12), 0.0)
         d += X
         return (d, np.count_nonzero(low)) if count else d
@@ -290,7 +293,7 @@ def _lift_segments(X, scalp, m):
         total = w.sum(0)
         w /= np.maximum(total, 1e-300)
         d = np.einsum("kpn,ckpn->cpn", w, push)             # (3, P-1, n)
-        tj = np.where(total > 0, np.tensordot(SAMPLE_AT, w, 1), 0.5)
+        tj = np.where(total > 0, (SAMPLE_AT @ w.reshape(SEGMENT_SAMPLES, -1)).reshape(total.shape), 0.5)
         # a segment moves rigidly by d; the first one turns about its fixed root (its far end moves d / t)
         ends = np.zeros((2, 3, P, len(live)))
         ends[0, :, 1:] = d                               # as the far end of segment k - 1
