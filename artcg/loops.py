@@ -40,6 +40,9 @@ _LOCALITY = 1e-3
 # that turns by more (a sheet folded under at its hem, a line over the crown) is cut there;
 # smaller wiggles are curls, or hair from a side parting passing over the crown
 TURN = 0.4
+# barycentric slack of a ray-quad hit (a ray through a shared vertex or edge hits), and the relative
+# difference in distance under which two hits of one ray are the same layer
+EDGE_SLACK = 1e-9
 
 
 @dataclass
@@ -401,7 +404,8 @@ def _ray_quads(origin, directions, corners, candidates):
         qv = np.cross(tv, e1)
         v = np.einsum("ij,ij->i", d, qv) * inv
         lam = np.einsum("ij,ij->i", e2, qv) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (lam > 0) & (lam < best)
+        # (a little slack: a ray through a shared vertex or edge must not slip between the quads there)
+        hit = ok & (u >= -EDGE_SLACK) & (v >= -EDGE_SLACK) & (u + v <= 1 + EDGE_SLACK) & (lam > 0) & (lam < best)
         s_, t_ = to_st(u, v)
         best = np.where(hit, lam, best)
         st[hit] = np.stack([s_, t_], axis=1)[hit]
@@ -422,7 +426,12 @@ def _ray_quads(origin, directions, corners, candidates):
         step[ok] = np.linalg.solve(jac[ok], f[ok][..., None])[..., 0]
         s_, t_, lam = s_ - step[:, 0], t_ - step[:, 1], lam - step[:, 2]
     order = np.lexsort((lam, ray))
-    return ray[order], quad[order], np.clip(s_, 0, 1)[order], np.clip(t_, 0, 1)[order], lam[order]
+    ray, quad, s_, t_, lam = ray[order], quad[order], np.clip(s_, 0, 1)[order], np.clip(t_, 0, 1)[order], lam[order]
+    # one hit where the ray meets the quads around a shared vertex or edge (the same layer), not one each
+    again = np.zeros(len(ray), bool)
+    again[1:] = (ray[1:] == ray[:-1]) & (lam[1:] - lam[:-1] <= EDGE_SLACK * np.maximum(lam[1:], 1e-300))
+    keep = ~again
+    return ray[keep], quad[keep], s_[keep], t_[keep], lam[keep]
 
 
 class HairFlow:

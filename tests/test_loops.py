@@ -185,3 +185,20 @@ def test_roots_in_a_row_along_one_flow_line_spread_over_the_sheet(monkeypatch):
         assert np.ptp(phi) < 1e-6 and (abs(phi[0] - 181.0) > 1.0) == (g > 0)
         assert np.linalg.norm(spread[g][0] / np.linalg.norm(spread[g][0]) - roots[g]) <= 0.16
         assert np.isclose(polar(spread[g][-1:])[0], 110.0, atol=0.5)  # (on the chord of the tip row)
+
+
+def test_a_root_right_under_a_vertex_or_an_edge_is_under_the_sheet():
+    """A ray through a vertex (or along an edge) shared by quads hits the sheet once, not never nor once per
+    quad: grids built on the scalp's own angles put roots exactly there."""
+    rng = np.random.default_rng(0)
+    missed = doubled = 0
+    for _ in range(40):
+        th0, ph0, step = rng.uniform(30, 80), rng.uniform(0, 360), rng.uniform(2, 6, 2)
+        v, q = sheet(th0 + np.arange(-3, 4) * step[0], ph0 + np.arange(-3, 4) * step[1], rng.uniform(1.02, 1.3))
+        grid = v.reshape(7, 7, 3)
+        inner = np.concatenate([grid[1:-1, 1:-1].reshape(-1, 3),                        # vertices of 4 quads
+                                0.5 * (grid[1:-1, 1:-2] + grid[1:-1, 2:-1]).reshape(-1, 3)])  # edges of 2
+        hits = HairFlow(v, q, SCALP).over(inner / np.linalg.norm(inner, axis=1, keepdims=True), 0.3, 0.5)
+        missed += sum(len(h) == 0 for h in hits)
+        doubled += sum(len(h) > 1 for h in hits)
+    assert missed == 0 and doubled == 0, (missed, doubled)
