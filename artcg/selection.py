@@ -178,15 +178,16 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
         return lines
     tree = cKDTree(starts[ok])
     keys = list(lines)
-    cand, nearest = [], np.full(len(keys), np.inf)
+    cand, dist, nearest = [], [], np.full(len(keys), np.inf)
     for i, key in enumerate(keys):
         line = lines[key]
         near = tree.query_ball_point(line[-1], reach)
         c = ok[np.unique(np.concatenate(tree.query_ball_point(starts[ok[near]], reach)))] if near else ok[:0]
         c = c[first_step[c] @ (line[-1] - line[-2]) > 0]
         cand.append(c)
+        dist.append(np.linalg.norm(starts[c] - line[-1], axis=1))
         if len(c):
-            nearest[i] = np.linalg.norm(starts[c] - line[-1], axis=1).min()
+            nearest[i] = dist[-1].min()
     # lines nearest a start first; each takes the start nearest it once every line already on a start
     # counts ``reach`` more, so lines gathered at a tie spread over its pieces
     taken = np.zeros(len(strands))
@@ -196,7 +197,7 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
         if not len(c):
             break  # (the rest have no start either: sorted by nearest, inf last)
         line = lines[keys[i]]
-        j = c[np.argmin(np.linalg.norm(starts[c] - line[-1], axis=1) + reach * taken[c])]
+        j = c[np.argmin(dist[i] + reach * taken[c])]
         taken[j] += 1
         rest = strands[j]
         if np.linalg.norm(rest[0] - line[-1]) <= 1e-12 * max(1.0, np.abs(line).max()):
