@@ -200,28 +200,29 @@ def _frames(s):
         first[2] = tw[0]
         first = np.where(_norm3(first) > 1e-9, _unit3(first), np.array([1.0, 0.0, 0.0], t.dtype)[:, None])
         side[:, 0, weak] = _unit3(sw * on_scalp[:, 0, weak] + (1.0 - sw) * first)
-    # Where every later point has its full scalp side (strength 1, the usual case), each side is
-    # +-on_scalp with the sign of its dot with the previous side: a running product of signs. The
-    # strands with a point heading out of the scalp are carried along point by point.
+    # Where a point has its full scalp side (strength 1, the usual case) its side is +-on_scalp with the
+    # sign of its dot with the previous side: a running product of signs, for every strand at once. A
+    # strand with a point heading out of the scalp is right up to that point; from the first such point
+    # of any of them on, those strands are carried along point by point.
     dots = np.empty((length.shape[0] - 1, length.shape[1]), t.dtype)
     dots[0] = _dot3(side[:, 0], on_scalp[:, 1])
     dots[1:] = _dot3(on_scalp[:, 1:-1], on_scalp[:, 2:])                          # (k-1, n)
-    if (strength[1:] >= 1.0).all() and (dots != 0).all():  # all of them, the usual case: no gather
-        fast, slow = slice(None), np.zeros(0, np.int64)
-    else:
-        fast = (strength[1:] >= 1.0).all(0) & (dots != 0).all(0)
-        slow = np.flatnonzero(~fast)
-    signs = np.cumprod(np.where(dots[:, fast] < 0, _MINUS, _PLUS), axis=0)
-    side[:, 1:, fast] = signs * on_scalp[:, 1:, fast]
-    for k in range(1, t.shape[1]):  # along the strand, vectorised over strands (K is small)
-        if len(slow) == 0:
-            break
-        prev, tk = side[:, k - 1, slow], t[:, k, slow]
-        carried = prev - _dot3(prev, tk) * tk
-        carried = np.where(_norm3(carried) > 1e-9, _unit3(carried), prev)
-        sign = np.where(_dot3(on_scalp[:, k, slow], carried) < 0, _MINUS, _PLUS)
-        w = strength[k, slow]
-        side[:, k, slow] = _unit3(w * sign * on_scalp[:, k, slow] + (1.0 - w) * carried)
+    signs = np.cumprod(np.where(dots < 0, _MINUS, _PLUS), axis=0)
+    np.multiply(signs, on_scalp[:, 1:], out=side[:, 1:])
+    regular = (strength[1:] >= 1.0) & (dots != 0)                                  # (k-1, n)
+    if not regular.all():
+        slow = np.flatnonzero(~regular.all(0))
+        k0 = int(np.argmin(regular[:, slow], axis=0).min()) + 1  # the first point any of them carries
+        t_s, on_s, w_s = t[:, k0:, slow], on_scalp[:, k0:, slow], strength[k0:, slow]
+        carry = np.empty(t_s.shape, t.dtype)
+        prev = side[:, k0 - 1, slow]
+        for j in range(t_s.shape[1]):  # along the strand, vectorised over those strands (K is small)
+            tk, w = t_s[:, j], w_s[j]
+            carried = prev - _dot3(prev, tk) * tk
+            carried = np.where(_norm3(carried) > 1e-9, _unit3(carried), prev)
+            sign = np.where(_dot3(on_s[:, j], carried) < 0, _MINUS, _PLUS)
+            prev = carry[:, j] = _unit3(w * sign * on_s[:, j] + (1.0 - w) * carried)
+        side[:, k0:, slow] = carry
     normal = _cross3(side, t)  # unit already: side is a unit vector across the unit tangent
     # normals away from the head: flip the whole card (and its side, keeping handedness) if needed
     flip = np.flatnonzero(np.einsum("ckn,ckn->n", normal, radial) < 0)
