@@ -25,7 +25,7 @@ TANGENT_BLEND = 0.3     # |tangent x radial| below this: the side is partly carr
 WIDTH_PER_LENGTH = 0.5  # a card is at most this many times as wide as its strand is long
 CURL = 0.5              # half-width x turn of the side (radians) <= CURL x quad length: no bow-ties
 NORMAL_PASSES = 2       # perceptron steps that turn a vertex normal toward the triangles it faces away from
-FOLD_PASSES = 10        # last resort: halve the width at quads that still fold, this many times
+FOLD_PASSES = 10        # last resort: narrow quads that still fold (by powers of 1/2), this many rounds at most
 MIN_WIDTH = 1e-3        # scalp radii: a card narrower than this is a point (the rounding of float32
                         # vertices, ~1e-6 r for a head far from the origin, would decide its winding)
 # Card geometry is built in float32, what glTF buffers and GPUs hold: about 1e-6 r from a float64
@@ -328,7 +328,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         card ("longest").
 
     Widths are limited so cards never fold (:func:`card_widths`); where a quad
-    still folds, its width is halved, up to ``FOLD_PASSES`` times. A width under
+    still folds, its width is halved as often as that quad needs, in up to ``FOLD_PASSES`` rounds. A width under
     ``MIN_WIDTH`` scalp radii is 0 (the card narrows to a point there).
 
     Returns
@@ -415,17 +415,18 @@ def _fold_free(e, across, facing, w, floor):
     reversed normal; ``e`` (3, k-1, n) are the strands' segments. Widths below ``floor`` are 0.
 
     The last resort after :func:`card_widths`, on the few cards that still need
-    it: a quad that folds is narrowed (its widths halved); a row where two
-    neighbouring quads face opposite ways (a hairpin seen edge-on), or where a
-    vertex normal cannot face all its triangles, is pinched to a point. Up to
-    ``FOLD_PASSES`` rounds.
+    it: a quad that folds is narrowed, its widths halved as often as it needs
+    to open on its own (:func:`_halvings`, solved at once rather than one halving a round); a row where
+    two neighbouring quads face opposite ways (a hairpin seen edge-on), or
+    where a vertex normal cannot face all its triangles, is pinched to a
+    point. Up to ``FOLD_PASSES`` rounds, each checking the cards it changed.
     """
     w = np.where(w < floor, 0.0, w)
     normals = np.empty((across.shape[2], across.shape[1], 2, 3), across.dtype)
     live = slice(None)  # all cards in the first pass, then those still in trouble
     for n_pass in range(FOLD_PASSES + 1):
-        wl = w[:, live]
-        tri = _triangle_normals(wl * across[..., live], e[..., live])
+        wl, al, el = w[:, live], across[..., live], e[..., live]
+        tri = _triangle_normals(wl * al, el)
         normals[live], pinch = _vertex_normals(tri, facing[..., live])
         bad, crease = _folded(tri)
         pinch[1:-1] |= crease
@@ -433,13 +434,35 @@ def _fold_free(e, across, facing, w, floor):
         trouble = bad.any(0) | pinch.any(0)
         if not trouble.any() or n_pass == FOLD_PASSES:
             break
-        shrink = np.ones_like(wl)
-        shrink[:-1][bad] = 0.5
-        shrink[1:][bad] = 0.5
-        wl *= shrink
+        if bad.any():
+            # each end of a folded quad takes the narrowing its quad needs (the larger, at an end two share)
+            at, col = np.nonzero(bad)
+            scale = np.ones(bad.shape, wl.dtype)
+            scale[at, col] = 0.5 ** _halvings(wl[at, col] * al[:, at, col], wl[at + 1, col] * al[:, at + 1, col],
+                                              el[:, at, col])
+            shrink = np.ones_like(wl)
+            np.minimum(shrink[:-1], scale, out=shrink[:-1])
+            np.minimum(shrink[1:], scale, out=shrink[1:])
+            wl *= shrink
         w[:, live] = np.where(pinch | (wl < floor), 0.0, wl)
         live = np.flatnonzero(trouble) if isinstance(live, slice) else live[trouble]
     return w, normals
+
+
+def _halvings(a, b, e):
+    """(m,) how many times (1 .. ``FOLD_PASSES``) both widths of each folded quad are halved so that it
+    opens: its two triangles face the same way. ``a``, ``b`` (3, m) are the quads' full width vectors at
+    their two ends, ``e`` (3, m) their segments.
+
+    With both spans scaled by s the triangle normals (:func:`_triangle_normals`) are s (A + s C) and
+    s (B - s C), A = a x e, B = b x e, C = a x b / 2, so the quad opens where
+    A.B + s (C.B - C.A) - s^2 C.C >= 0: the first s = 1/2, 1/4, ... where it does, or the last.
+    """
+    A, B, C = _cross3(a, e), _cross3(b, e), _cross3(a, b)
+    C *= 0.5
+    s = 0.5 ** np.arange(1, FOLD_PASSES + 1, dtype=a.dtype)[:, None]                 # (passes, 1)
+    opens = _dot3(A, B) + s * (_dot3(C, B) - _dot3(C, A)) - s * s * _dot3(C, C) >= 0   # (passes, m)
+    return np.where(opens.any(0), np.argmax(opens, axis=0) + 1, FOLD_PASSES).astype(a.dtype)
 
 
 def _vertex_normals(tri, facing):

@@ -214,12 +214,21 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
     assert 0.05 < inner.mean() < 0.95
 
 
-def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
+def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
     """hair.js (the page's repair and cards) in Node against Python: through-head chords, curls, hairpins,
-    stubs; crossed cards, level of detail, taper profiles and constant texel density."""
+    stubs, kinks; crossed cards, level of detail, taper profiles and constant texel density."""
     if shutil.which("node") is None:
         pytest.skip("needs node; bash .ci/extras installs it")
+    import artcg.cards as cardmod
     from artcg.cards import MIN_WIDTH, hair_cards
+
+    halvings, solve = [], cardmod._halvings  # how often the fold-free pass halves folded quads, per case
+
+    def counted(a, b, e):
+        m = solve(a, b, e)
+        halvings[-1].extend(m.tolist())
+        return m
+    monkeypatch.setattr(cardmod, "_halvings", counted)
 
     rng = np.random.default_rng(4)
     C, R, S, P = np.array([0.0, 1.6, 0.05]), 0.1, 40, 10
@@ -234,6 +243,15 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
     hang[5, 4:] = hang[5, 3] + (hang[5, 3] - hang[5, 2]) * np.arange(-1, -7, -1)[:, None]  # a hairpin
     hang[6] = hang[6, 0] + 0.02 * (hang[6] - hang[6, 0])             # a stub
     hang[7] = hang[7, 0]                                              # no hair
+    # kinky hair: random walks off the scalp, whose cards fold where card_widths' limits are not enough,
+    # so the fold-free pass narrows some quads several halvings at once (checked below)
+    kink = np.random.default_rng(5)
+    d2 = kink.normal(size=(30, 3))
+    d2[:, 1] = np.abs(d2[:, 1]) + 0.3
+    d2 /= np.linalg.norm(d2, axis=1, keepdims=True)
+    walk = np.cumsum(kink.normal(size=(30, P - 1, 3)) * 0.08 * R, 1) + 0.05 * R * d2[:, None] * np.arange(1, P)[:, None]
+    hang = np.concatenate([hang, C + R * d2[:, None] + np.concatenate([np.zeros((30, 1, 3)), walk], 1)])
+    S = len(hang)
     cases = [
         {"margin": 0.02, "smooth": 3, "min_length": 0.08,
          "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False, "v_scale": "card"}},
@@ -257,6 +275,7 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
         for key in ("inside_before", "inside_after", "segments_inside_after", "strands_shortened"):
             assert got["report"][key] == pytest.approx(report[key]), key
         c = case["cards"]
+        halvings.append([])
         cards = hair_cards(ours, C, R, c["width"], c["tip"], c["profile"], c["segments"] or None, c["crossed"],
                            case["min_length"], c["v_scale"])
         assert np.array_equal(np.asarray(got["quads"]), cards.quads)
@@ -266,3 +285,4 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path):
         # (Python builds cards in float32, the port in doubles: normals of thin, turning quads round most)
         assert np.abs(np.asarray(got["normals"]).reshape(-1, 3) - cards.normals).max() <= 1e-4
         assert np.abs(np.asarray(got["uv"]).reshape(-1, 2) - cards.uv).max() <= 1e-6
+    assert max(halvings[0]) >= 3  # the fold-free narrowing by several halvings at once is compared too

@@ -322,6 +322,21 @@ function vertexNormals(facing, K, work) {  // _vertex_normals: work.out (K x 2 x
   }
 }
 
+function halvings(p, q, across, o, w0, w1) {  // _halvings for the folded quad from point q (across at o)
+  const a = [across[o] * w0, across[o + 1] * w0, across[o + 2] * w0];
+  const b = [across[o + 3] * w1, across[o + 4] * w1, across[o + 5] * w1];
+  const e = [p[q + 3] - p[q], p[q + 4] - p[q + 1], p[q + 5] - p[q + 2]];
+  const cross = (u, v) => [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+  const dot = (u, v) => u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+  const A = cross(a, e), B = cross(b, e), C = cross(a, b).map((c) => 0.5 * c);
+  const ab = dot(A, B), lin = dot(C, B) - dot(C, A), cc = dot(C, C);
+  for (let m = 1; m <= FOLD_PASSES; m++) {
+    const s = 0.5 ** m;
+    if (ab + s * lin - s * s * cc >= 0) return m;
+  }
+  return FOLD_PASSES;
+}
+
 function foldFree(p, po, across, facing, K, floor, work) {  // _fold_free for one strand: work.w, work.out
   const { w, w2, pinch, against, bad, crease } = work;
   for (let k = 0; k < K; k++) if (w[k] < floor) w[k] = 0;
@@ -336,7 +351,11 @@ function foldFree(p, po, across, facing, K, floor, work) {  // _fold_free for on
     }
     if (!trouble || pass === FOLD_PASSES) break;
     for (let k = 0; k < K; k++) w2[k] = 1;
-    for (let k = 0; k < K - 1; k++) if (bad[k]) { w2[k] = 0.5; w2[k + 1] = 0.5; }
+    for (let k = 0; k < K - 1; k++) {
+      if (!bad[k]) continue;
+      const scale = 0.5 ** halvings(p, po + 3 * k, across, 3 * k, w[k], w[k + 1]);
+      w2[k] = Math.min(w2[k], scale); w2[k + 1] = Math.min(w2[k + 1], scale);
+    }
     for (let k = 0; k < K; k++) {
       w[k] *= w2[k];
       if (pinch[k] || w[k] < floor) w[k] = 0;
