@@ -492,13 +492,11 @@ def _vertex_normals(tri, facing):
     out = np.empty(start.shape[:0:-1] + (2, 3), start.dtype)                                   # (n, k, 2, 3)
     out[:, :, 0] = out[:, :, 1] = _unit_or(start, facing).transpose(2, 1, 0)
     against = np.zeros(start.shape[1:], bool)
-    if len(steps):
-        aos = lambda v: v[..., steps].transpose(2, 1, 0)  # noqa: E731  (the few cards that step, (m, k, 3))
-        o, still = _perceptron(np.repeat(aos(start)[:, :, None], 2, axis=2), aos(unit[:, 0]), aos(unit[:, 1]),
-                               has[0][:, steps].T, has[1][:, steps].T)
-        out[steps] = np.moveaxis(_unit_or(np.moveaxis(o, -1, 0), aos(facing).transpose(2, 0, 1)[..., None]),
-                                 0, -1)
-        against[:, steps] = still.any(2).T
+    if len(steps):  # (the few cards that step, planes (3, k, m))
+        o, still = _perceptron(np.repeat(start[:, :, None, steps], 2, axis=2), unit[:, 0][..., steps],
+                               unit[:, 1][..., steps], has[0][:, steps], has[1][:, steps])
+        out[steps] = _unit_or(o, facing[:, :, None, steps]).transpose(3, 1, 2, 0)
+        against[:, steps] = still.any(1)
     return out, against
 
 
@@ -513,28 +511,29 @@ def _unit_or(v, fallback):
 
 
 def _perceptron(out, t1, t2, has1, has2):
-    """The perceptron steps of :func:`_vertex_normals` on vertex normals ``out`` (n, k, 2, 3), in place;
-    returns them and the (n, k, 2) vertices where a touching triangle still faces away."""
+    """The perceptron steps of :func:`_vertex_normals` on vertex normals, planes ``out`` (3, k, 2, m), in
+    place, with the unit triangle normals ``t1``, ``t2`` (3, k-1, m) and where they have area ``has1``,
+    ``has2`` (k-1, m); returns them and the (k, 2, m) vertices where a touching triangle still faces away."""
     k = out.shape[1]
-    against = np.zeros(out.shape[:3], bool)
+    against = np.zeros(out.shape[1:], bool)
     rows = slice(None)  # the cards checked: all in the first pass, then only those a step changed
     for n_pass in range(NORMAL_PASSES + 1):
-        sub, a, b, has_a, has_b = out[rows], t1[rows], t2[rows], has1[rows], has2[rows]
-        hit = np.zeros(sub.shape[:3], bool)
+        sub, a, b, has_a, has_b = out[..., rows], t1[..., rows], t2[..., rows], has1[:, rows], has2[:, rows]
+        hit = np.zeros(sub.shape[1:], bool)
         # (row offset, side) of the quad corners each triangle touches, in a fixed order: each step
         # sees the steps before it (the browser's port does the same)
         for row, side, tri, has in ((0, 0, a, has_a), (0, 1, a, has_a), (1, 1, a, has_a),
                                     (0, 0, b, has_b), (1, 1, b, has_b), (1, 0, b, has_b)):
             view = sub[:, row:k - 1 + row, side]
-            wrong = (np.einsum("nkc,nkc->nk", view, tri) <= 0) & has
+            wrong = (_dot3(view, tri) <= 0) & has
             if wrong.any():
-                hit[:, row:k - 1 + row, side] |= wrong
+                hit[row:k - 1 + row, side] |= wrong
                 if n_pass < NORMAL_PASSES:
-                    view[wrong] += 2.0 * tri[wrong]
-        against[rows] = hit
+                    np.add(view, 2.0 * tri, out=view, where=wrong)
+        against[..., rows] = hit
         if not isinstance(rows, slice) and n_pass < NORMAL_PASSES:
-            out[rows] = sub  # an index array took a copy
-        changed = np.flatnonzero(hit.any(axis=(1, 2)))
+            out[..., rows] = sub  # an index array took a copy
+        changed = np.flatnonzero(hit.any(axis=(0, 1)))
         if len(changed) == 0:
             break
         rows = changed if isinstance(rows, slice) else rows[changed]
