@@ -79,8 +79,41 @@ def resolve_model(path):
     raise ServeError(f"{path}: not a run directory or a .onnx decoder")
 
 
+MAX_EXACT_INT = 2 ** 53  # integers beyond it are not numbers the page (JavaScript) sends, nor exact floats
+
+
 def _no_constant(name):
     raise ValueError(f"{name} is not a number a selection can hold")
+
+
+def number_problem(post):
+    """The first number anywhere in a parsed post that no selection field can hold, as a sentence, or None.
+
+    JSON gives Python unbounded integers (a 400-digit one converts to no float: OverflowError) and inf
+    for 1e400; every number of the post, whatever its field, must be finite and, if an integer, at most
+    2**53 in magnitude. The message names the field (``latent[1]``). Walks without recursion: a post
+    nested as deep as the JSON parser allows is walked too.
+    """
+    stack = [(post, "")]
+    while stack:
+        value, where = stack.pop()
+        if isinstance(value, bool) or value is None or isinstance(value, str):
+            continue
+        if isinstance(value, dict):
+            stack.extend((v, f"{where}.{k}" if where else str(k)) for k, v in reversed(list(value.items())))
+        elif isinstance(value, list):
+            stack.extend((v, f"{where}[{i}]") for i, v in reversed(list(enumerate(value))))
+        elif isinstance(value, int):
+            if abs(value) > MAX_EXACT_INT:
+                digits = len(str(abs(value))) if value.bit_length() < 14000 else "more than 4,000"
+                return (f"{where or 'the post'}: an integer of {digits} digits is out of range "
+                        f"(numbers of a selection are at most 2**53 in magnitude)")
+        elif isinstance(value, float):
+            if not math.isfinite(value):
+                return f"{where or 'the post'}: {value} is not a finite number (JSON such as 1e400 is beyond a float)"
+        else:
+            return f"{where or 'the post'}: not a JSON value a selection can hold"
+    return None
 
 
 def check_selection(post, latent_dim):
@@ -98,6 +131,9 @@ def check_selection(post, latent_dim):
     unknown = sorted(set(post) - set(SELECTION_FIELDS) - set(EXPERIMENT_FIELDS))
     if unknown:
         return f"unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
+    problem = number_problem(post)  # before any float(), math.isfinite() or comparison can overflow
+    if problem:
+        return problem
     if not isinstance(post["started"], str):
         return "started must be a string"
     s = post["seconds"]

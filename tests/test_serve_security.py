@@ -198,3 +198,34 @@ def test_a_page_on_another_origin_cannot_write_the_log(server, tmp_path):
     assert attempts[0]["type"] == "opaque"            # no-cors: the page learns nothing ...
     assert all("error" in a for a in attempts[1:])     # cors: the browser blocks it (no grant from the server)
     assert log_size(server) == before                  # ... and nothing reached the log
+
+
+BIG = "9" * 400  # converts to no float: math.isfinite and float() raise OverflowError
+
+
+@pytest.mark.parametrize("field, value, named", [
+    ("seconds", BIG, "seconds"),
+    ("seconds", "-" + BIG, "seconds"),
+    ("latent", f"[{BIG}, 0]", "latent[0]"),
+    ("latent", "[0, 1e400]", "latent[1]"),
+    ("latent", "[0, -1e400]", "latent[1]"),
+    ("latent", f"[0, {2 ** 60}]", "latent[1]"),
+    ("cursor_path", f"[[0, 0], [3, {BIG}]]", "cursor_path[1][1]"),
+    ("pixel", f"[{BIG}, 4]", "pixel[0]"),
+    ("target_latent", f"[0, {BIG}]", "target_latent[1]"),
+    ("target_pixel", f"[1e400, 4]", "target_pixel[0]"),
+    ("trial", BIG, "trial"),
+])
+def test_numbers_beyond_a_float_get_400_naming_the_field(server, field, value, named):
+    """400-digit integers (OverflowError on float conversion), inf from 1e400 and integers past 2**53, in any
+    numeric field of a post, are refused with 400 and a message naming the field; nothing is appended."""
+    ok = own_headers(server)
+    post = json.loads(selection())
+    post[field] = "@@"
+    body = json.dumps(post).replace('"@@"', value).encode()
+    before = log_size(server)
+    status, text = call(server, "POST", "/log", body, ok)
+    print(field, value[:20], status, text[:120])
+    assert status == 400, (field, value[:40], status, text)
+    assert named.encode() in text, text
+    assert log_size(server) == before
