@@ -116,6 +116,24 @@ def number_problem(post):
     return None
 
 
+def content_length_problem(lengths, transfer_encodings=None):
+    """Why the Content-Length header values of a request do not say where its body ends, or None.
+
+    RFC 9112 section 6.3: more than one Content-Length (even equal ones, or "5, 5"), a value that is not a
+    plain decimal (``+5``, ``-5``, ``0x5``, ``1_0``, ``5.0``: all but the last pass int()), and
+    Content-Length beside Transfer-Encoding (request smuggling) are framing errors. Spaces and tabs around
+    the value are OWS, not part of it (RFC 9110 section 5.5).
+    """
+    if len(lengths) > 1:
+        return f"{len(lengths)} Content-Length headers; a request has one (RFC 9112 section 6.3)"
+    if transfer_encodings:
+        return "Content-Length beside Transfer-Encoding; send the body with Content-Length only"
+    value = lengths[0].strip(" \t")
+    if not (value.isascii() and value.isdigit()):
+        return f"Content-Length {value[:40]!r} is not a plain decimal number of bytes"
+    return None
+
+
 def check_selection(post, latent_dim):
     """Validate the page's selection post; returns an error message or None.
 
@@ -184,7 +202,7 @@ def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, see
     """
     from .config import resolved
     from .runtime import Runtime
-    from .scalp import Scalp, load_head
+    from .scalp import Scalp, reference_head
     from .scalp_repair import push_outside
 
     # the model first: a missing decoder is the user's error whatever the install
@@ -205,7 +223,7 @@ def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, see
     meta["log_token"] = token
     meta_bytes = json.dumps(meta).encode()
     cfg = resolved(rt.meta.get("config"))
-    head_mesh = load_head(head, cfg["mesh"]["up"]) if head else None
+    head_mesh = reference_head(head, cfg)
     head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
     if experiment:
         meta["experiment"], pictures = _experiment(onnx, head_mesh, experiment, seed)
@@ -313,11 +331,16 @@ def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, see
             refused = self._refusal()
             if refused:
                 return self._send(refused[0], refused[1].encode())
-            try:
-                length = int(self.headers.get("Content-Length", ""))
-            except ValueError:
+            lengths = self.headers.get_all("Content-Length") or []
+            if not lengths:
                 return self._send(HTTPStatus.LENGTH_REQUIRED, b"Content-Length required")
-            if length < 0 or length > MAX_LOG_BYTES:
+            problem = content_length_problem(lengths, self.headers.get_all("Transfer-Encoding"))
+            if problem:  # where the body ends is unknown: answer, and read nothing more from this connection
+                self.close_connection = True
+                return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
+            digits = lengths[0].strip(" \t")
+            length = int(digits) if len(digits) <= 18 else MAX_LOG_BYTES + 1  # int() refuses 5,000 digits
+            if length > MAX_LOG_BYTES:
                 return self._send(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, b"log too large")
             body = self.rfile.read(length)
             if len(body) < length:

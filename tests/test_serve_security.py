@@ -229,3 +229,39 @@ def test_numbers_beyond_a_float_get_400_naming_the_field(server, field, value, n
     assert status == 400, (field, value[:40], status, text)
     assert named.encode() in text, text
     assert log_size(server) == before
+
+
+def raw_post(srv, lengths, body, extra=b""):
+    """POST /log with exactly these Content-Length header values (bytes, as sent); (status, body)."""
+    port = srv.server_address[1]
+    token = own_headers(srv)["X-Artcg-Token"].encode()
+    head = (b"POST /log HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nContent-Type: application/json\r\nX-Artcg-Token: %s\r\n"
+            % (port, token)) + b"".join(b"Content-Length:" + v + b"\r\n" for v in lengths) + extra + b"\r\n"
+    with socket.create_connection(srv.server_address[:2], timeout=30) as s:
+        s.sendall(head + body)
+        res = http.client.HTTPResponse(s)
+        res.begin()
+        return res.status, res.read()
+
+
+def test_content_length_is_one_plain_decimal_or_400(server):
+    """RFC 9112 6.3: two Content-Length headers (equal or not), or one that is not a plain decimal (+5, 5,5,
+    -5, 0x5, 1_0, 5.0), is a framing error: 400 and nothing appended. Whitespace around the value is OWS,
+    not part of it (RFC 9110 5.5), and a missing Content-Length is still 411."""
+    body = selection()
+    n = str(len(body)).encode()
+    before = log_size(server)
+    bad = [[b" " + n, b" " + n], [b" " + n, b" 3"], [b" 3", b" " + n], [b" " + n + b", " + n], [b" +" + n],
+           [b" -5"], [b" -0"], [b" 0x" + n], [b" " + n[:1] + b"_" + n[1:]], [b" " + n + b".0"], [b" " + n + b" 5"],
+           [b""]]
+    for lengths in bad:
+        status, text = raw_post(server, lengths, body)
+        print(lengths, status, text[:80])
+        assert status == 400 and b"Content-Length" in text, (lengths, status, text)
+    status, text = raw_post(server, [b" " + n], body, b"Transfer-Encoding: chunked\r\n")  # request smuggling
+    print("Transfer-Encoding + Content-Length", status, text[:80])
+    assert status == 400, text
+    assert log_size(server) == before
+    assert raw_post(server, [], body)[0] == 411
+    assert raw_post(server, [b" \t" + n + b" \t"], body)[0] == 200  # OWS around one decimal: the page's own post
+    assert log_size(server) > before
