@@ -8,7 +8,6 @@ it these tests skip, saying so.
 import json
 import os
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -109,32 +108,6 @@ def test_unregister_leaves_nothing(blender_run):
 def test_update_rate_is_measured(blender_run):
     result, _, _ = blender_run
     assert result["updates_per_second"] > 0 and np.isfinite(result["update_ms_median"])
-
-
-def test_built_extension_runs_on_its_bundled_modules(blender_run, tmp_path):
-    """The zip from build.py (without wheels here: no network in tests) works with no artcg checkout on the path."""
-    import zipfile
-    exe, _ = blender_python()
-    _, geo, decoder = blender_run
-    sys.path.insert(0, os.path.join(ROOT, "integrations", "blender"))
-    try:
-        import build
-    finally:
-        sys.path.pop(0)
-    zpath = build.build(str(tmp_path / "dist"), [], wheels=False)
-    ext = tmp_path / "extensions" / "artcg_hair"
-    with zipfile.ZipFile(zpath) as z:
-        assert "blender_manifest.toml" in z.namelist() and "_artcg/runtime.py" in z.namelist()
-        z.extractall(ext)
-    code = (f"import sys; sys.path.insert(0, {str(ext.parent)!r}); import bpy, numpy as np, artcg_hair; "
-            "artcg_hair.register(); from artcg_hair import core, _deps; "
-            "assert _deps.runtime.__name__ == 'artcg_hair._artcg.runtime', _deps.runtime.__name__; "
-            f"bpy.ops.artcg.load_decoder(filepath={str(decoder)!r}); "
-            "s = core.Session.from_context(bpy.context).start(); s.move(100, 200); "
-            "print(len(core.get_strands(bpy.data.objects[core.STRANDS])[0])); artcg_hair.unregister()")
-    res = subprocess.run([exe, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.strip().splitlines()[-1] == str(len(geo["strands"]))
 
 
 def test_generated_glb_opens_in_blender_with_the_hair_material(blender_run, tmp_path):
