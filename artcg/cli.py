@@ -21,13 +21,6 @@ import numpy as np
 from .files import InputError, check_output
 
 
-def _head(path):
-    if path is None:
-        return None
-    from .scalp import load_head
-    return load_head(path)
-
-
 def _port(text):
     try:
         port = int(text)
@@ -93,13 +86,14 @@ def cmd_generate(args):
     from .cards import CARD_FORMATS, write_cards
     from .generate import Source, generate
     from .material import hair_material
+    from .scalp import reference_head
 
     check_output(args.out, CARD_FORMATS, "hair cards")  # both outputs before any work, so none is half done
     if args.strands:
         check_output(args.strands, (".npz",), "strands file")
     source = Source(args.model)
     cfg = _config(source, args)
-    hair = generate(source, args.latent, _head(args.head), args.min_likelihood, cfg)
+    hair = generate(source, args.latent, reference_head(args.head, cfg), args.min_likelihood, cfg)
     write_cards(hair.cards, args.out, hair_material(cfg["cards"]))
     if args.strands:
         from .files import atomic_savez
@@ -119,7 +113,7 @@ def cmd_preview(args):
     from .files import save_png
     from .generate import Source, configured_cards
     from .preview import preview_points, preview_sheet
-    from .scalp import Scalp
+    from .scalp import Scalp, reference_head
     from .scalp_repair import push_outside
 
     check_output(args.out, (".png",), "preview sheet")
@@ -131,7 +125,7 @@ def cmd_preview(args):
         print(f"the likelihood has {len(latent)} separate peaks, fewer than the {wanted} asked for: "
               f"previewing all {len(latent)}", file=sys.stderr)
     strands, _, likelihood = source.decode(latent)
-    scalp = Scalp(source.scalp_center, source.scalp_radius, _head(args.head))
+    scalp = Scalp(source.scalp_center, source.scalp_radius, reference_head(args.head, cfg))
     strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
     cards = [configured_cards(s, source, cfg) for s in strands]
     sheet, _ = preview_sheet(source, source.manifold_image(), uv, likelihood, cards, scalp.head, args.thumb,

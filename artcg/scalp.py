@@ -240,6 +240,28 @@ def load_head(path, up="y"):
     return trimesh.Trimesh(to_y_up(head.vertices, up), head.faces, process=False)
 
 
+def reference_head(head, cfg):
+    """The reference head a command was given (``--head``), in artcg's frame by the config's ``mesh.up``.
+
+    Every command that takes a head loads it here, so a Z-up head is turned Y-up the same way
+    the hair meshes of that config are.
+
+    Parameters
+    ----------
+    head : str, os.PathLike, trimesh.Trimesh or None
+    cfg : dict, resolved config (its ``mesh.up``)
+
+    Returns
+    -------
+    trimesh.Trimesh or None (no head given)
+    """
+    if head is None or head == "":
+        return None
+    import trimesh
+
+    return head if isinstance(head, trimesh.Trimesh) else load_head(head, cfg["mesh"]["up"])
+
+
 def make_scalp(cfg, head=None):
     """The Scalp for a resolved config: the config's sphere, else one fitted to ``head``.
 
@@ -248,11 +270,7 @@ def make_scalp(cfg, head=None):
     cfg : dict, resolved config
     head : str, os.PathLike or trimesh.Trimesh, optional
     """
-    import trimesh
-
-    head_mesh = None
-    if head is not None:
-        head_mesh = head if isinstance(head, trimesh.Trimesh) else load_head(head, cfg["mesh"]["up"])
+    head_mesh = reference_head(head, cfg)
     sc = cfg["scalp"]
     if sc["center"] is not None:
         return Scalp(sc["center"], sc["radius"], head_mesh)
