@@ -26,7 +26,8 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
 from artcg.config import ConfigError, generative_part, load_config  # noqa: E402
-from artcg.dataset import MESH_EXTENSIONS, describe, extract, load_dataset, synthetic_dataset  # noqa: E402
+from artcg.dataset import (MESH_EXTENSIONS, TIME_LIMIT, describe, extract, load_dataset,  # noqa: E402
+                           synthetic_dataset)
 from artcg.evaluate import leave_one_out, reconstruction  # noqa: E402
 from artcg.gp import GPLVMError  # noqa: E402
 from artcg.kernels import make_kernel  # noqa: E402
@@ -158,7 +159,7 @@ def main(argv=None):
         else:
             # skipped files and meshes that do not look like hair are said as they come
             ds = extract([args.data], cfg, head=args.head, mirror=args.mirror, progress=True,
-                         on_mesh=lambda r: ("error" in r or r["warnings"]) and print(describe(r), file=sys.stderr))
+                         time_limit=TIME_LIMIT, on_mesh=lambda r: ("error" in r or r["warnings"]) and print(describe(r), file=sys.stderr))
             source = args.data
     except InputError as exc:
         return fail(exc)

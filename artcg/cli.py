@@ -138,7 +138,7 @@ def cmd_preview(args):
 
 def cmd_project(args):
     from .config import generative_part, load_config
-    from .dataset import extract
+    from .dataset import TIME_LIMIT, extract
     from .generate import Source
 
     source = Source(args.model)
@@ -146,7 +146,7 @@ def cmd_project(args):
     # the model's scalp sphere, so the mesh lands on the same roots
     cfg["scalp"]["center"], cfg["scalp"]["radius"] = list(map(float, source.scalp_center)), float(source.scalp_radius)
     t0 = time.perf_counter()
-    ds = extract([args.mesh], cfg, head=args.head, mirror=False)
+    ds = extract([args.mesh], cfg, head=args.head, mirror=False, time_limit=TIME_LIMIT)
     latent, likelihood = source.project(ds.strands)
     result = [{"name": str(n), "latent": z.tolist(), "likelihood": float(lk), "coverage": float(cv)}
               for n, z, lk, cv in zip(ds.names, latent, likelihood, ds.coverage)]

@@ -258,23 +258,31 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False, name=None):
     return out
 
 
-# worker state for --jobs N: set once per process, so only paths cross processes
+# worker state: set once per process, so only paths cross processes
 _WORKER = {}
+# the command-line tools' per-mesh time limit (seconds); a mesh still extracting then is skipped
+TIME_LIMIT = 600.0
+ORPHAN_WATCH = "artcg-orphan-watch"  # the watch thread's name: only worker processes have one
 
 
 def _orphan_watch(parent, every=0.5):
-    """In a pool worker: exit as soon as the parent process is gone (killed, not shut down), so no
-    worker lingers re-parented to PID 1."""
+    """In a worker process only: exit as soon as the parent process is gone (killed, not shut down), so
+    no worker lingers re-parented to PID 1. Never started in the caller's process."""
     while True:
         time.sleep(every)
         if os.getppid() != parent:
             os._exit(1)
 
 
-def _worker_init(cfg, head, mirror):
-    threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True).start()
+def _worker_state(cfg, head, mirror):
     scalp = make_scalp(cfg, head)
     _WORKER.update(cfg=cfg, scalp=scalp, roots=root_grid(scalp, cfg["roots"]), mirror=mirror)
+
+
+def _worker_init(cfg, head, mirror):
+    """Initialiser of a worker process: the orphan watch, then the shared extraction state."""
+    threading.Thread(target=_orphan_watch, args=(os.getppid(),), name=ORPHAN_WATCH, daemon=True).start()
+    _worker_state(cfg, head, mirror)
 
 
 def _worker_run(path, name=None):
@@ -286,7 +294,69 @@ def _worker_run(path, name=None):
         return path, None, msg
 
 
-def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False, on_mesh=None):
+def _limited_worker(conn, cfg, head, mirror, path, name):
+    """One mesh in its own process, its result sent back on ``conn``; the caller may kill it."""
+    threading.Thread(target=_orphan_watch, args=(os.getppid(),), name=ORPHAN_WATCH, daemon=True).start()
+    if not _WORKER:  # a forked worker has the caller's state already; a spawned one builds it
+        _worker_state(cfg, head, mirror)
+    conn.send(_worker_run(path, name))
+    conn.close()
+
+
+def _run_time_limited(files, names, cfg, head, mirror, jobs, time_limit):
+    """Extract each mesh in a worker process of its own, at most ``jobs`` at once, and kill the worker
+    of a mesh still running after ``time_limit`` seconds (only a worker, never the caller).
+
+    Yields (path, result, error) as meshes finish.
+    """
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context()
+    pending, running = list(files), {}
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                path = pending.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_limited_worker, args=(send, cfg, head, mirror, path, names[path]),
+                                   daemon=True)
+                proc.start()
+                send.close()
+                running[path] = (proc, recv, time.monotonic() + time_limit)
+            soonest = min(deadline for _, _, deadline in running.values())
+            wait([r for _, r, _ in running.values()] + [p.sentinel for p, _, _ in running.values()],
+                 timeout=max(0.0, soonest - time.monotonic()))
+            for path, (proc, recv, deadline) in list(running.items()):
+                if recv.poll():
+                    try:
+                        result = recv.recv()
+                    except EOFError:  # died while sending
+                        result = (path, None, f"{path}: the extraction worker died (exit code {proc.exitcode})")
+                    proc.join()
+                elif not proc.is_alive():
+                    proc.join()
+                    result = (path, None, f"{path}: the extraction worker died (exit code {proc.exitcode}); "
+                                          "the mesh may be too large for this machine's memory")
+                elif time.monotonic() >= deadline:
+                    proc.kill()
+                    proc.join()
+                    result = (path, None, f"{path}: extraction took longer than the time limit of "
+                                          f"{time_limit:g} s and was stopped; skipped (raise the limit with "
+                                          "--time-limit, or simplify the mesh)")
+                else:
+                    continue
+                recv.close()
+                del running[path]
+                yield result
+    finally:  # an error or an interrupt in the caller: no worker outlives the batch
+        for proc, recv, _ in running.values():
+            proc.kill()
+            proc.join()
+            recv.close()
+
+
+def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False, on_mesh=None, time_limit=None):
     """Extract a library of hair meshes into a :class:`Dataset`.
 
     Parameters
@@ -307,6 +377,11 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
     on_mesh : callable, optional
         Called as ``on_mesh(report_dict)`` for each extracted mesh and
         ``on_mesh({"path": ..., "error": message})`` for each skipped one.
+    time_limit : float, optional
+        Seconds one mesh may take (the command-line tools use :data:`TIME_LIMIT`). With a limit
+        every mesh is extracted in a worker process, which is stopped when its mesh runs over; that
+        mesh is reported as skipped, naming the file and the limit, and the rest is extracted.
+        Without one (the default) meshes are extracted in this process when ``jobs`` is 1.
 
     Returns
     -------
@@ -328,7 +403,9 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
     missing = [f for f in files if not os.path.isfile(f)]
     if len(missing) == len(files):  # say so before asking for a head or a scalp sphere
         raise InputError(f"no such mesh file or folder: {', '.join(map(os.fspath, missing))}")
-    _worker_init(cfg, head, mirror)
+    if time_limit is not None and not time_limit > 0:
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    _worker_state(cfg, head, mirror)  # the scalp and roots here too; no orphan watch in the caller
     scalp, roots = _WORKER["scalp"], _WORKER["roots"]
     names = style_names(files)
 
@@ -337,7 +414,11 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
         from tqdm import tqdm
         bar = tqdm(total=len(files), unit="mesh", desc="extract")
     results = {}
-    if jobs > 1 and len(files) > 1:
+    if time_limit is not None:
+        for path, res, err in _run_time_limited(files, names, cfg, head, mirror, max(1, jobs), time_limit):
+            results[path] = (res, err)
+            _notify(on_mesh, res, err, path, bar)
+    elif jobs > 1 and len(files) > 1:
         with ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=(cfg, head, mirror)) as pool:
             stream = pool.map(_worker_run, files, [names[f] for f in files])
             for path, res, err in stream:

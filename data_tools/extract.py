@@ -1,10 +1,11 @@
 """Extract hair meshes into a dataset .npz of generative inputs.
 
     python data_tools/extract.py INPUT... --out DATASET.npz [--config configs/default.toml]
-                                 [--head HEAD.obj] [--jobs N] [--mirror]
+                                 [--head HEAD.obj] [--jobs N] [--mirror] [--time-limit SECONDS]
 
 INPUT are mesh files (OBJ, GLB/glTF, PLY, ...) or folders of them. A bad file
-is reported and skipped; the exit status is non-zero only when nothing could
+is reported and skipped, and so is one still extracting after --time-limit
+seconds (its worker process is stopped); the exit status is non-zero only when nothing could
 be extracted.
 """
 
@@ -16,7 +17,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from artcg.cli import int_in  # noqa: E402
 from artcg.config import ConfigError, load_config  # noqa: E402
-from artcg.dataset import describe, extract, save_dataset  # noqa: E402
+from artcg.dataset import TIME_LIMIT, describe, extract, save_dataset  # noqa: E402
 from artcg.files import InputError, check_output  # noqa: E402
 
 
@@ -31,12 +32,14 @@ def main(argv=None):
     ap.add_argument("--head", default=None, help="reference head mesh: fits the scalp sphere, measures root distances")
     ap.add_argument("--jobs", type=int_in(1, MAX_JOBS), default=1, help=f"worker processes (1-{MAX_JOBS})")
     ap.add_argument("--mirror", action="store_true", default=None, help="add left-right mirrored copies")
+    ap.add_argument("--time-limit", type=float, default=TIME_LIMIT, metavar="SECONDS",
+                    help=f"seconds one mesh may take before it is stopped and skipped (default {TIME_LIMIT:g})")
     args = ap.parse_args(argv)
     try:
         check_output(args.out, (".npz",), "dataset")  # before the work, not after it
         cfg = load_config(args.config)
         ds = extract(args.inputs, cfg, head=args.head, mirror=args.mirror, jobs=args.jobs, progress=True,
-                     on_mesh=lambda r: print(describe(r), file=sys.stderr))
+                     time_limit=args.time_limit, on_mesh=lambda r: print(describe(r), file=sys.stderr))
         save_dataset(args.out, ds)
     except (InputError, ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
