@@ -81,6 +81,81 @@ def to_y_up(vertices, up="y"):
     raise ValueError(f"up must be one of {UP_AXES}, got {up!r}")
 
 
+# OBJ statements (Wavefront OBJ, appendix B1): a last word that only starts one of them was cut off
+OBJ_KEYWORDS = ("v", "vt", "vn", "vp", "f", "l", "p", "g", "o", "s", "mg", "usemtl", "mtllib", "cstype", "deg",
+                "bmat", "step", "curv", "curv2", "surf", "parm", "trim", "hole", "scrv", "sp", "end", "con",
+                "bevel", "c_interp", "d_interp", "lod", "shadow_obj", "trace_obj", "ctech", "stech", "call", "csh")
+OBJ_MIN_NUMBERS = {"v": 3, "vn": 3, "vt": 1, "vp": 1}
+
+
+def _corner_form(token):
+    """Which of v/vt/vn a face corner gives: '1/2' -> (True, True), '1//3' -> (True, False, True)."""
+    return tuple(bool(part) for part in token.split("/"))
+
+
+def _cut_off(lines):
+    """What is wrong with the last line of an OBJ that ends without a newline, or None.
+
+    Such a file was often cut short (an interrupted export, copy or download): a last line that is an
+    incomplete record (a ``v`` of fewer numbers than the line before, an ``f`` of fewer corners or with a
+    corner ending in '/', a word that only starts an OBJ statement) is refused rather than read as part
+    of the hair. A complete last line, newline or not, reads as written.
+    """
+    words = lines[-1].split() if lines else []
+    if not words:
+        return None
+    kw, rest = words[0], words[1:]
+
+    def before():  # the words of the previous line of the same statement, or None
+        for line in reversed(lines[:-1]):
+            w = line.split()
+            if w and w[0] == kw:
+                return w
+        return None
+
+    if kw in OBJ_MIN_NUMBERS:
+        what = "vertex" if kw == "v" else kw
+        if not rest:
+            return f"{what} line with no coordinates"
+        try:
+            [float(x) for x in rest]
+        except ValueError:
+            return (f"vertex line is not three numbers: {lines[-1].strip()!r}" if kw == "v"
+                    else f"{kw} line is not numbers: {lines[-1].strip()!r}")
+        if len(rest) < OBJ_MIN_NUMBERS[kw]:
+            return f"{what} line has fewer than three coordinates"
+        prev = before()
+        if prev is not None and len(prev) > len(words):
+            return (f"{kw} line of {len(rest)} number{'s' if len(rest) > 1 else ''} where the {kw} line before "
+                    f"has {len(prev) - 1}")
+        return None
+    if kw == "f":
+        if not rest:
+            return "face line with no corners"
+        for tok in rest:
+            if tok.endswith("/"):
+                return f"face corner {tok!r} ends in '/'"
+            try:
+                [int(part) for part in tok.split("/") if part]
+            except ValueError:
+                return f"face line has a non-integer index: {lines[-1].strip()!r}"
+            if _corner_form(tok) != _corner_form(rest[0]):
+                return f"face corner {tok!r} is written unlike {rest[0]!r}"
+        if len(rest) < 3:
+            return "a face needs at least three vertices"
+        prev = before()
+        if prev is not None and len(prev) > len(words):
+            return f"face of {len(rest)} corners where the face before has {len(prev) - 1}"
+        if prev is not None and len(prev) > 1 and _corner_form(prev[1]) != _corner_form(rest[0]):
+            return f"face corners written as {rest[0]!r}, unlike the face before ({prev[1]!r})"
+        return None
+    if kw not in OBJ_KEYWORDS:
+        started = [k for k in OBJ_KEYWORDS if k.startswith(kw)]
+        if started:
+            return f"{kw!r} is not an OBJ statement (the start of {started[0]!r}?)"
+    return None
+
+
 def _read_obj_polygons(path):
     """Vertices and polygon faces of an OBJ file, as written (no triangulation)."""
     try:
@@ -94,8 +169,15 @@ def _read_obj_polygons(path):
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         text = raw.decode("latin-1")
+    lines = text.splitlines()
+    if not raw.endswith((b"\n", b"\r")):  # the last line was perhaps cut short: refuse a partial record
+        problem = _cut_off(lines)
+        if problem:
+            raise MeshError(f"{path}:{len(lines)}: {problem}; the file ends in this line without a newline, "
+                            "so it looks cut off (an interrupted export, copy or download): export or copy it "
+                            "again (if the line is complete as it is, end the file with a newline)")
     verts, faces, face_lines = [], [], []
-    for number, line in enumerate(text.splitlines(), 1):
+    for number, line in enumerate(lines, 1):
         if line.startswith("v "):
             parts = line.split()
             try:

@@ -167,3 +167,72 @@ def test_model_json_nested_deep_or_huge_numbers_is_refused(decoder, tmp_path):
         (run / "model.json").write_bytes(text.encode("latin-1"))
         with pytest.raises(ValueError, match="model.json: not valid JSON|unknown model format"):
             load_model(run)
+
+
+def _cards_obj_text():
+    """A small all-quad hair mesh (3 hanging strips) as OBJ text with texture coordinates, f v/vt records."""
+    from conftest import grid_quads, strip_vertices
+
+    verts = np.concatenate([strip_vertices(6, 2, x0=x, top=1.1) for x in (-0.2, 0.0, 0.2)])
+    quads = np.concatenate([grid_quads(6, 2, offset=k * 21) for k in range(3)])
+    lines = ["# cards", "o hair"] + [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in verts]
+    lines += [f"vt {i / len(verts):.6f} 0.500000" for i in range(len(verts))]
+    lines += ["usemtl hair"] + ["f " + " ".join(f"{i + 1}/{i + 1}" for i in q) for q in quads]
+    return "\n".join(lines) + "\n", len(lines), len(quads)
+
+
+@pytest.mark.parametrize("tail, why", [
+    ("v 0.1 0.2", "fewer than three coordinates"),
+    ("v 0.1 0.2 0.3e", "not three numbers"),
+    ("v", "no coordinates"),
+    ("f 1/1 2/2 3/", "ends in '/'"),
+    ("f 1/1 2/2 3/3 4", "'4' is written unlike '1/1'"),
+    ("f 1/1 2/2 3/3", "3 corners where the face before has 4"),
+    ("f 1/1 2/2", "at least three vertices"),
+    ("f 1/1 2", "'2' is written unlike '1/1'"),
+    ("f 1/1 2/2 -", "non-integer index"),
+    ("f", "no corners"),
+    ("vt 0.5", "vt line of 1 number where the vt line before has 2"),
+    ("usemt", "not an OBJ statement"),
+])
+def test_an_obj_cut_off_mid_line_is_refused_naming_file_and_line(tmp_path, tail, why):
+    """A file that ends in the middle of a v / vt / f record (a download or copy cut short) is refused with
+    file:line, what is wrong and that the file was cut off; not extracted as part of its hair."""
+    text, n_lines, _ = _cards_obj_text()
+    path = tmp_path / "cut.obj"
+    path.write_text(text + tail)
+    with pytest.raises(MeshError) as exc:
+        load_mesh(path)
+    print(tail, "->", exc.value)
+    assert f"cut.obj:{n_lines + 1}:" in str(exc.value) and why in str(exc.value) and "cut off" in str(exc.value)
+
+
+def test_a_complete_obj_without_a_final_newline_loads(tmp_path):
+    text, _, n_quads = _cards_obj_text()
+    (tmp_path / "a.obj").write_text(text)
+    (tmp_path / "b.obj").write_text(text.rstrip("\n"))                    # no final newline: complete all the same
+    (tmp_path / "c.obj").write_text(text + "f 1/1 2/2 3/3\n")             # a last triangle, newline: as written
+    (tmp_path / "d.obj").write_text(text + "f 1/1 2/2 3/3 4/4\n# end")   # a comment last: nothing cut
+    (tmp_path / "e.obj").write_text(text.replace("\n", "\r\n")[:-1])      # CRLF cut between \r and \n
+    a = load_mesh(tmp_path / "a.obj")
+    for name in "bde":
+        m = load_mesh(tmp_path / f"{name}.obj")
+        assert len(m.quads) == n_quads + (name == "d") and np.array_equal(m.vertices, a.vertices)
+    assert len(load_mesh(tmp_path / "c.obj").triangles) + len(load_mesh(tmp_path / "c.obj").quads) >= n_quads
+
+
+def test_a_batch_skips_a_cut_off_obj_and_extracts_the_rest(tmp_path):
+    from artcg.dataset import extract
+
+    text, n_lines, _ = _cards_obj_text()
+    (tmp_path / "good.obj").write_text(text)
+    head, last = text.rstrip("\n").rsplit("\n", 1)
+    corners = last.split()[1:]
+    cut = f"{head}\nf {corners[0]} {corners[1]} {corners[2].split('/')[0]}/"  # the last face cut in its third corner
+    (tmp_path / "cut.obj").write_text(cut)
+    cfg = load_config(overrides={"scalp": {"center": [0.0, 0.9, 0.0], "radius": 0.3}})
+    ds = extract([tmp_path / "good.obj", tmp_path / "cut.obj"], cfg)
+    errors = [r for r in ds.reports if "error" in r]
+    print(errors)
+    assert list(ds.names) == ["good"]
+    assert len(errors) == 1 and f"cut.obj:{n_lines}:" in errors[0]["error"] and "cut off" in errors[0]["error"]
