@@ -16,8 +16,8 @@ _EXPORTS = {
     "Dataset": "dataset", "extract": "dataset", "load_dataset": "dataset", "save_dataset": "dataset",
     "HairMesh": "mesh", "MeshError": "mesh", "load_mesh": "mesh",
     "recover_quads": "quads",
-    "GPLVMError": "gplvm",
-    "HairModel": "model", "load_model": "model", "save_model": "model", "train_model": "model",
+    "GPLVMError": "gp",
+    "HairModel": "model", "load_model": "model", "save_model": "model", "train_model": "training",
     "export_decoder": "decoder",
     "Runtime": "runtime",
 }

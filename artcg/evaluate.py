@@ -34,7 +34,7 @@ def leave_one_out(strands, roots, scalp_center, scalp_radius, names, config, pro
 
     Each hairstyle (with its mirrored copy, if any) is left out in turn; a
     model is trained on the rest with the same config, the left-out style is
-    projected into its latent space (:meth:`HairModel.project`) and decoded.
+    projected into its latent space (:meth:`artcg.model.HairModel.project`) and decoded.
     Two baselines are measured the same way: the *nearest* remaining training
     style (by the same mean per-point distance: what picking the closest
     example gives), and the *mean style* (the remaining model's prior mean,

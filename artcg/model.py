@@ -131,7 +131,7 @@ class HairModel:
         strands : (B, S, P, 3) float64, mesh units
         variance : (B,) float64, predictive variance of each strand coordinate, mesh units squared
         likelihood : (B,) float64 in (0, 1], ``sqrt(noise / (noise + v))`` with v the
-            latent variance in normalised units (see :meth:`artcg.gplvm.Posterior.likelihood`)
+            latent variance in normalised units (see :meth:`artcg.gp.Posterior.likelihood`)
         """
         z = np.asarray(latent, np.float64)
         if z.ndim != 2 or z.shape[1] != self.latent_dim:

@@ -128,7 +128,7 @@ def label_layout(points, texts, font, image_size, radius=3, avoid=()):
 def loss_image(history, width=640, height=400):
     """Objective against evaluation: Adam steps, then L-BFGS evaluations (a dashed line between).
 
-    ``history`` is the dict returned by :func:`artcg.gplvm.fit`. The y axis
+    ``history`` is the dict returned by :func:`artcg.gp.fit`. The y axis
     runs from the final value to the 95th percentile, so the first big steps
     do not flatten the rest of the curve.
     """

@@ -97,7 +97,7 @@ def _points(X):
 
 
 def _heights(X, scalp):
-    """(...) heights (:meth:`Scalp.height`) of the points of planes X (3, ...)."""
+    """(...) heights (:meth:`artcg.scalp.Scalp.height`) of the points of planes X (3, ...)."""
     if getattr(scalp, "head", None) is not None:
         return scalp.height(_points(X)).reshape(X.shape[1:])
     d = _from_center(X, scalp)
@@ -192,7 +192,7 @@ def _segment_samples(x):
 
 
 def _sample_heights(X, scalp):
-    """(k, P-1, N) heights (:meth:`Scalp.height`) of the :func:`_samples` of strands, planes X (3, P, N)."""
+    """(k, P-1, N) heights (:meth:`artcg.scalp.Scalp.height`) of the :func:`_samples` of strands, planes X (3, P, N)."""
     if getattr(scalp, "head", None) is not None:
         return _heights(_samples(X), scalp)
     # the sphere: |a + t e| - r from three dots per segment, without making the points

@@ -144,7 +144,7 @@ def train_model(strands, roots, scalp_center, scalp_radius, names, config, progr
 
     Returns
     -------
-    (HairModel, history dict from :func:`artcg.gplvm.fit` of the kept fit, plus
+    (HairModel, history dict from :func:`artcg.gp.fit` of the kept fit, plus
     ``restart_losses``)
     """
     t = config["train"]

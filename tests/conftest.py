@@ -19,6 +19,25 @@ def makehuman():
     return files, MAKEHUMAN_HEAD
 
 
+@pytest.fixture(scope="session")
+def small_run(tmp_path_factory):
+    """A run directory as train.py + export.py leave it (model files and decoder.onnx), trained quickly
+    on a small synthetic set; built once per test run. Also holds the synthetic ``head.obj`` and one of
+    the synthetic hair meshes as ``hair.obj``, and the whole synthetic set in ``meshes/``."""
+    import shutil
+
+    from artcg.model import save_model
+
+    run, model, _ = small_decoder(tmp_path_factory, 6, 2)
+    save_model(model, run)
+    meshes = tmp_path_factory.getbasetemp() / "synth0"  # small_decoder's synthetic set
+    folder = next(p for p in meshes.iterdir() if p.is_dir())
+    shutil.copy(folder / "head.obj", run / "head.obj")
+    shutil.copy(sorted(p for p in folder.glob("*.obj") if p.name != "head.obj")[0], run / "hair.obj")
+    shutil.copytree(folder, run / "meshes")
+    return run
+
+
 def grid_quads(rows, cols, offset=0):
     """Quads of a (rows+1) x (cols+1) vertex grid, row-major vertex ids."""
     idx = offset + np.arange((rows + 1) * (cols + 1)).reshape(rows + 1, cols + 1)

@@ -25,6 +25,7 @@ fail on a 1 % lengthscale change, a wrong kernel and a changed noise floor. Rege
 change to the model (or to the embedded synthetic data) is intended, and say so in the commit.
 """
 
+import argparse
 import contextlib
 import json
 import os
@@ -140,8 +141,12 @@ def compare_fit(model, golden, kind):
     return {k: err[k] for k in tol}, all(err[k] <= tol[k] for k in tol)
 
 
-def main():
-    for kind in MODELS:
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Rewrite tests/golden/ from the recipe: only when a change to the "
+                                             "model or the embedded synthetic data is intended (say so in the commit).")
+    ap.add_argument("--model", choices=MODELS, nargs="+", default=list(MODELS), help="which goldens to rewrite")
+    args = ap.parse_args(argv)
+    for kind in args.model:
         with tempfile.TemporaryDirectory() as tmp:
             model = golden_model(tmp, kind)
         frozen = FROZEN[kind]
