@@ -67,6 +67,9 @@ GRAVITY = 2.0
 # bump when generated hair changes, so cached default data (artcg.dataset.synthetic_dataset) is rebuilt
 VERSION = 3
 KINDS = ("cards", "shell", "shell_cards", "parting_cap", "hanging_sheet", "tube", "braid")
+# constructions kept out of the default mix (KINDS), available by name
+PLAIT_KINDS = ("plait_nape", "plait_crown")
+ALL_KINDS = KINDS + PLAIT_KINDS
 # sheets and tubes keep this far off the head sphere (head radii): enough that their faces, not only their
 # vertices, stay outside it despite the chord sag of quads ~20 degrees across
 MARGIN = 0.02
@@ -84,7 +87,7 @@ class SynthHair:
     faces : (F, 4) quads, or (F, 3) triangles when triangulated
     truth : list of (k, 3) float, ground-truth flow lines, root first
     style : dict, the parameters drawn for the style
-    kind : str, the construction (one of :data:`KINDS`)
+    kind : str, the construction (one of :data:`ALL_KINDS`)
     parts : list of str, per truth polyline the construction it follows
         (``"cards"``, ``"shell"``, ``"parting_cap"``, ``"hanging_sheet"`` or
         ``"tube"``); a tube's truth is its centre line, not mesh vertices
@@ -614,6 +617,129 @@ def _tubes(mesh, style, cuts, center, radius, braid=False):
     return {"tube_rings": n}
 
 
+# ---------------------------------------------------------------- plaits
+
+# a plait's strands round its axis: strand k at ACROSS sin(q) across and DEEP sin(2q) deep (tube radii),
+# q = 2 pi s / wavelength + 2 pi k / 3: with a wavelength of 12-14 radii the strands come 1.6-1.8 radii
+# apart where they cross, so neighbouring tubes touch and sink a little into each other, as a real plait's do
+PLAIT_ACROSS, PLAIT_DEEP = 2.0, 1.4
+PLAIT_RINGS = 24  # rings per repeat of the plait
+
+
+def _plait_style(rng, crown):
+    return {
+        "plait_from": "crown" if crown else "nape",
+        "ring_vertices": int(rng.choice([6, 8])),
+        "tube_radius": float(rng.uniform(0.08, 0.12)),  # head radii, each of the three strands
+        "tube_length": float(rng.uniform(1.8, 3.2)),  # head radii
+        "taper": float(rng.uniform(0.2, 0.4)),
+        "braid_wavelength": float(rng.uniform(12.0, 14.0)),  # strand radii per repeat
+        "tie_polar": float(rng.uniform(18.0, 32.0) if crown else rng.uniform(124.0, 134.0)),  # degrees
+        "tie_azimuth": float(rng.uniform(170.0, 190.0)),
+        "cap_sectors": int(rng.integers(16, 29) if crown else rng.integers(12, 21)),
+        "cap_rows": int(rng.integers(8, 15)),
+        "hairline_front": float(rng.uniform(40.0, 50.0)),  # polar angle of the cap's hairline at the front
+        "hairline_back": float(rng.uniform(112.0, 120.0)),  # ... and at the back (crown)
+        "fan": float(rng.uniform(95.0, 110.0)),  # nape: the cap fans this far (degrees) each way from up
+        "standoff": float(rng.uniform(0.1, 0.3)),  # head radii the gathered hair lifts the plait's foot off the head
+    }
+
+
+def _hairline_reach(g, e1, e2, psi, start, style, back):
+    """Angles (radians) from ``g`` along sectors ``psi`` to the hairline (polar angle ``hairline_front``
+    at the front to ``back`` at the back), at least ``start`` + 20 degrees."""
+    alpha = np.radians(np.arange(0.0, 180.0, 0.25))
+    d = (np.cos(alpha)[:, None, None] * g + np.sin(alpha)[:, None, None]
+         * (np.cos(psi)[None, :, None] * e1 + np.sin(psi)[None, :, None] * e2))  # (A, S, 3)
+    polar = np.degrees(np.arccos(np.clip(d[..., 1], -1, 1)))
+    az = np.arctan2(d[..., 0], d[..., 2])
+    limit = style["hairline_front"] + (back - style["hairline_front"]) * (1 - np.cos(az)) / 2
+    below = (polar > limit) & (alpha[:, None] > start)
+    first = np.where(below.any(0), below.argmax(0), len(alpha) - 1)
+    return np.clip(alpha[first], start + np.radians(20.0), np.radians(160.0))  # not round to g's antipode
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def _plait(mesh, style, cuts, center, radius):
+    """Add a plait: a cap over the head gathered at a tie (the nape or the crown) into three interwoven tubes.
+
+    The cap is a fan of flow lines round the tie point g: sector lines at angles psi round g (a full
+    circle for a crown tie, the upper half-circle for a nape tie), each from the hairline (row 0) to
+    ``tie_angle`` from g (its last row, the tie). A nape cap rises near the tie over the plait's start,
+    whose three ``tube`` strands begin under its last rows; a crown cap's tie ring wraps the foot of the
+    plait, which stands out of it and falls down the back. The strands weave round the plait's axis,
+    touching where they cross.
+    """
+    crown = style["plait_from"] == "crown"
+    M, r0 = style["ring_vertices"], style["tube_radius"] * radius
+    length = style["tube_length"] * radius
+    across, deep = PLAIT_ACROSS * r0, PLAIT_DEEP * r0
+    g = _sphere_dirs(np.radians(style["tie_polar"]), np.radians(style["tie_azimuth"]))
+    up = np.array([0.0, 1.0, 0.0])
+    e1 = _unit(up - (up @ g) * g)  # from g toward the top of the head
+    e2 = np.cross(g, e1)
+    alpha_tie = (across + 1.5 * r0) / radius  # the tie holds the plait's width
+    base = radius * (1 + MARGIN)
+    lift = 0.5 * style["volume"] * radius
+    if crown:  # the plait stands out of the tie ring
+        start = base + lift + 1.2 * r0 + style["standoff"] * radius
+        c0 = center + start * g
+        heading, gravity = g + 0.8 * np.array([0.0, 0.0, -1.0]), 1.5 * GRAVITY
+        tie_radius = start
+    else:  # the plait lies against the head (its strands reach ``deep`` toward it) under the cap's end
+        start = base + r0 + deep + 0.25 * r0 + style["standoff"] * radius
+        a = 1.6 * alpha_tie
+        c0 = center + start * (np.cos(a) * g + np.sin(a) * e1)
+        heading, gravity = DOWN + 0.2 * g, GRAVITY
+        tie_radius = start + deep + r0
+    n = max(12, int(np.ceil(PLAIT_RINGS * length / (style["braid_wavelength"] * r0))))
+    s = np.arange(n + 1) / n
+    r = r0 * (1 - style["taper"] * s)
+    floor = base + r[1:] + deep + 0.25 * r0  # the whole plait stays off the head
+    if crown:  # standing out of the crown first: the floor rises with it
+        floor = np.minimum(floor, start + (floor - start) * np.minimum(1.0, s[1:] * n / 6))
+    axis = np.concatenate([c0[None], _drape(c0[None], heading[None], np.full(1, length / n), n, center,
+                                            floor[:, None], gravity)[:, 0]])
+    # the cap: sector lines from the hairline to the tie
+    S, rows = style["cap_sectors"], style["cap_rows"]
+    fan = np.radians(style["fan"])
+    psi = 2 * np.pi * np.arange(S) / S if crown else np.linspace(-fan, fan, S + 1)
+    back = style["hairline_back"] if crown else style["tie_polar"]
+    reach = _hairline_reach(g, e1, e2, psi, alpha_tie, style, back)
+    if not crown:  # neighbouring lines end near each other: the short ones beside the nape reach round the sides
+        for order in (slice(None), slice(None, None, -1)):
+            r_ = reach[order]
+            for j in range(1, len(r_)):
+                r_[j] = max(r_[j], r_[j - 1] - np.radians(12.0))
+    u = np.arange(rows + 1) / rows
+    alpha = reach[None] + u[:, None] * (alpha_tie - reach[None])  # (rows + 1, sectors)
+    d = (np.cos(alpha)[..., None] * g + np.sin(alpha)[..., None]
+         * (np.cos(psi)[None, :, None] * e1 + np.sin(psi)[None, :, None] * e2))
+    if crown:
+        rise = _smoothstep((u - 0.6) / 0.4)[:, None]
+    else:  # over the plait's start (1.6 tie angles up) the cap is at its full height
+        # (short lines from the sides of the nape start on the scalp too)
+        rise = _smoothstep((4.0 * alpha_tie - alpha) / (1.8 * alpha_tie)) * _smoothstep(u / 0.5)[:, None]
+    rad = base + lift * (1 - rise) + (tie_radius - base) * rise
+    grid = _outward(center + rad[..., None] * d, center, wrap=crown)
+    v, q, _, _ = _grid_mesh(grid, wrap=crown, cut_rows=_cut_rows(cuts, len(grid), 0.5))
+    mesh.add(v, q)
+    mesh.add_truth((grid[:, j] for j in range(grid.shape[1])), "plait_cap")
+    # the three strands
+    hint = np.cross(up, g)  # across the back of the head
+    _, uu, vv = _frames(axis, hint)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(axis, axis=0), axis=1))])
+    for strand in range(3):
+        ph = 2 * np.pi * (arc / (style["braid_wavelength"] * r0) + strand / 3)
+        cs = axis + across * np.sin(ph)[:, None] * uu + deep * np.sin(2 * ph)[:, None] * vv
+        _tube(mesh, cs, r, M, cuts, hint)
+    return {"tube_rings": n, "tie": g.tolist(), "tie_angle": float(np.degrees(alpha_tie))}
+
+
 # ---------------------------------------------------------------- sets
 
 
@@ -644,8 +770,11 @@ def _build(kind, style, rng, cuts, center, radius):
     elif kind in ("tube", "braid"):
         extra.update(_tube_style(rng, kind == "braid"))
         extra.update(_tubes(mesh, {**style, **extra}, cuts, center, radius, kind == "braid"))
+    elif kind in PLAIT_KINDS:
+        extra.update(_plait_style(rng, kind == "plait_crown"))
+        extra.update(_plait(mesh, {**style, **extra}, cuts, center, radius))
     else:
-        raise ValueError(f"unknown synthetic hair kind {kind!r}; choose from {', '.join(KINDS)}")
+        raise ValueError(f"unknown synthetic hair kind {kind!r}; choose from {', '.join(ALL_KINDS)}")
     return mesh, extra
 
 
@@ -666,7 +795,7 @@ def generate(count, seed=0, triangulate=False, split_cards=False, center=HEAD_CE
         one half. The truth polylines stay whole.
     center : (3,) float, radius : float
         The head sphere, metres.
-    kinds : sequence of str, from :data:`KINDS`
+    kinds : sequence of str, from :data:`ALL_KINDS`
         Constructions; style ``k`` uses ``kinds[k % len(kinds)]``. The default
         ``("cards",)`` gives exactly the set of earlier versions.
 
@@ -675,9 +804,9 @@ def generate(count, seed=0, triangulate=False, split_cards=False, center=HEAD_CE
     list of SynthHair
     """
     kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
-    bad = [k for k in kinds if k not in KINDS]
+    bad = [k for k in kinds if k not in ALL_KINDS]
     if not kinds or bad:
-        raise ValueError(f"unknown synthetic hair kinds {bad}; choose from {', '.join(KINDS)}")
+        raise ValueError(f"unknown synthetic hair kinds {bad}; choose from {', '.join(ALL_KINDS)}")
     center = np.asarray(center, np.float64)
     out = []
     for k in range(count):
@@ -754,7 +883,7 @@ def load_truth(path):
 
 
 def truth_kind(path):
-    """The construction (one of :data:`KINDS`) of a synthetic mesh, from its NAME.truth.npz.
+    """The construction (one of :data:`ALL_KINDS`) of a synthetic mesh, from its NAME.truth.npz.
 
     Files written before constructions were recorded hold cards: ``"cards"``.
     """

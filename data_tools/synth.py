@@ -1,7 +1,7 @@
 """Write synthetic hair meshes with ground-truth guide strands.
 
     python data_tools/synth.py --out DIR --count N --seed K [--triangulate] [--split-cards]
-        [--kinds cards shell shell_cards parting_cap hanging_sheet tube braid]
+        [--kinds cards shell shell_cards parting_cap hanging_sheet tube braid plait_nape plait_crown]
 
 Writes DIR/NAME.obj, DIR/NAME.truth.npz (ground-truth polylines, the style's
 construction and each polyline's part) and DIR/head.obj (the head sphere,
@@ -15,7 +15,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from artcg.files import InputError, check_output  # noqa: E402
-from artcg.synth import KINDS, write_set  # noqa: E402
+from artcg.synth import ALL_KINDS, write_set  # noqa: E402
 
 MAX_COUNT = 10000
 
@@ -28,8 +28,8 @@ def main(argv=None):
     ap.add_argument("--triangulate", action="store_true", help="random diagonal per quad")
     ap.add_argument("--split-cards", action="store_true",
                     help="cut some cards, sheets and tubes into a rooted and a floating piece")
-    ap.add_argument("--kinds", nargs="+", choices=KINDS, default=["cards"], metavar="KIND",
-                    help=f"constructions, taking turns over the styles: {', '.join(KINDS)} (default: cards)")
+    ap.add_argument("--kinds", nargs="+", choices=ALL_KINDS, default=["cards"], metavar="KIND",
+                    help=f"constructions, taking turns over the styles: {', '.join(ALL_KINDS)} (default: cards)")
     args = ap.parse_args(argv)
     if not 1 <= args.count <= MAX_COUNT:
         ap.error(f"--count must be in [1, {MAX_COUNT}]")

@@ -10,7 +10,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from artcg.synth import (HEAD_CENTER, HEAD_RADIUS, KINDS, generate, load_truth, truth_kind, truth_parts,
+from artcg.synth import (ALL_KINDS, HEAD_CENTER, HEAD_RADIUS, KINDS, PLAIT_KINDS, generate, load_truth, truth_kind, truth_parts,
                          write_set)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -104,6 +104,45 @@ def test_mixed_kinds_take_turns_and_keep_each_kinds_hair():
         assert np.array_equal(h.vertices, (shells if k % 2 == 0 else tubes)[k].vertices)
 
 
+def test_plaits_are_kept_out_of_the_default_mix():
+    assert not set(PLAIT_KINDS) & set(KINDS) and ALL_KINDS == KINDS + PLAIT_KINDS
+    assert [h.kind for h in generate(2, 1, kinds=PLAIT_KINDS)] == list(PLAIT_KINDS)
+
+
+def test_plaits_are_a_cap_and_three_interwoven_tubes_from_its_tie():
+    for kind in PLAIT_KINDS:
+        for h in hairs(kind):
+            assert h.parts.count("tube") == 3 and set(h.parts) == {"plait_cap", "tube"}, h.name
+            V = len(h.vertices)
+            assert components(V, h.faces)[0] == 4  # the cap and three separate tubes
+            cap = [t for t, p in zip(h.truth, h.parts) if p == "plait_cap"]
+            tubes = tube_lines(h)
+            r = h.style["tube_radius"] * R
+            # interwoven: the strands cross, coming nearer than two radii (touching, sinking a little
+            # into each other), but stay apart by more than one radius
+            for i in range(3):
+                for j in range(i + 1, 3):
+                    gap = cKDTree(tubes[i]).query(tubes[j])[0].min()
+                    assert 1.2 * r < gap < 2 * r, (h.name, gap / r)
+            # each crosses from one side of the plait to the other, again and again
+            axis = np.mean(tubes, axis=0)
+            side = np.cross(np.diff(axis, axis=0), axis[1:] - C)  # across the plait
+            for t in tubes:
+                s_ = np.sign(np.einsum("ij,ij->i", t[1:] - axis[1:], side))
+                assert (np.diff(s_[s_ != 0]) != 0).sum() >= 2, h.name
+            # the cap runs from the hairline on the scalp to the tie, where the tubes start
+            ends = np.array([c[-1] for c in cap])
+            assert all(sphere_distance(c[0]) <= sphere_distance(c).min() + 1e-12 for c in cap), h.name
+            assert np.mean([sphere_distance(c[0]) < 0.1 * R for c in cap]) > 0.8, h.name
+            starts = np.array([t[0] for t in tubes])
+            assert np.linalg.norm(starts.mean(0) - ends.mean(0)) < R, h.name
+            below = tubes[0][-1][1] < tubes[0][0][1] - 0.5 * R  # hanging down
+            assert below, h.name
+            if kind == "plait_crown":
+                polar = np.degrees(np.arccos(((starts.mean(0) - C) / np.linalg.norm(starts.mean(0) - C))[1]))
+                assert polar < 40, h.name
+
+
 def test_unknown_kind_is_an_error():
     with pytest.raises(ValueError, match="unknown"):
         generate(1, kinds=("cards", "wig"))
@@ -115,7 +154,7 @@ def test_unknown_kind_is_an_error():
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ALL_KINDS)
 def test_faces_are_quads_or_triangles_and_valid(kind, variant):
     for h in hairs(kind, variant):
         assert h.kind == kind and len(h.parts) == len(h.truth) > 0
@@ -136,7 +175,7 @@ def test_faces_are_quads_or_triangles_and_valid(kind, variant):
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ALL_KINDS)
 def test_hair_stays_outside_the_head(kind, variant):
     for h in hairs(kind, variant):
         assert sphere_distance(h.vertices).min() > 0.01 * R, h.name
@@ -162,14 +201,14 @@ def test_sheets_face_away_from_the_head_and_tubes_from_their_axis(kind):
             assert (np.einsum("ij,ij->i", n, mid - C)[sheet] > 0).all(), h.name
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ALL_KINDS)
 def test_no_duplicated_vertices(kind):
     for h in hairs(kind):
         assert len(np.unique(h.vertices.round(9), axis=0)) == len(h.vertices), h.name
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ALL_KINDS)
 def test_truth_lies_on_the_mesh(kind, variant):
     for h in hairs(kind, variant):
         tree = cKDTree(h.vertices)
@@ -183,7 +222,8 @@ def test_truth_lies_on_the_mesh(kind, variant):
                 assert all(tuple(sorted(e)) in edges for e in zip(ids[:-1], ids[1:])), h.name
         M = h.style.get("ring_vertices")
         unique = np.unique(h.vertices, axis=0)  # a cut ring is doubled
-        for line in tube_lines(h):
+        for line in tube_lines(h) if kind not in PLAIT_KINDS else []:  # (a plait's strands touch: its
+            # nearest vertices need not be its own ring; see test_plaits_are_a_cap_and_three_interwoven_tubes)
             # a centre line: its ring's M vertices all at the tube radius round it, centred on it
             d, i = cKDTree(unique).query(line, k=M)
             assert np.allclose(unique[i].mean(1), line, rtol=0, atol=1e-12), h.name
@@ -340,7 +380,7 @@ def test_shell_cards_mix_a_shell_with_cards():
 # ---------------------------------------------------------------- options
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ALL_KINDS)
 def test_triangulated_and_split_sets_keep_the_hair(kind):
     plain, tri, split = hairs(kind), hairs(kind, "tri"), hairs(kind, "split")
     more = 0
