@@ -45,6 +45,22 @@ Constructions (:data:`KINDS`):
     One plait from the back or two pigtail plaits, each of three ``tube``
     strands interwoven round a hanging axis. Truth: each strand's centre line.
 
+Kept out of the default mix, by name only (:data:`PLAIT_KINDS`; :data:`ALL_KINDS` holds every kind):
+
+``plait_nape``
+    A real plait: a quad cap over the head, a fan of lines round a tie low
+    at the back (the nape), each from the hairline to the tie, rising there
+    over the foot of a plait of three closed ``tube`` strands that start
+    under its last rows, stand a little off the head and weave round a
+    hanging axis, touching and sinking a little into each other where they
+    cross (1.6-1.8 strand radii apart). Truth: the cap's lines, hairline
+    first (part ``"plait_cap"``), and each strand's centre line (``"tube"``).
+``plait_crown``
+    The same gathered at the crown: the cap closed round the head, its last
+    ring round the foot of the plait, which stands out of it and falls down
+    the back. The cap's hair runs up to the tie, against the scalp's flow
+    potential.
+
 Style ``k`` of a set uses ``kinds[k % len(kinds)]``; its hair depends only on
 the seed, ``k`` and the kind, so a mixed set holds the same hair as the
 single-kind sets it mixes.
@@ -89,8 +105,8 @@ class SynthHair:
     style : dict, the parameters drawn for the style
     kind : str, the construction (one of :data:`ALL_KINDS`)
     parts : list of str, per truth polyline the construction it follows
-        (``"cards"``, ``"shell"``, ``"parting_cap"``, ``"hanging_sheet"`` or
-        ``"tube"``); a tube's truth is its centre line, not mesh vertices
+        (``"cards"``, ``"shell"``, ``"parting_cap"``, ``"hanging_sheet"``,
+        ``"plait_cap"`` or ``"tube"``); a tube's truth is its centre line, not mesh vertices
     """
 
     name: str
