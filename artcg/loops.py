@@ -40,6 +40,10 @@ _LOCALITY = 1e-3
 # that turns by more (a sheet folded under at its hem, a line over the crown) is cut there;
 # smaller wiggles are curls, or hair from a side parting passing over the crown
 TURN = 0.4
+# a closed edge loop counts this much of its range of potential: hoops round a tie tilted off the crown
+# (a cap gathered into a plait or a ponytail) span about as much potential as the hair running to the tie,
+# while hair seldom runs round a loop; a loop over the crown that is hair still counts
+CLOSED_WEIGHT = 0.5
 # barycentric slack of a ray-quad hit (a ray through a shared vertex or edge hits), and the relative
 # difference in distance under which two hits of one ray are the same layer
 EDGE_SLACK = 1e-9
@@ -175,9 +179,10 @@ def flow_family(grid, potential_values):
     """
     q, h = grid.quads, potential_values
     spread = np.zeros(len(grid.edges))
-    for verts, _, ids in _trace(grid, np.ones(len(grid.edges), bool)):
-        # a loop of one edge (across a card) is weaker evidence than a loop of many
-        spread[ids] = np.ptp(h[verts]) * len(ids) / (len(ids) + 1.0)
+    for verts, closed, ids in _trace(grid, np.ones(len(grid.edges), bool)):
+        # a loop of one edge (across a card) is weaker evidence than a loop of many, a closed loop than
+        # an open one (CLOSED_WEIGHT)
+        spread[ids] = np.ptp(h[verts]) * len(ids) / (len(ids) + 1.0) * (CLOSED_WEIGHT if closed else 1.0)
     ra = spread[grid.side_edge[:, 0]] + spread[grid.side_edge[:, 2]]
     rb = spread[grid.side_edge[:, 1]] + spread[grid.side_edge[:, 3]]
     pref = (ra - rb) / np.maximum(ra + rb, 1e-300)

@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 @dataclass
 class RepairReport:
     rooted: int = 0  # strands whose root lies near the scalp
+    reversed: int = 0  # of those, strands rooted at their far end (hair gathered up off the head)
     attached: int = 0  # floating segments joined to a rooted strand
     discarded_floating: int = 0
     dropped_short: int = 0
@@ -29,7 +30,10 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
     """Repair operator: root, attach floating segments, drop short strands.
 
     A strand is *rooted* when its first point lies within ``root_vicinity``
-    of the scalp. A floating strand whose nearer end lies within
+    of the scalp, or when only its last point does (it is then reversed: hair
+    gathered up off the head to a tie, whose lowest flow potential is at the
+    tie, grows from the scalp; a piece continuing another strand is not). A
+    floating strand whose nearer end lies within
     ``attach_vicinity`` of a rooted strand's tip is appended to it (reversed
     if its far end was the near one); this repeats until nothing more
     attaches, so chains of segments grow tip by tip. The rest is discarded,
@@ -76,6 +80,14 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
             if end == 1:  # its far end touches a tip: it runs the other way
                 strands = [s[::-1] if h else s for s, h in zip(strands, hit)]
             continues |= hit
+    # hair gathered up off the head (a cap tied at the crown into a plait or a ponytail) has its lowest
+    # flow potential at the tie, off the scalp, and its roots at the far end, on it: such a strand, not
+    # the continuation of another, grows from that end
+    d_tip = scalp_distance(tips) if n else np.zeros(0)
+    grows_back = (d_start > root_vicinity) & (d_tip <= root_vicinity) & ~continues
+    strands = [s[::-1] if g else s for s, g in zip(strands, grows_back)]
+    d_start = np.where(grows_back, d_tip, d_start)
+    report.reversed = int(grows_back.sum())
     rooted, floating = [], []
     for s, ds, cont in zip(strands, d_start, continues):
         (rooted if ds <= root_vicinity and not cont else floating).append(s)
