@@ -21,7 +21,7 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
 from artcg.decoder import ExportError, export  # noqa: E402
-from artcg.files import InputError, check_output  # noqa: E402
+from artcg.files import InputError, check_output, recover_run  # noqa: E402
 from artcg.model import RUN_FILES, load_model  # noqa: E402
 
 
@@ -44,6 +44,7 @@ def main(argv=None):
                     help="max strand error allowed, scalp radii (0-1; 0 demands exact parity)")
     args = ap.parse_args(argv)
     out = args.out or os.path.join(args.run_dir, "decoder.onnx")
+    recover_run(args.run_dir)  # the run a killed train.py moved aside comes back first
     try:
         model = load_model(args.run_dir)
         run_files = {os.path.realpath(os.path.join(args.run_dir, f)) for f in RUN_FILES}

@@ -17,7 +17,6 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -31,7 +30,8 @@ from artcg.dataset import (MESH_EXTENSIONS, TIME_LIMIT, describe, extract, load_
 from artcg.evaluate import leave_one_out, reconstruction  # noqa: E402
 from artcg.gp import GPLVMError  # noqa: E402
 from artcg.kernels import make_kernel  # noqa: E402
-from artcg.files import InputError, check_output, save_png, write_json  # noqa: E402
+from artcg.files import (InputError, OLD_TAG, TMP_TAG, check_output, recover_run, run_folder,  # noqa: E402
+                         save_png, unlock_folder, write_json)
 from artcg.model import RUN_FILES, save_model  # noqa: E402
 from artcg.training import check_training_data, train_model  # noqa: E402
 from artcg.plots import loss_image, manifold_image  # noqa: E402
@@ -73,29 +73,6 @@ def fail(msg):
 EXPORT_PREFIX = "decoder"  # export.py's decoder.onnx and its images: they belong to the old model
 
 
-def clean_stale(out):
-    """Remove what a train.py killed in its write phase left beside ``out``; returns a message or "".
-
-    A killed swap can leave the previous run in ``.<name>.old-*/run`` with no ``out``:
-    it is moved back. Temporary ``.<name>.tmp-*`` folders are half-written runs: removed.
-    """
-    parent, name = os.path.dirname(out), os.path.basename(out)
-    if not os.path.isdir(parent):
-        return ""
-    said = []
-    for entry in sorted(os.listdir(parent)):
-        path = os.path.join(parent, entry)
-        if entry.startswith(f".{name}.old-") and os.path.isdir(path):
-            if not os.path.exists(out) and os.path.isdir(os.path.join(path, "run")):
-                os.replace(os.path.join(path, "run"), out)
-                said.append(f"restored {out} from an interrupted run")
-            shutil.rmtree(path, ignore_errors=True)
-        elif entry.startswith(f".{name}.tmp-") and os.path.isdir(path):
-            shutil.rmtree(path, ignore_errors=True)
-            said.append(f"removed {path}, left by an interrupted run")
-    return "; ".join(said)
-
-
 def main(argv=None):
     args = parse_args(argv)
     t_start = time.perf_counter()
@@ -126,9 +103,7 @@ def main(argv=None):
                      what="run directory")
     except InputError as exc:
         return fail(exc)
-    restored = clean_stale(out)
-    if restored:
-        print(restored, file=sys.stderr)
+    recover_run(out)  # what a killed train.py left: the previous run moved back, half-written runs removed
     # a retrain replaces the run's own files; anything else there (the explorer's activity.jsonl, notes)
     # is the user's: refuse to touch it unless --force, which carries it over into the new run
     user_files = sorted(f for f in (os.listdir(out) if os.path.isdir(out) else [])
@@ -201,12 +176,12 @@ def main(argv=None):
 
     # 6. Write the run directory under a temporary name, then rename it into place.
     parent = os.path.dirname(out)
-    try:
+    try:  # locked while this process lives: other commands' recover_run leaves it alone
         os.makedirs(parent, exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.tmp-", dir=parent)
+        tmp, tmp_lock = run_folder(out, TMP_TAG)
     except OSError as exc:
         return fail(f"{out}: cannot write the run directory ({exc.strerror or exc})")
-    old = None
+    old = old_lock = None
     try:
         save_png(manifold_image(model), os.path.join(tmp, "manifold.png"))
         save_png(loss_image(history), os.path.join(tmp, "loss.png"))
@@ -228,7 +203,7 @@ def main(argv=None):
         for f in user_files:  # --force: the user's files move into the new run
             os.replace(os.path.join(out, f), os.path.join(tmp, f))
         if os.path.exists(out):
-            old = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.old-", dir=parent)
+            old, old_lock = run_folder(out, OLD_TAG)
             os.replace(out, os.path.join(old, "run"))
         os.replace(tmp, out)
         if old:
@@ -245,6 +220,9 @@ def main(argv=None):
             return fail(f"{out}: cannot write the run directory ({exc.strerror or exc}); the previous run, "
                         "if any, is unchanged")
         raise
+    finally:
+        unlock_folder(tmp_lock)
+        unlock_folder(old_lock)
     print(f"wrote {out}: model.npz, model.json, metrics.json, manifold.png, loss.png "
           f"(train error {recon.mean() / radius:.4f} scalp radii)")
     print(json.dumps({"nll": metrics["nll"], "loo_radii": (loo or {}).get("mean_radii")}))

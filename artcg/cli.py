@@ -274,6 +274,8 @@ def main(argv=None):
     args = ap.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     from .serve import ServeError
     from .generate import LikelihoodError
+    from .files import recover_run
+    recover_run(getattr(args, "model", None) or getattr(args, "run_dir", None))  # what a killed train.py left
     try:
         return args.run(args)
     except (InputError, LikelihoodError, ServeError, ValueError) as exc:

@@ -36,7 +36,7 @@ import torch
 
 from . import __version__
 from .config import checked, config_json, resolved
-from .files import InputError, atomic_savez, read_npz, write_json
+from .files import InputError, atomic_savez, read_npz, recover_run, write_json
 from .gp import GPLVMError, LatentGP, Posterior, project
 from .gplvm import GPLVM
 from .kernels import Sum, make_kernel
@@ -240,6 +240,7 @@ def load_model(run_dir):
     HairModel
     """
     run_dir = os.fspath(run_dir)
+    recover_run(run_dir)  # a train.py killed mid-swap left the run in .NAME.old-*/run: it is moved back
     if not os.path.exists(run_dir):
         raise InputError(f"{run_dir}: no such run directory; train one with python train.py")
     if not os.path.isdir(run_dir):

@@ -31,7 +31,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import numpy as np
 
 from . import activity
-from .files import InputError
+from .files import InputError, recover_run
 
 WEB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "web")
 VENDOR = os.path.join(WEB, "static", "vendor")
@@ -67,6 +67,7 @@ def png_beside(onnx, path, what):
 def resolve_model(path):
     """(decoder.onnx path, run directory) for a run directory or a decoder file."""
     path = os.path.abspath(os.fspath(path))
+    recover_run(path)  # the run a killed train.py moved aside comes back first
     if os.path.isdir(path):
         onnx = os.path.join(path, "decoder.onnx")
         if not os.path.isfile(onnx):
