@@ -42,8 +42,9 @@ _LOCALITY = 1e-3
 TURN = 0.4
 # a closed edge loop counts this much of its range of potential: hoops round a tie tilted off the crown
 # (a cap gathered into a plait or a ponytail) span about as much potential as the hair running to the tie,
-# while hair seldom runs round a loop; a loop over the crown that is hair still counts
-CLOSED_WEIGHT = 0.5
+# while hair seldom runs round a loop; a loop over the crown that is hair still counts (0.5 left a cap tied
+# 32 degrees off the crown as hoops; MakeHuman as at 0.5 or better)
+CLOSED_WEIGHT = 0.25
 # barycentric slack of a ray-quad hit (a ray through a shared vertex or edge hits), and the relative
 # difference in distance under which two hits of one ray are the same layer
 EDGE_SLACK = 1e-9
