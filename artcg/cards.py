@@ -14,7 +14,6 @@ bow-ties, and vertex normals come from the quads' winding. The material
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -546,66 +545,3 @@ def cards_from_config(strands, scalp_center, scalp_radius, cfg):
     c = cfg["cards"]
     return hair_cards(strands, scalp_center, scalp_radius, c["width"], c["tip"], c["profile"], c["segments"] or None,
                       c["crossed"], cfg["repair"]["min_length"], c["v_scale"])
-
-
-CARD_FORMATS = (".obj", ".glb", ".gltf", ".ply")
-
-
-def write_cards(cards, path, material=None):
-    """Write cards, atomically, with the hair material when given (:class:`artcg.material.HairMaterial`).
-
-    * ``.glb`` / ``.gltf``: a glTF PBR material (base colour texture with alpha,
-      ``alphaMode`` MASK or BLEND, double-sided); a ``.gltf`` is one file with
-      its buffers and texture embedded.
-    * ``.obj``: quads, UVs and normals kept; with a material also ``<stem>.mtl``
-      and the texture ``<stem>_hair.png`` beside it (written first, so the OBJ
-      never names a file that is not there yet).
-    * ``.ply``: triangles with UVs (s, t) and vertex normals.
-    """
-    from .files import atomic_write
-
-    path = os.fspath(path)
-    ext = os.path.splitext(path)[1].lower()
-    if ext not in CARD_FORMATS:
-        raise ValueError(f"{path}: unknown card format {ext!r}; use {', '.join(CARD_FORMATS)}")
-    if ext == ".obj":
-        stem = os.path.splitext(os.path.basename(path))[0]
-        head = b"# artcg hair cards\n"
-        if material is not None:
-            folder = os.path.dirname(os.path.abspath(path))
-            png, mtl = f"{stem}_hair.png", f"{stem}.mtl"
-            atomic_write(os.path.join(folder, png), lambda f: material.texture.save(f, format="PNG"), ".png")
-            atomic_write(os.path.join(folder, mtl), lambda f: f.write(_mtl(material, png).encode()), ".mtl")
-            head += f"mtllib {mtl}\nusemtl artcg_hair\n".encode()
-
-        def write(f):
-            f.write(head)
-            f.write("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in cards.vertices).encode())
-            f.write("".join(f"vt {u:.6f} {v:.6f}\n" for u, v in cards.uv).encode())
-            f.write("".join(f"vn {x:.5f} {y:.5f} {z:.5f}\n" for x, y, z in cards.normals).encode())
-            f.write("".join("f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in q) + "\n"
-                            for q in cards.quads).encode())
-        atomic_write(path, write, ext)
-        return
-    mesh = cards.to_trimesh(material)
-    if ext == ".gltf":
-        import trimesh
-
-        # one self-contained file (buffers and texture as data URIs): one atomic write, nothing beside it
-        data = trimesh.exchange.gltf.export_gltf(trimesh.Scene(mesh), include_normals=True,
-                                                 embed_buffers=True)["model.gltf"]
-    elif ext == ".glb":
-        data = mesh.export(file_type="glb", include_normals=True)
-    else:
-        data = mesh.export(file_type="ply", vertex_normal=True)
-    atomic_write(path, lambda f: f.write(data if isinstance(data, bytes) else data.encode()), ext)
-
-
-def _mtl(material, png):
-    """A Wavefront material: diffuse colour and map with the texture's alpha as dissolve (``map_d``)."""
-    r, g, b = (0.5 * (x + y) for x, y in zip(material.color, material.tip_color))
-    return (f"# artcg hair material ({material.alpha_mode} alpha, cutoff {material.alpha_cutoff:g}; "
-            "double-sided: turn off back-face culling)\n"
-            f"newmtl artcg_hair\nKa 0 0 0\nKd {r:.4f} {g:.4f} {b:.4f}\nKs 0.04 0.04 0.04\n"
-            f"Ns {max(1.0, (1.0 - material.roughness) * 200):.1f}\nd 1\nillum 2\n"
-            f"map_Kd {png}\nmap_d {png}\n")

@@ -83,22 +83,21 @@ def _config(source, args):
 
 
 def cmd_generate(args):
-    from .cards import CARD_FORMATS, write_cards
-    from .generate import Source, generate
-    from .material import hair_material
+    from .generate import Source
+    from .generator import Generator
     from .scalp import reference_head
+    from .writers import FORMATS
 
-    check_output(args.out, CARD_FORMATS, "hair cards")  # both outputs before any work, so none is half done
+    check_output(args.out, tuple(FORMATS), "hair file")  # both outputs before any work, so none is half done
     if args.strands:
         check_output(args.strands, (".npz",), "strands file")
     source = Source(args.model)
     cfg = _config(source, args)
-    hair = generate(source, args.latent, reference_head(args.head, cfg), args.min_likelihood, cfg)
-    write_cards(hair.cards, args.out, hair_material(cfg["cards"]))
+    generator = Generator(source, cfg, reference_head(args.head, cfg))
+    hair = generator.cards(args.latent, args.min_likelihood)
+    generator.write(hair, args.out)
     if args.strands:
-        from .files import atomic_savez
-        atomic_savez(args.strands, strands=hair.strands.astype(np.float32), latent=hair.latent,
-                     likelihood=np.float64(hair.likelihood))
+        generator.write(hair, args.strands)
     c = hair.cards
     print(f"latent {np.round(hair.latent, 4).tolist()}: likelihood {hair.likelihood:.3f}; "
           f"{len(np.unique(c.strand))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; "
@@ -111,10 +110,10 @@ def cmd_generate(args):
 
 def cmd_preview(args):
     from .files import save_png
-    from .generate import Source, configured_cards
+    from .generate import Source
+    from .generator import Generator
     from .preview import preview_points, preview_sheet
-    from .scalp import Scalp, reference_head
-    from .scalp_repair import push_outside
+    from .scalp import reference_head
 
     check_output(args.out, (".png",), "preview sheet")
     source = Source(args.model)
@@ -124,14 +123,13 @@ def cmd_preview(args):
     if len(latent) < wanted:
         print(f"the likelihood has {len(latent)} separate peaks, fewer than the {wanted} asked for: "
               f"previewing all {len(latent)}", file=sys.stderr)
-    strands, _, likelihood = source.decode(latent)
-    scalp = Scalp(source.scalp_center, source.scalp_radius, reference_head(args.head, cfg))
-    strands, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
-    cards = [configured_cards(s, source, cfg) for s in strands]
-    sheet, _ = preview_sheet(source, source.manifold_image(), uv, likelihood, cards, scalp.head, args.thumb,
-                             args.grid)
+    generator = Generator(source, cfg, reference_head(args.head, cfg))
+    hairs = [generator.cards(z, min_likelihood=0.0) for z in latent]  # a preview shows every point
+    likelihood = np.array([h.likelihood for h in hairs])
+    sheet, _ = preview_sheet(source, source.manifold_image(), uv, likelihood, [h.cards for h in hairs],
+                             generator.scalp.head, args.thumb, args.grid)
     save_png(sheet, args.out)
-    print(f"wrote {args.out}: manifold ({source.manifold.size} px) and {len(cards)} previews at the {args.at} "
+    print(f"wrote {args.out}: manifold ({source.manifold.size} px) and {len(hairs)} previews at the {args.at} "
           f"points, likelihood {likelihood.min():.2f} .. {likelihood.max():.2f}")
     return 0
 
@@ -227,10 +225,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="artcg", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
-    g = sub.add_parser("generate", help="latent point -> hair cards (OBJ keeps quads; GLB, glTF, PLY)")
+    from .writers import formats_table
+
+    g = sub.add_parser("generate", help="latent point -> hair cards (OBJ keeps quads; GLB, glTF, PLY)",
+                       epilog="output formats (--out, by suffix):\n" + formats_table(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     g.add_argument("model", help="run directory or decoder.onnx")
     g.add_argument("--latent", type=float, nargs="+", required=True, help="latent coordinates (q numbers)")
-    g.add_argument("--out", required=True, help="hair.obj, hair.glb, hair.gltf or hair.ply")
+    g.add_argument("--out", required=True, help="the file to write; its suffix picks the format (below)")
     g.add_argument("--head", help="reference head mesh: scalp repair tests against its surface")
     g.add_argument("--min-likelihood", type=float, help="refuse latents below this normalised likelihood")
     g.add_argument("--strands", help="also write the repaired strands to this .npz")
@@ -273,7 +275,7 @@ def main(argv=None):
 
     args = ap.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     from .serve import ServeError
-    from .generate import LikelihoodError
+    from .generator import LikelihoodError
     from .files import recover_run
     recover_run(getattr(args, "model", None) or getattr(args, "run_dir", None))  # what a killed train.py left
     try:

@@ -67,20 +67,14 @@ def choose_targets(source, n, seed=0, grid=64, min_likelihood=TARGET_MIN_LIKELIH
             for k in range(len(chosen))]
 
 
-def target_image(source, latent, head=None, size=256, views=("front", "side")):
-    """The render of a target: decoded, scalp-repaired and carded as ``artcg generate`` does (PIL image)."""
-    from .generate import configured_cards
+def target_image(generator, latent, size=256, views=("front", "side")):
+    """The render of a target: made by the hosts' one generator (:class:`artcg.generator.Generator`), as
+    ``artcg generate`` makes it, and framed on its head (PIL image)."""
     from .preview import MIN_HEAD
     from .render import framing_window, render
-    from .scalp import Scalp
-    from .scalp_repair import push_outside
 
-    cfg = source.config
-    strands = source.decode(np.asarray([latent], np.float64))[0][0]
-    scalp = Scalp(source.scalp_center, source.scalp_radius, head)
-    repaired, _ = push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
-    cards = configured_cards(repaired, source, cfg)
-    c, r = source.scalp_center, source.scalp_radius
+    cards = generator.cards(latent, min_likelihood=0.0).cards  # a target is shown whatever its likelihood
+    c, r, head = generator.scalp.center, generator.scalp.radius, generator.scalp.head
     windows = {v: framing_window(v, c, r, cards=cards, head=head, min_head=MIN_HEAD) for v in views}
     return render(c, r, cards=cards, head=head, size=size, views=views, windows=windows)
 

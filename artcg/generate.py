@@ -1,27 +1,17 @@
-"""Generation: latent point -> strands (decoder) -> likelihood check -> scalp repair -> hair cards.
-
-``open_model`` accepts a run directory (the torch model; exact gradients for
-projection) or a ``decoder.onnx`` (onnxruntime only), and gives both the same
-interface, so the ``artcg`` command and hosts work with either.
+"""A model to generate from, whatever its file: :class:`Source` opens a run directory (the torch
+model; exact gradients for projection) or a ``decoder.onnx`` (onnxruntime only) behind one interface
+(``decode``, ``project``, the manifold and the metadata hosts need), so the ``artcg`` command and
+hosts work with either. Hair itself is made by :class:`artcg.generator.Generator`.
 """
 
 from __future__ import annotations
 
 import os
-import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from .cards import Cards, cards_from_config
 from .config import checked, resolved
 from .files import InputError
-from .scalp import Scalp
-from .scalp_repair import push_outside
-
-
-class LikelihoodError(ValueError):
-    """A latent point is outside what the model learned (likelihood below the threshold)."""
 
 
 class Source:
@@ -110,61 +100,3 @@ def _project_onnx(source, strands, starts=3):
         out.append(best.x)
     latent = np.array(out)
     return latent, source.decode(latent)[2]
-
-
-@dataclass
-class Hair:
-    """One generated hairstyle."""
-
-    latent: np.ndarray      # (q,)
-    strands: np.ndarray     # (S, P, 3) mesh units, after scalp repair
-    likelihood: float
-    variance: float
-    repair: dict            # inside_before / inside_after fractions
-    cards: Cards
-    seconds: dict
-
-
-def configured_cards(strands, source, cfg):
-    """Hair cards for strands (S, P, 3) with the ``cards`` table of a resolved config."""
-    return cards_from_config(strands, source.scalp_center, source.scalp_radius, cfg)
-
-
-def generate(source, latent, head=None, min_likelihood=None, config=None):
-    """Decode one latent point into strands and hair cards.
-
-    Parameters
-    ----------
-    source : Source
-    latent : (q,) array
-    head : trimesh.Trimesh, optional
-        Reference head in artcg's frame: scalp repair then tests against its surface.
-    min_likelihood : float, optional
-        Refuse latents whose normalised likelihood is below this (default: the
-        config's ``generate.min_likelihood``).
-    config : dict, optional
-        Resolved config for ``cards`` and ``generate`` (default: the model's).
-
-    Raises
-    ------
-    LikelihoodError when the likelihood is below ``min_likelihood``.
-    """
-    cfg = config or source.config
-    g = cfg["generate"]
-    threshold = g["min_likelihood"] if min_likelihood is None else min_likelihood
-    z = np.asarray(latent, np.float64).reshape(-1)
-    if len(z) != source.latent_dim:
-        raise ValueError(f"the model has a {source.latent_dim}-D latent space; got {len(z)} coordinates")
-    t0 = time.perf_counter()
-    strands, variance, likelihood = source.decode(z[None])
-    t1 = time.perf_counter()
-    if likelihood[0] < threshold:
-        raise LikelihoodError(f"latent {z.tolist()} has likelihood {likelihood[0]:.3f} < {threshold:g}: outside "
-                              "what the model learned; pick a brighter point of the manifold image")
-    scalp = Scalp(source.scalp_center, source.scalp_radius, head)
-    repaired, report = push_outside(strands[0], scalp, g["margin"], g["smooth"])
-    t2 = time.perf_counter()
-    cards = configured_cards(repaired, source, cfg)
-    t3 = time.perf_counter()
-    return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, cards,
-                {"decode": t1 - t0, "repair": t2 - t1, "cards": t3 - t2})

@@ -182,13 +182,15 @@ def _experiment(onnx, head, n, seed):
 
     from .experiment import choose_targets, target_image
     from .generate import Source
+    from .generator import Generator
 
     source = Source(onnx)
     targets = choose_targets(source, n, seed)
+    generator = Generator(source, head=head)
     pictures = []
     for t in targets:
         buf = io.BytesIO()
-        target_image(source, t["latent"], head).save(buf, format="PNG")
+        target_image(generator, t["latent"]).save(buf, format="PNG")
         pictures.append(buf.getvalue())
         t["image"] = f"/experiment/target-{t['trial']}.png"
     session = time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + "-" + secrets.token_hex(3)
@@ -201,10 +203,9 @@ def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, see
     ``experiment`` > 0: the page runs that many target trials (:mod:`artcg.experiment`; targets chosen
     with ``seed``), their renders at ``/experiment/target-<k>.png``.
     """
-    from .config import resolved
+    from .generator import Generator
     from .runtime import Runtime
-    from .scalp import Scalp, reference_head
-    from .scalp_repair import push_outside
+    from .scalp import reference_head
 
     # the model first: a missing decoder is the user's error whatever the install
     onnx, run_dir = resolve_model(model)
@@ -214,16 +215,19 @@ def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, see
         raise ServeError(f"front-end files missing in {VENDOR} ({', '.join(missing)}): "
                          "npm ci --prefix web && npm run --prefix web vendor")
     rt = Runtime(onnx)
+    # the page repairs against the scalp sphere (hair.js, a port of this generator), so the log's records
+    # do too: the log holds what was shown
+    generator = Generator(rt)
+    cfg = generator.config  # complete: the page has no defaults of its own
     png = png_beside(onnx, rt.manifold_image_path(), "manifold image")
     hair = png_beside(onnx, rt.hair_texture_path(), "hair texture")
     meta = {k: v for k, v in rt.meta.items()}
-    meta["config"] = resolved(rt.meta.get("config"))  # complete: the page has no defaults of its own
+    meta["config"] = cfg
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
     token = secrets.token_urlsafe(24)  # the page reads it from meta.json; other origins cannot read that
     meta["log_token"] = token
     meta_bytes = json.dumps(meta).encode()
-    cfg = resolved(rt.meta.get("config"))
     head_mesh = reference_head(head, cfg)
     head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
     if experiment:
@@ -246,17 +250,13 @@ def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, see
                                                                           "application/octet-stream"))
     log_path = os.path.join(run_dir, "activity.jsonl")
     lock = threading.Lock()
-    # the page repairs against the scalp sphere (hair.js), so its records do too: the log holds what was shown
-    scalp = Scalp(rt.scalp_center, rt.scalp_radius)
-
     def selection_record(post):
-        """The schema's record of a selection: decoded and repaired as ``artcg generate`` does."""
-        strands, variance, likelihood = rt.decode(np.asarray([post["latent"]], np.float64))
-        repaired, _ = push_outside(strands[0], scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
+        """The schema's record of a selection: made by the hosts' one generator, as ``artcg generate`` does."""
+        hair = generator.strands(post["latent"], min_likelihood=0.0)  # the log keeps what the page showed
         return activity.record(host="browser", model=os.path.basename(run_dir), model_file=os.path.basename(onnx),
                                started=post["started"], seconds=post["seconds"], cursor_path=post["cursor_path"],
-                               pixel=post["pixel"], latent=post["latent"], likelihood=likelihood[0],
-                               variance=variance[0], strands=repaired, target_latent=post.get("target_latent"),
+                               pixel=post["pixel"], latent=post["latent"], likelihood=hair.likelihood,
+                               variance=hair.variance, strands=hair.strands, target_latent=post.get("target_latent"),
                                target_pixel=post.get("target_pixel"), session=post.get("session"),
                                trial=post.get("trial"))
 

@@ -298,7 +298,8 @@ def without(zpath, module, target):
 @pytest.mark.parametrize("module, step", [
     ("config", "load_decoder"),   # named in _deps: the add-on's first use fails
     ("manifold", "load_decoder"),  # imported by runtime at top level, not named in _deps
-    ("material", "experiment"),   # imported by config inside a function: only the experiment reaches it
+    ("material", "select"),       # imported by config inside a function: reached when Select latent's
+                                  # generator checks its config
 ])
 def test_a_zip_missing_a_module_fails_the_checks_naming_it(zip_setup, tmp_path, module, step):
     exe, zpath, decoder = zip_setup

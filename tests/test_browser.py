@@ -19,7 +19,7 @@ from conftest import browser_prereqs, run_browser_driver, small_decoder
 from artcg.runtime import Runtime
 from artcg import activity
 from artcg.config import resolved
-from artcg.generate import Source, configured_cards
+from artcg.generator import Generator
 from artcg.scalp import Scalp
 from artcg.scalp_repair import push_outside
 from artcg.serve import VENDOR, ServeError, check_selection, make_server
@@ -146,7 +146,7 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     assert report["inside_before"] > 0  # the repair had something to do at this latent
     repaired = np.asarray(st["repaired"]).reshape(ours.shape)
     assert np.abs(repaired - ours).max() <= 1e-4 * r
-    cards = configured_cards(ours, Source(run_dir / "decoder.onnx"), cfg)
+    cards = Generator.from_file(run_dir / "decoder.onnx").card_mesh(ours)
     got = st["card_arrays"]
     assert np.array_equal(np.asarray(got["quads"]), cards.quads)
     assert np.abs(np.asarray(got["positions"]).reshape(-1, 3) - cards.vertices).max() <= 1e-4 * r

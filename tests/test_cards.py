@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from artcg.cards import TANGENT_BLEND, hair_cards, resample_arclength, ribbon_frames, taper, write_cards
+from artcg.cards import TANGENT_BLEND, hair_cards, resample_arclength, ribbon_frames, taper
+from artcg.writers import write_cards
 from artcg.material import HairMaterial, hair_material, hair_texture
 from artcg.scalp import Scalp
 from artcg.scalp_repair import push_outside
@@ -124,7 +125,7 @@ def test_formats(tmp_path, ext):
         assert mesh.visual.uv is not None and mesh.visual.uv.shape == (len(mesh.vertices), 2)
         np.testing.assert_allclose(np.sort(mesh.visual.uv[:, 1]), np.sort(cards.uv[:, 1]), atol=1e-6)
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temp files left
-    with pytest.raises(ValueError, match="unknown card format"):
+    with pytest.raises(ValueError, match="unknown output format"):
         write_cards(cards, tmp_path / "hair.fbx")
 
 
@@ -249,7 +250,8 @@ def test_decoded_hair_has_no_folded_cards_and_no_reversed_normals(tmp_path_facto
     from artcg.config import load_config
     from artcg.dataset import synthetic_dataset
     from artcg.model import save_model
-    from artcg.generate import Source, configured_cards
+    from artcg.generate import Source
+    from artcg.generator import Generator
     from artcg.training import train_model
 
     cfg = load_config()
@@ -264,7 +266,7 @@ def test_decoded_hair_has_no_folded_cards_and_no_reversed_normals(tmp_path_facto
     repaired, _ = push_outside(strands, Scalp(src.scalp_center, src.scalp_radius), 0.02)
     folds = reversed_ = quads = 0
     for x in repaired:
-        cards = configured_cards(x, src, src.config)
+        cards = Generator(src).card_mesh(x)
         f, r = _folds_and_reversed_normals(cards)
         folds, reversed_, quads = folds + f, reversed_ + r, quads + len(cards.quads)
     assert quads > 10000 and folds == 0 and reversed_ == 0

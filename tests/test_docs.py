@@ -205,7 +205,7 @@ def _expand(line):
     line = re.sub(r"\[([^\[\]]*)\]", r"\1", re.sub(r"\[([^\[\]]*)\]", r"\1", line))
     line = re.sub(r"(\S+)\|\S+", r"\1", line)
     line = line.replace("INPUT...", "mesh.obj").replace(" ...", "")
-    return re.sub(r"(?<= )[NK](?= |$)", "2", line)  # --jobs N, --seed K
+    return re.sub(r"(?<= )(N|K|SECONDS)(?= |$)", "2", line)  # --jobs N, --seed K, --time-limit SECONDS
 
 
 def readme_commands():

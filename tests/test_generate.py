@@ -13,7 +13,8 @@ from artcg.config import generative_part, load_config
 from artcg.dataset import extract, synthetic_dataset
 from artcg.decoder import export
 from artcg.synth import VERSION
-from artcg.generate import LikelihoodError, Source, generate
+from artcg.generate import Source
+from artcg.generator import Generator, LikelihoodError
 from artcg.model import save_model
 from artcg.training import train_model
 from artcg.render import BACKGROUND, render
@@ -45,8 +46,8 @@ def test_generate_from_run_dir_and_onnx_agree(trained, tmp_path, capsys):
     assert "likelihood" in out and "cards" in out and a.stat().st_size > 0
     assert cli.main(["generate", str(trained["onnx"]), "--latent", *map(str, z), "--out", str(b),
                      "--head", str(trained["head"]), "--crossed", "--segments", "5"]) == 0
-    sa = generate(Source(trained["run"]), z)
-    sb = generate(Source(trained["onnx"]), z)
+    sa = Generator(Source(trained["run"])).cards(z)
+    sb = Generator.from_file(trained["onnx"]).cards(z)
     assert np.abs(sa.strands - sb.strands).max() < 1e-4 * trained["ds"].scalp_radius
     assert sa.repair["inside_after"] == 0.0
     assert len(np.unique(sa.cards.strand)) > 100
@@ -54,8 +55,9 @@ def test_generate_from_run_dir_and_onnx_agree(trained, tmp_path, capsys):
 
 def test_min_likelihood_refuses_far_latents(trained, tmp_path, capsys):
     far_z, near_z = np.array([40.0, -40.0]), trained["model"].X[0]
-    far = generate(Source(trained["run"]), far_z).likelihood
-    near = generate(Source(trained["run"]), near_z).likelihood
+    gen = Generator(Source(trained["run"]))
+    far = gen.cards(far_z).likelihood
+    near = gen.cards(near_z).likelihood
     assert near > far + 0.1  # a training point is more certain than a point 40 units away
     limit = 0.5 * (near + far)
     out = tmp_path / "far.glb"
@@ -63,8 +65,8 @@ def test_min_likelihood_refuses_far_latents(trained, tmp_path, capsys):
                      "--min-likelihood", f"{limit:.6f}"]) == 1
     assert "likelihood" in capsys.readouterr().err and not out.exists()
     with pytest.raises(LikelihoodError, match="outside what the model learned"):
-        generate(Source(trained["run"]), far_z, min_likelihood=limit)
-    assert generate(Source(trained["run"]), near_z, min_likelihood=limit).likelihood >= limit
+        gen.cards(far_z, min_likelihood=limit)
+    assert gen.cards(near_z, min_likelihood=limit).likelihood >= limit
 
 
 def test_generate_rejects_a_wrong_latent(trained, tmp_path, capsys):
@@ -109,7 +111,6 @@ def test_round_trip_generate_then_extract(trained, tmp_path):
     mostly get their own strand back (median), though crowded crown cards can
     hand a root its neighbour's strand.
     """
-    from artcg.cards import write_cards
     from artcg.loops import pivotal_strands
     from artcg.mesh import load_mesh
     from artcg.scalp import Scalp
@@ -117,9 +118,10 @@ def test_round_trip_generate_then_extract(trained, tmp_path):
 
     source = Source(trained["run"])
     r, cfg = source.scalp_radius, source.config
-    hair = generate(source, trained["model"].X[1])
+    gen = Generator(source)
+    hair = gen.cards(trained["model"].X[1])
     path = tmp_path / "hair.obj"
-    write_cards(hair.cards, path)
+    gen.write(hair, path)
     tol = 0.5 * cfg["cards"]["width"] * r + 0.01 * r
 
     mesh = load_mesh(path)

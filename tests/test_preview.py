@@ -34,10 +34,10 @@ def makehuman_run(makehuman, tmp_path_factory):
 
 
 def test_preview_of_the_makehuman_model_is_readable(makehuman_run, tmp_path, capsys):
-    from artcg.generate import Source, configured_cards
+    from artcg.generate import Source
+    from artcg.generator import Generator
     from artcg.preview import preview_points, preview_sheet
-    from artcg.scalp import Scalp, load_head
-    from artcg.scalp_repair import push_outside
+    from artcg.scalp import load_head
 
     run, head_path = makehuman_run
     out = tmp_path / "preview.png"
@@ -47,9 +47,10 @@ def test_preview_of_the_makehuman_model_is_readable(makehuman_run, tmp_path, cap
     source = Source(run)
     head = load_head(head_path)
     latent, uv = preview_points(source, 4, "grid")
-    strands, _, lik = source.decode(latent)
-    strands, _ = push_outside(strands, Scalp(source.scalp_center, source.scalp_radius, head), 0.02, 3)
-    cards = [configured_cards(s, source, source.config) for s in strands]
+    gen = Generator(source, head=head)
+    hairs = [gen.cards(z, min_likelihood=0.0) for z in latent]
+    lik = np.array([h.likelihood for h in hairs])
+    cards = [h.cards for h in hairs]
     sheet, layout = preview_sheet(source, source.manifold_image(), uv, lik, cards, head, 192, 4)
     os.makedirs(os.path.join(ROOT, "tests", "artifacts"), exist_ok=True)
     sheet.save(os.path.join(ROOT, "tests", "artifacts", "preview_makehuman.png"))

@@ -99,7 +99,7 @@ CASES = [
     ("extract", ["M", "--out", "{T}/x.npz", "--jobs", "0"], "--jobs: 0 is not in [1, 64]"),
     ("extract", ["{T}/ngon.obj", "--out", "{T}/x.npz", "--head", "H"], "ngon.obj: no quad faces"),
     ("cli", ["generate", "O", "--latent", "0", "0", "--out", "{T}/outdir"], "outdir: is a folder"),
-    ("cli", ["generate", "O", "--latent", "0", "0", "--out", "{T}/hair.xyz"], "hair cards must end in .obj"),
+    ("cli", ["generate", "O", "--latent", "0", "0", "--out", "{T}/hair.xyz"], "hair file must end in .glb or .gltf or .obj or .ply or .npz"),
     ("cli", ["generate", "O", "--latent", "0", "0", "--out", "{T}/hair.obj", "--strands", "{T}/outdir"],
      "outdir: is a folder; give a file name for the strands file"),
     ("cli", ["generate", "{T}/missing", "--latent", "0", "0", "--out", "{T}/h.obj"], "no such run directory"),

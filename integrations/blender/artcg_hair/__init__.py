@@ -74,7 +74,7 @@ def _show_target(op, context):
     """An experiment's current target: shown beside the hair, and the trial the operator's session logs."""
     e = op.experiment
     op.session.target = e.target
-    e.show(op.session.cfg, op.session.material)
+    e.show(op.session.generator, op.session.material)
     context.scene.artcg.status = (f"experiment: target {e.trial + 1} of {len(e.targets)} (beside the hair): "
                                   "find it on the manifold and click")
 

@@ -20,9 +20,8 @@ from ._deps import config as configlib
 from ._deps import experiment as explib
 from ._deps import files
 from ._deps import generate
+from ._deps import generator as genlib
 from ._deps import runtime as rtlib
-from ._deps import scalp as scalplib
-from ._deps import scalp_repair
 
 COLLECTION = "artcg"
 MATERIAL = "artcg hair"
@@ -286,7 +285,7 @@ class Session:
                 self.cfg["cards"][key] = value
         if margin is not None:
             self.cfg["generate"]["margin"] = margin
-        self.scalp = scalplib.Scalp(rt.scalp_center, rt.scalp_radius)
+        self.generator = genlib.Generator(rt, self.cfg)  # the hair every host makes, with the panel's settings
         self.material = hair_material(rt, self.cfg)
         self.last = None
         self.target = None  # an experiment's trial: {"trial", "latent", "pixel", "session"}
@@ -317,11 +316,12 @@ class Session:
         w, h = self.image.size
         u, v = min(max(u, 0.0), w), min(max(v, 0.0), h)
         latent = self.rt.pixel_to_latent(u, v)
-        strands, variance, likelihood = self.rt.decode(latent[None].astype(self.rt.dtype))
-        g, c = self.cfg["generate"], self.cfg["cards"]
-        repaired, report = scalp_repair.push_outside(strands[0], self.scalp, g["margin"], g["smooth"])
-        r = self.rt.scalp_radius
-        cards = cardlib.cards_from_config(repaired, self.rt.scalp_center, r, self.cfg)
+        # every point is shown; the threshold decides only what confirm keeps
+        if self.build == "CURVES":
+            hair = self.generator.strands(latent, min_likelihood=0.0)
+        else:
+            hair = self.generator.cards(latent, min_likelihood=0.0)
+        repaired, cards, c, r = hair.strands, hair.cards, self.cfg["cards"], self.rt.scalp_radius
         strand_obj, card_obj = hair_objects(self.scene)
         if self.build in ("CURVES", "BOTH"):
             vv = cardlib.arclength_fraction(repaired)
@@ -332,8 +332,8 @@ class Session:
                 card_obj.data.materials.clear()
                 card_obj.data.materials.append(self.material)
         self.path.append([float(u), float(v)])
-        self.last = {"latent": latent, "likelihood": float(likelihood[0]), "variance": float(variance[0]),
-                     "strands": repaired, "repair": report, "cards": cards}
+        self.last = {"latent": latent, "likelihood": hair.likelihood, "variance": hair.variance,
+                     "strands": repaired, "repair": hair.repair, "cards": cards}
         self.updates += 1
         self.update_seconds += time.perf_counter() - t
         return self.last["likelihood"]
@@ -387,13 +387,10 @@ class Experiment:
     def target(self):
         return dict(self.targets[self.trial], session=self.session)
 
-    def show(self, cfg, material=None):
-        """Build the current target's hair (decoded, repaired and carded as the live hair) beside it."""
+    def show(self, generator, material=None):
+        """Build the current target's hair beside the live hair, by the live hair's generator."""
         rt, t = self.rt, self.targets[self.trial]
-        strands = rt.decode(np.asarray([t["latent"]], rt.dtype))[0][0]
-        scalp = scalplib.Scalp(rt.scalp_center, rt.scalp_radius)
-        repaired, _ = scalp_repair.push_outside(strands, scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
-        cards = cardlib.cards_from_config(repaired, rt.scalp_center, rt.scalp_radius, cfg)
+        cards = generator.cards(t["latent"], min_likelihood=0.0).cards
         obj = bpy.data.objects.get(TARGET)
         if obj is None:
             obj = bpy.data.objects.new(TARGET, bpy.data.meshes.new(TARGET))
