@@ -31,9 +31,7 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 
 from artcg.cards import hair_cards  # noqa: E402
-from artcg.runtime import Runtime  # noqa: E402
-from artcg.scalp import Scalp  # noqa: E402
-from artcg.scalp_repair import push_outside  # noqa: E402
+from artcg.generator import Generator  # noqa: E402
 from decode import prepared_model  # noqa: E402
 
 DISSERTATION_S = 0.1
@@ -76,9 +74,9 @@ def main():
     ap.add_argument("--runs", type=int, default=1000)
     args = ap.parse_args()
     tmp = prepared_model()
-    rt = Runtime(os.path.join(tmp, "decoder.onnx"))
+    gen = Generator.from_file(os.path.join(tmp, "decoder.onnx"))
+    rt = gen.decoder
     c, r = rt.scalp_center, rt.scalp_radius
-    scalp = Scalp(c, r)
     rng = np.random.default_rng(0)
     lo, hi = rt.training_latent.min(0), rt.training_latent.max(0)
     latents = rng.uniform(lo, hi, (64, rt.latent_dim)).astype(np.float32)[:, None, :]
@@ -86,7 +84,7 @@ def main():
     ticks = cpu_ticks()
     decode = median_ms(lambda z: rt.decode(z), latents, args.runs)
     cards = median_ms(lambda z: hair_cards(rt.decode(z)[0][0], c, r), latents, args.runs)
-    full = median_ms(lambda z: hair_cards(push_outside(rt.decode(z)[0][0], scalp)[0], c, r), latents, args.runs)
+    full = median_ms(lambda z: gen.cards(z[0]), latents, args.runs)  # what every host runs
     crossed = median_ms(lambda z: hair_cards(rt.decode(z)[0][0], c, r, crossed=True), latents, args.runs)
     mesh = median_ms(lambda z: hair_cards(rt.decode(z)[0][0], c, r).to_trimesh(), latents, args.runs)
     steal = steal_share(ticks, cpu_ticks())
@@ -94,12 +92,12 @@ def main():
     print(f"S={rt.shape[0]} P={rt.shape[1]}: {len(np.unique(sample.strand))} cards, {len(sample.vertices)} vertices, "
           f"{len(sample.quads)} quads per hairstyle (median of {args.runs})")
     rows = [("decode only (onnxruntime)", decode), ("decode + cards", cards),
-            ("decode + scalp repair (sphere) + cards", full), ("decode + crossed cards", crossed),
+            ("generator: decode + repair (sphere) + cards", full), ("decode + crossed cards", crossed),
             ("decode + cards + trimesh.Trimesh", mesh)]
-    print(f"{'':<42} {'wall':>9}      {'per s':>8}   {'CPU':>9}")
+    print(f"{'':<46} {'wall':>9}      {'per s':>8}   {'CPU':>9}")
     for name, (ms, cpu) in rows:
-        print(f"{name:<42} {ms:>9.3f} ms   {1e3 / ms:>8.0f} /s {cpu:>9.3f} ms")
-    print(f"{'dissertation, Blender curves':<42} {DISSERTATION_S * 1e3:>9.3f} ms   {1 / DISSERTATION_S:>8.0f} /s")
+        print(f"{name:<46} {ms:>9.3f} ms   {1e3 / ms:>8.0f} /s {cpu:>9.3f} ms")
+    print(f"{'dissertation, Blender curves':<46} {DISSERTATION_S * 1e3:>9.3f} ms   {1 / DISSERTATION_S:>8.0f} /s")
     print(f"host steal during the run: {'n/a' if steal is None else f'{100 * steal:.1f} % of CPU time'}")
     print(f"cards: decode_cards_ms={cards[0]:.3f} with_repair_ms={full[0]:.3f} with_repair_cpu_ms={full[1]:.3f} "
           f"steal={'n/a' if steal is None else f'{steal:.3f}'} speedup_vs_dissertation={DISSERTATION_S * 1e3 / cards[0]:.0f}")
