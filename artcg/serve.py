@@ -197,185 +197,241 @@ def _experiment(onnx, head, n, seed):
     return {"session": session, "seed": seed, "targets": targets}, pictures
 
 
-def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, seed=0):
-    """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever().
+FRONT_END = ("ort.wasm.min.mjs", "ort-wasm-simd-threaded.wasm", "three.module.js")  # what the page imports
 
-    ``experiment`` > 0: the page runs that many target trials (:mod:`artcg.experiment`; targets chosen
-    with ``seed``), their renders at ``/experiment/target-<k>.png``.
-    """
-    from .generator import Generator
-    from .runtime import Runtime
-    from .scalp import reference_head
 
-    # the model first: a missing decoder is the user's error whatever the install
-    onnx, run_dir = resolve_model(model)
-    missing = [f for f in ("ort.wasm.min.mjs", "ort-wasm-simd-threaded.wasm", "three.module.js")
-               if not os.path.isfile(os.path.join(VENDOR, f))]
+def check_front_end():
+    """ServeError unless the vendored front-end files are in place (a build step, not an install one)."""
+    missing = [f for f in FRONT_END if not os.path.isfile(os.path.join(VENDOR, f))]
     if missing:
         raise ServeError(f"front-end files missing in {VENDOR} ({', '.join(missing)}): "
                          "npm ci --prefix web && npm run --prefix web vendor")
-    rt = Runtime(onnx)
-    # the page repairs against the scalp sphere (hair.js, a port of this generator), so the log's records
-    # do too: the log holds what was shown
-    generator = Generator(rt)
-    cfg = generator.config  # complete: the page has no defaults of its own
-    png = png_beside(onnx, rt.manifold_image_path(), "manifold image")
-    hair = png_beside(onnx, rt.hair_texture_path(), "hair texture")
+
+
+def page_meta(rt, cfg, run_dir, token):
+    """The page's meta.json as a dict: the decoder's metadata, the complete config, shapes and the log token."""
     meta = {k: v for k, v in rt.meta.items()}
-    meta["config"] = cfg
+    meta["config"] = cfg  # complete: the page has no defaults of its own
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
-    token = secrets.token_urlsafe(24)  # the page reads it from meta.json; other origins cannot read that
-    meta["log_token"] = token
-    meta_bytes = json.dumps(meta).encode()
-    head_mesh = reference_head(head, cfg)
-    head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
-    if experiment:
-        meta["experiment"], pictures = _experiment(onnx, head_mesh, experiment, seed)
-        meta_bytes = json.dumps(meta).encode()
-    routes = {  # path -> (file on disk or bytes, content type)
-        "/": (os.path.join(WEB, "index.html"), TYPES[".html"]),
-        "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
-        "/hair.js": (os.path.join(WEB, "hair.js"), TYPES[".js"]),
-        "/model/decoder.onnx": (onnx, TYPES[".onnx"]),
-        "/model/manifold.png": (png, TYPES[".png"]),
-        "/model/hair.png": (hair, TYPES[".png"]),
-        "/model/meta.json": (meta_bytes, TYPES[".json"]),
-        "/model/head.json": (head_bytes, TYPES[".json"]),
-    }
-    if experiment:
+    meta["log_token"] = token  # the page reads it from meta.json; other origins cannot read that
+    return meta
+
+
+def vendor_routes():
+    """Route -> (file, content type) for every vendored front-end file."""
+    return {f"/vendor/{name}": (os.path.join(VENDOR, name), TYPES.get(os.path.splitext(name)[1],
+                                                                     "application/octet-stream"))
+            for name in os.listdir(VENDOR)}
+
+
+class _Site:
+    """What one server hands out and logs: its fixed route table, the page's log token, and the generator
+    that makes the activity log's records, with the log's lock and post times (shared by the handler threads).
+    """
+
+    def __init__(self, model, host, head=None, experiment=0, seed=0):
+        from .generator import Generator
+        from .runtime import Runtime
+
+        # the model first: a missing decoder is the user's error whatever the install
+        self.onnx, self.run_dir = resolve_model(model)
+        check_front_end()
+        self.rt = Runtime(self.onnx)
+        # the page repairs against the scalp sphere (hair.js, a port of this generator), so the log's records
+        # do too: the log holds what was shown
+        self.generator = Generator(self.rt)
+        self.host = host
+        self.token = secrets.token_urlsafe(24)
+        self.routes = self._routes(head, experiment, seed)
+        self.log_path = os.path.join(self.run_dir, "activity.jsonl")
+        self.lock = threading.Lock()
+        self.posts = []  # times of accepted posts in the last minute
+
+    def _routes(self, head, experiment, seed):
+        """Path -> (file on disk or bytes, content type): the page, the model's files, its metadata and
+        head as JSON, the experiment's target renders and the vendored front-end."""
+        from .scalp import reference_head
+
+        onnx, rt, cfg = self.onnx, self.rt, self.generator.config
+        png = png_beside(onnx, rt.manifold_image_path(), "manifold image")
+        hair = png_beside(onnx, rt.hair_texture_path(), "hair texture")
+        meta = page_meta(rt, cfg, self.run_dir, self.token)
+        head_mesh = reference_head(head, cfg)
+        head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
+        pictures = []
+        if experiment:
+            meta["experiment"], pictures = _experiment(onnx, head_mesh, experiment, seed)
+        routes = {
+            "/": (os.path.join(WEB, "index.html"), TYPES[".html"]),
+            "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
+            "/hair.js": (os.path.join(WEB, "hair.js"), TYPES[".js"]),
+            "/model/decoder.onnx": (onnx, TYPES[".onnx"]),
+            "/model/manifold.png": (png, TYPES[".png"]),
+            "/model/hair.png": (hair, TYPES[".png"]),
+            "/model/meta.json": (json.dumps(meta).encode(), TYPES[".json"]),
+            "/model/head.json": (head_bytes, TYPES[".json"]),
+        }
         routes.update({f"/experiment/target-{k}.png": (png_bytes, TYPES[".png"]) for k, png_bytes in enumerate(pictures)})
-    for name in os.listdir(VENDOR):
-        routes[f"/vendor/{name}"] = (os.path.join(VENDOR, name), TYPES.get(os.path.splitext(name)[1],
-                                                                          "application/octet-stream"))
-    log_path = os.path.join(run_dir, "activity.jsonl")
-    lock = threading.Lock()
-    def selection_record(post):
+        routes.update(vendor_routes())
+        return routes
+
+    def selection_record(self, post):
         """The schema's record of a selection: made by the hosts' one generator, as ``artcg generate`` does."""
-        hair = generator.strands(post["latent"], min_likelihood=0.0)  # the log keeps what the page showed
-        return activity.record(host="browser", model=os.path.basename(run_dir), model_file=os.path.basename(onnx),
+        hair = self.generator.strands(post["latent"], min_likelihood=0.0)  # the log keeps what the page showed
+        return activity.record(host="browser", model=os.path.basename(self.run_dir),
+                               model_file=os.path.basename(self.onnx),
                                started=post["started"], seconds=post["seconds"], cursor_path=post["cursor_path"],
                                pixel=post["pixel"], latent=post["latent"], likelihood=hair.likelihood,
                                variance=hair.variance, strands=hair.strands, target_latent=post.get("target_latent"),
                                target_pixel=post.get("target_pixel"), session=post.get("session"),
                                trial=post.get("trial"))
 
-    posts = []  # times of accepted posts in the last minute
+    def full(self):
+        """(status, message) when the log takes no more posts now (flooded, or its file full), else None."""
+        now = time.monotonic()
+        with self.lock:
+            self.posts[:] = [t for t in self.posts if now - t < 60.0]
+            if len(self.posts) >= MAX_POSTS_PER_MINUTE:
+                return HTTPStatus.TOO_MANY_REQUESTS, "too many selections this minute"
+            if os.path.exists(self.log_path) and os.path.getsize(self.log_path) >= MAX_LOG_FILE:
+                return (HTTPStatus.INSUFFICIENT_STORAGE,
+                        f"{self.log_path} is full ({MAX_LOG_FILE} bytes); move it away")
+        return None
 
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "artcg"
-        timeout = SOCKET_TIMEOUT  # a client that stops sending is dropped, not waited for
+    def append(self, record):
+        """Append one record to activity.jsonl, on disk before the page hears it was logged."""
+        line = json.dumps(record, separators=(",", ":")) + "\n"
+        with self.lock, open(self.log_path, "a") as f:  # one write per record: lines never interleave
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+            self.posts.append(time.monotonic())
 
-        def log_message(self, fmt, *args):  # quiet: the terminal shows only what matters
-            pass
 
-        def _send(self, status, body=b"", ctype="text/plain; charset=utf-8"):
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.send_header("X-Content-Type-Options", "nosniff")
-            self.end_headers()
-            if self.command != "HEAD":
-                self.wfile.write(body)
+class _Handler(BaseHTTPRequestHandler):
+    """GET and HEAD of the site's fixed routes; POST /log of a selection. The site is ``self.server.site``."""
 
-        def do_GET(self):
-            path = self.path.split("?", 1)[0]
-            if path == "/favicon.ico":
-                return self._send(HTTPStatus.NO_CONTENT)
-            if path not in routes:
-                return self._send(HTTPStatus.NOT_FOUND, b"not found")
-            src, ctype = routes[path]
-            if isinstance(src, bytes):
-                return self._send(HTTPStatus.OK, src, ctype)
+    server_version = "artcg"
+    timeout = SOCKET_TIMEOUT  # a client that stops sending is dropped, not waited for
+
+    def log_message(self, fmt, *args):  # quiet: the terminal shows only what matters
+        pass
+
+    def _send(self, status, body=b"", ctype="text/plain; charset=utf-8"):
+        self.send_response(status)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    def do_GET(self):
+        routes = self.server.site.routes
+        path = self.path.split("?", 1)[0]
+        if path == "/favicon.ico":
+            return self._send(HTTPStatus.NO_CONTENT)
+        if path not in routes:
+            return self._send(HTTPStatus.NOT_FOUND, b"not found")
+        src, ctype = routes[path]
+        if isinstance(src, bytes):
+            return self._send(HTTPStatus.OK, src, ctype)
+        try:
+            with open(src, "rb") as f:
+                return self._send(HTTPStatus.OK, f.read(), ctype)
+        except OSError:  # the run directory was deleted or rewritten while serving
+            return self._send(HTTPStatus.NOT_FOUND, b"gone: the model's files changed; restart artcg serve")
+
+    do_HEAD = do_GET
+
+    def do_POST(self):
+        try:
+            return self._post()
+        except TimeoutError:  # the body stopped coming: say so, and let the connection go
+            self.close_connection = True
             try:
-                with open(src, "rb") as f:
-                    return self._send(HTTPStatus.OK, f.read(), ctype)
-            except OSError:  # the run directory was deleted or rewritten while serving
-                return self._send(HTTPStatus.NOT_FOUND, b"gone: the model's files changed; restart artcg serve")
+                return self._send(HTTPStatus.REQUEST_TIMEOUT, b"the request body did not arrive in time")
+            except OSError:
+                return None
+        except ConnectionError:
+            return None  # the client went away: nobody to answer
+        except Exception as exc:  # never a traceback without an answer
+            return self._send(HTTPStatus.INTERNAL_SERVER_ERROR,
+                              f"the selection could not be logged ({type(exc).__name__})".encode())
 
-        do_HEAD = do_GET
+    def _refusal(self):
+        """Why a POST is not from this server's own page (cross-site, DNS rebinding, no token), or None."""
+        own = {f"{name}:{self.server.server_address[1]}" for name in (self.server.site.host, "127.0.0.1", "localhost")}
+        if self.headers.get("Host") not in own:
+            return HTTPStatus.FORBIDDEN, "Host is not this server (DNS rebinding?)"
+        origin = self.headers.get("Origin")
+        if origin is not None and origin != f"http://{self.headers.get('Host')}":
+            return HTTPStatus.FORBIDDEN, "cross-origin posts are refused"
+        if not secrets.compare_digest(self.headers.get(TOKEN_HEADER, ""), self.server.site.token):
+            return HTTPStatus.FORBIDDEN, f"missing or wrong {TOKEN_HEADER} (the page sends it)"
+        ctype = self.headers.get("Content-Type", "").split(";", 1)[0].strip().lower()
+        if ctype != "application/json":
+            return HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "Content-Type must be application/json"
+        return None
 
-        def do_POST(self):
-            try:
-                return self._post()
-            except TimeoutError:  # the body stopped coming: say so, and let the connection go
-                self.close_connection = True
-                try:
-                    return self._send(HTTPStatus.REQUEST_TIMEOUT, b"the request body did not arrive in time")
-                except OSError:
-                    return None
-            except ConnectionError:
-                return None  # the client went away: nobody to answer
-            except Exception as exc:  # never a traceback without an answer
-                return self._send(HTTPStatus.INTERNAL_SERVER_ERROR,
-                                  f"the selection could not be logged ({type(exc).__name__})".encode())
+    def _read_json(self):
+        """(parsed body, None) or (None, (status, message)): the body framed by its one Content-Length."""
+        lengths = self.headers.get_all("Content-Length") or []
+        if not lengths:
+            return None, (HTTPStatus.LENGTH_REQUIRED, "Content-Length required")
+        problem = content_length_problem(lengths, self.headers.get_all("Transfer-Encoding"))
+        if problem:  # where the body ends is unknown: answer, and read nothing more from this connection
+            self.close_connection = True
+            return None, (HTTPStatus.BAD_REQUEST, problem)
+        digits = lengths[0].strip(" \t")
+        length = int(digits) if len(digits) <= 18 else MAX_LOG_BYTES + 1  # int() refuses 5,000 digits
+        if length > MAX_LOG_BYTES:
+            return None, (HTTPStatus.REQUEST_ENTITY_TOO_LARGE, "log too large")
+        body = self.rfile.read(length)
+        if len(body) < length:
+            return None, (HTTPStatus.BAD_REQUEST, "body shorter than its Content-Length")
+        try:
+            return json.loads(body, parse_constant=_no_constant), None
+        except (UnicodeDecodeError, ValueError, RecursionError):  # also 5,000-digit numbers, deep nesting
+            return None, (HTTPStatus.BAD_REQUEST, "not JSON that a selection can be")
 
-        def _refusal(self):
-            """Why a POST is not from this server's own page (cross-site, DNS rebinding, no token), or None."""
-            own = {f"{name}:{self.server.server_address[1]}" for name in (host, "127.0.0.1", "localhost")}
-            if self.headers.get("Host") not in own:
-                return HTTPStatus.FORBIDDEN, "Host is not this server (DNS rebinding?)"
-            origin = self.headers.get("Origin")
-            if origin is not None and origin != f"http://{self.headers.get('Host')}":
-                return HTTPStatus.FORBIDDEN, "cross-origin posts are refused"
-            if not secrets.compare_digest(self.headers.get(TOKEN_HEADER, ""), token):
-                return HTTPStatus.FORBIDDEN, f"missing or wrong {TOKEN_HEADER} (the page sends it)"
-            ctype = self.headers.get("Content-Type", "").split(";", 1)[0].strip().lower()
-            if ctype != "application/json":
-                return HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "Content-Type must be application/json"
-            return None
+    def _post(self):
+        site = self.server.site
+        if self.path != "/log":
+            return self._send(HTTPStatus.NOT_FOUND, b"not found")
+        refused = self._refusal()
+        if refused:
+            return self._send(refused[0], refused[1].encode())
+        post, refused = self._read_json()
+        if refused:
+            return self._send(refused[0], refused[1].encode())
+        refused = site.full()
+        if refused:
+            return self._send(refused[0], refused[1].encode())
+        problem = check_selection(post, site.rt.latent_dim)
+        if problem:
+            return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
+        try:
+            record = site.selection_record(post)
+        except ValueError as exc:  # e.g. a latent beyond float32: the decoder refuses it
+            return self._send(HTTPStatus.BAD_REQUEST, str(exc).encode())
+        problem = activity.validate(record, site.rt.latent_dim, site.rt.shape)
+        if problem:  # e.g. a latent so far out that the decode is not finite
+            return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
+        site.append(record)
+        return self._send(HTTPStatus.OK, json.dumps({"ok": True, "record": record}).encode(), TYPES[".json"])
 
-        def _post(self):
-            if self.path != "/log":
-                return self._send(HTTPStatus.NOT_FOUND, b"not found")
-            refused = self._refusal()
-            if refused:
-                return self._send(refused[0], refused[1].encode())
-            lengths = self.headers.get_all("Content-Length") or []
-            if not lengths:
-                return self._send(HTTPStatus.LENGTH_REQUIRED, b"Content-Length required")
-            problem = content_length_problem(lengths, self.headers.get_all("Transfer-Encoding"))
-            if problem:  # where the body ends is unknown: answer, and read nothing more from this connection
-                self.close_connection = True
-                return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
-            digits = lengths[0].strip(" \t")
-            length = int(digits) if len(digits) <= 18 else MAX_LOG_BYTES + 1  # int() refuses 5,000 digits
-            if length > MAX_LOG_BYTES:
-                return self._send(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, b"log too large")
-            body = self.rfile.read(length)
-            if len(body) < length:
-                return self._send(HTTPStatus.BAD_REQUEST, b"body shorter than its Content-Length")
-            try:
-                post = json.loads(body, parse_constant=_no_constant)
-            except (UnicodeDecodeError, ValueError, RecursionError):  # also 5,000-digit numbers, deep nesting
-                return self._send(HTTPStatus.BAD_REQUEST, b"not JSON that a selection can be")
-            now = time.monotonic()
-            with lock:
-                posts[:] = [t for t in posts if now - t < 60.0]
-                if len(posts) >= MAX_POSTS_PER_MINUTE:
-                    return self._send(HTTPStatus.TOO_MANY_REQUESTS, b"too many selections this minute")
-                if os.path.exists(log_path) and os.path.getsize(log_path) >= MAX_LOG_FILE:
-                    return self._send(HTTPStatus.INSUFFICIENT_STORAGE,
-                                      f"{log_path} is full ({MAX_LOG_FILE} bytes); move it away".encode())
-            problem = check_selection(post, rt.latent_dim)
-            if problem:
-                return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
-            try:
-                record = selection_record(post)
-            except ValueError as exc:  # e.g. a latent beyond float32: the decoder refuses it
-                return self._send(HTTPStatus.BAD_REQUEST, str(exc).encode())
-            problem = activity.validate(record, rt.latent_dim, rt.shape)
-            if problem:  # e.g. a latent so far out that the decode is not finite
-                return self._send(HTTPStatus.BAD_REQUEST, problem.encode())
-            line = json.dumps(record, separators=(",", ":")) + "\n"
-            with lock, open(log_path, "a") as f:  # one write per record: lines never interleave
-                f.write(line)
-                f.flush()
-                os.fsync(f.fileno())
-                posts.append(time.monotonic())
-            return self._send(HTTPStatus.OK, json.dumps({"ok": True, "record": record}).encode(), TYPES[".json"])
 
-    server = ThreadingHTTPServer((host, port), Handler)
-    server.log_path = log_path
+def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, seed=0):
+    """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever().
+
+    ``experiment`` > 0: the page runs that many target trials (:mod:`artcg.experiment`; targets chosen
+    with ``seed``), their renders at ``/experiment/target-<k>.png``.
+    """
+    site = _Site(model, host, head, experiment, seed)
+    server = ThreadingHTTPServer((host, port), _Handler)
+    server.site = site
+    server.log_path = site.log_path
     return server
