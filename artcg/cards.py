@@ -334,6 +334,33 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     -------
     Cards
     """
+    strands = _checked(strands)
+    s, seg, real = _samples(strands, scalp_center, scalp_radius, segments, min_length)
+    k, n = s.shape[1], s.shape[2]
+    if n == 0:
+        return _no_cards(k)
+    _, side, normal = _frames(s)
+    v, tex_v = _arc_v(seg, v_scale)
+    asked = float(width) * float(scalp_radius) * taper(v, profile, float(tip))                         # (k, n)
+    ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
+    uv, quad = _ribbon_uv(tex_v), _ribbon_quads(n, k)
+    owner = np.repeat(np.flatnonzero(real), k - 1)
+    e = s[:, 1:] - s[:, :-1]
+    ee = _dot3(e, e)
+    world = s + np.asarray(scalp_center, FLOAT)[:, None, None]  # (the vertices' points: back from the centre)
+    floor = MIN_WIDTH * float(scalp_radius)
+    parts = [_ribbon(world, e, ee, across, facing, asked, seg, floor) for across, facing in ribbons]
+    if len(parts) == 1:
+        (verts, normals, w), = parts
+        return Cards(verts, quad, uv, normals, owner, w)
+    # crossed: the second ribbons after all the first ones, their vertices numbered after the first's
+    return Cards(np.concatenate([p[0] for p in parts]), np.concatenate([quad, quad + n * k * 2]),
+                 np.concatenate([uv, uv]), np.concatenate([p[1] for p in parts]), np.concatenate([owner, owner]),
+                 parts[0][2])
+
+
+def _checked(strands):
+    """``strands`` as a floating (S, P >= 2, 3) array of finite values, else ValueError."""
     strands = np.asarray(strands)
     if not np.issubdtype(strands.dtype, np.floating):
         strands = strands.astype(np.float64)
@@ -341,6 +368,13 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         raise ValueError(f"strands must be (S, P >= 2, 3), got {strands.shape}")
     if not np.isfinite(strands.sum()) and not np.isfinite(strands).all():  # (a finite sum: all are)
         raise ValueError("strands contain NaN or infinite values")
+    return strands
+
+
+def _samples(strands, scalp_center, scalp_radius, segments, min_length):
+    """The points cards are built on: (3, k, n) from the scalp centre, their segment lengths (k-1, n), and
+    (S,) bool, the strands long enough to be hair (the n that get a card). k = P, or ``segments`` + 1
+    points resampled by arc length."""
     planes = _planes(strands, scalp_center)                                       # (3, P, S) from the centre
     seg_all = _norm3(planes[:, 1:] - planes[:, :-1])                              # (P-1, S)
     real = seg_all.sum(0) >= min_length * scalp_radius
@@ -353,12 +387,19 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     else:
         s = _planes(resample_arclength(strands[real], k), scalp_center)
         seg = _norm3(s[:, 1:] - s[:, :-1])
-    n = s.shape[2]
-    empty = Cards(np.zeros((0, 3), FLOAT), np.zeros((0, 4), np.int64), np.zeros((0, 2), FLOAT),
-                  np.zeros((0, 3), FLOAT), np.zeros(0, np.int64), np.zeros((0, k), FLOAT))
-    if n == 0:
-        return empty
-    _, side, normal = _frames(s)
+    return s, seg, real
+
+
+def _no_cards(k):
+    """Cards of a hairstyle with no hair: every array empty, widths (0, k)."""
+    return Cards(np.zeros((0, 3), FLOAT), np.zeros((0, 4), np.int64), np.zeros((0, 2), FLOAT),
+                 np.zeros((0, 3), FLOAT), np.zeros(0, np.int64), np.zeros((0, k), FLOAT))
+
+
+def _arc_v(seg, v_scale):
+    """From segment lengths (k-1, n): v (k, n), 0 at the root to 1 at the tip (the taper's), and the
+    texture's v, that or arc length over the longest card's (``v_scale``)."""
+    k, n = seg.shape[0] + 1, seg.shape[1]
     arc = np.zeros((k, n), FLOAT)                                                        # arc length from the root
     np.cumsum(seg, axis=0, out=arc[1:])
     v = arc / np.maximum(arc[-1], 1e-12)                                          # (k, n) 0 at root, 1 at tip
@@ -368,45 +409,58 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         tex_v = arc / max(arc[-1].max(), 1e-12)
     else:
         raise ValueError(f"unknown v_scale {v_scale!r}; use one of {', '.join(V_SCALES)}")
-    asked = float(width) * float(scalp_radius) * taper(v, profile, float(tip))                         # (k, n)
-    ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
-    # per ribbon the same layout: per strand k rows of (left, right) vertices, u 0 | 1 across, v along
+    return v, tex_v
+
+
+def _ribbon_uv(tex_v):
+    """(n k 2, 2) uv of a ribbon's vertices from the texture's v (k, n).
+
+    Every ribbon has the same layout: per strand k rows of (left, right) vertices, u 0 | 1 across, v along.
+    """
+    k, n = tex_v.shape
     uv = np.empty((n, k, 2, 2), FLOAT)
     uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
     uv[:, :, 0, 1] = uv[:, :, 1, 1] = tex_v.T
-    uv = uv.reshape(-1, 2)
+    return uv.reshape(-1, 2)
+
+
+def _ribbon_quads(n, k):
+    """(n (k-1), 4) vertex indices of a ribbon's quads (left_j, right_j, right_j+1, left_j+1)."""
     left = (np.arange(n)[:, None] * k + np.arange(k - 1)[None, :]).reshape(-1) * 2  # (n (k-1),) left vertex
     quad = np.empty((len(left), 4), np.int64)  # its normal is across x tangent = ``facing``
     quad[:, 0], quad[:, 1], quad[:, 2], quad[:, 3] = left, left + 1, left + 3, left + 2
-    owner = np.repeat(np.flatnonzero(real), k - 1)
-    e = s[:, 1:] - s[:, :-1]
-    ee = _dot3(e, e)
-    world = s + np.asarray(scalp_center, FLOAT)[:, None, None]  # (the vertices' points: back from the centre)
-    parts = []
-    for across, facing in ribbons:
-        w = _widths(across, asked, seg)
-        # a quad whose two ends span opposite ways about its segment folds at any width (a hairpin
-        # turn): it is pinched to a point at its narrower end, which leaves a triangle, never a bow-tie.
-        # (a x e).(b x e) < 0 for its ends' spans a, b, written as (a.b)(e.e) - (a.e)(b.e) (Binet-Cauchy)
-        a0, a1 = across[:, :-1], across[:, 1:]
-        pinch = _dot3(a0, a1) * ee < _dot3(a0, e) * _dot3(a1, e)
-        if pinch.any():
-            at_end = w[1:] <= w[:-1]
-            w[1:][pinch & at_end] = 0.0
-            w[:-1][pinch & ~at_end] = 0.0
-        w, normals = _fold_free(e, across, facing, w, MIN_WIDTH * float(scalp_radius))
-        half = 0.5 * w * across
-        verts = np.empty((n, k, 2, 3), FLOAT)
-        verts[:, :, 0] = (world - half).transpose(2, 1, 0)
-        verts[:, :, 1] = (world + half).transpose(2, 1, 0)
-        parts.append((verts.reshape(-1, 3), normals.reshape(-1, 3), np.ascontiguousarray(w.T)))
-    if len(parts) == 1:
-        (verts, normals, w), = parts
-        return Cards(verts, quad, uv, normals, owner, w)
-    # crossed: the second ribbons after all the first ones, their vertices numbered after the first's
-    return Cards(np.concatenate([p[0] for p in parts]), np.concatenate([quad, quad + n * k * 2]),
-                 np.concatenate([uv, uv]), np.concatenate([p[1] for p in parts]), np.concatenate([owner, owner]),
-                 parts[0][2])
+    return quad
+
+
+def _ribbon(world, e, ee, across, facing, asked, seg, floor):
+    """One ribbon per strand: vertices (n k 2, 3), vertex normals (n k 2, 3) and widths (n, k), spanning
+    ``across`` (3, k, n) about the points ``world`` (3, k, n), their quads facing ``facing``.
+
+    ``e`` (3, k-1, n) are the segments and ``ee`` (k-1, n) their squared lengths, ``asked`` (k, n) the
+    tapered widths, ``seg`` (k-1, n) the segment lengths; widths below ``floor`` are 0.
+    """
+    w = _widths(across, asked, seg)
+    _pinch_hairpins(across, e, ee, w)
+    w, normals = _fold_free(e, across, facing, w, floor)
+    half = 0.5 * w * across
+    n, k = world.shape[2], world.shape[1]
+    verts = np.empty((n, k, 2, 3), FLOAT)
+    verts[:, :, 0] = (world - half).transpose(2, 1, 0)
+    verts[:, :, 1] = (world + half).transpose(2, 1, 0)
+    return verts.reshape(-1, 3), normals.reshape(-1, 3), np.ascontiguousarray(w.T)
+
+
+def _pinch_hairpins(across, e, ee, w):
+    """Zero, in place, the width (k, n) at the narrower end of each quad whose two ends span opposite ways
+    about its segment: such a quad folds at any width (a hairpin turn); pinched, it is a triangle, never
+    a bow-tie."""
+    # (a x e).(b x e) < 0 for its ends' spans a, b, written as (a.b)(e.e) - (a.e)(b.e) (Binet-Cauchy)
+    a0, a1 = across[:, :-1], across[:, 1:]
+    pinch = _dot3(a0, a1) * ee < _dot3(a0, e) * _dot3(a1, e)
+    if pinch.any():
+        at_end = w[1:] <= w[:-1]
+        w[1:][pinch & at_end] = 0.0
+        w[:-1][pinch & ~at_end] = 0.0
 
 
 def _fold_free(e, across, facing, w, floor):
