@@ -20,6 +20,7 @@ import sys
 ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
+from artcg.config import CARD_ALIASES, HOST_TABLES, add_config_options, overrides, resolved, with_overrides  # noqa: E402,E501
 from artcg.decoder import ExportError, export  # noqa: E402
 from artcg.files import InputError, check_output, recover_run  # noqa: E402
 from artcg.model import RUN_FILES, load_model  # noqa: E402
@@ -42,17 +43,20 @@ def main(argv=None):
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--tolerance", type=_tolerance, default=1e-4,
                     help="max strand error allowed, scalp radii (0-1; 0 demands exact parity)")
+    add_config_options(ap, CARD_ALIASES + ("--min-likelihood",), HOST_TABLES)
     args = ap.parse_args(argv)
     out = args.out or os.path.join(args.run_dir, "decoder.onnx")
     recover_run(args.run_dir)  # the run a killed train.py moved aside comes back first
     try:
         model = load_model(args.run_dir)
+        # what hosts read from the decoder's metadata: the model's config with --set and the flags over it
+        model.config = with_overrides(resolved(model.config), overrides(args))
         run_files = {os.path.realpath(os.path.join(args.run_dir, f)) for f in RUN_FILES}
         if os.path.realpath(out) in run_files:
             raise InputError(f"{out} is one of the run's own files; choose another --out")
         check_output(out, (".onnx",), "decoder")
         r = export(model, out, args.dtype, args.tolerance)
-    except (InputError, ExportError) as exc:
+    except (InputError, ExportError) as exc:  # ConfigError is an InputError
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:

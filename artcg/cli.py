@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from .config import CARD_ALIASES, HOST_TABLES, add_config_options, overrides, with_overrides
 from .files import InputError, check_output
 
 
@@ -58,28 +59,9 @@ def _negative_numbers(argv):
     return out
 
 
-def _card_options(ap):
-    ap.add_argument("--width", type=float, help="card width at the root, scalp radii (config cards.width)")
-    ap.add_argument("--tip", type=float, help="tip width as a fraction of the root width")
-    ap.add_argument("--profile", choices=("linear", "quadratic", "constant"), help="taper root -> tip")
-    ap.add_argument("--segments", type=int_in(1, 256), help="quads along each card (level of detail, 1-256)")
-    ap.add_argument("--crossed", action="store_true", default=None, help="add a second ribbon at 90 degrees")
-    ap.add_argument("--margin", type=float, help="scalp repair margin, scalp radii")
-
-
 def _config(source, args):
-    """The model's config with the command-line overrides, checked as a config file is (NaN, ranges)."""
-    from .config import checked
-
-    cfg = {k: dict(v) for k, v in source.config.items()}
-    for key in ("width", "tip", "profile", "segments", "crossed"):
-        if getattr(args, key, None) is not None:
-            cfg["cards"][key] = getattr(args, key)
-    if getattr(args, "margin", None) is not None:
-        cfg["generate"]["margin"] = args.margin
-    if getattr(args, "min_likelihood", None) is not None:
-        cfg["generate"]["min_likelihood"] = args.min_likelihood
-    return checked(cfg, "command-line options")
+    """The model's config with the command line's ``--set`` and flags over it, checked as a config file is."""
+    return with_overrides(source.config, overrides(args))
 
 
 def cmd_generate(args):
@@ -94,7 +76,7 @@ def cmd_generate(args):
     source = Source(args.model)
     cfg = _config(source, args)
     generator = Generator(source, cfg, reference_head(args.head, cfg))
-    hair = generator.cards(args.latent, args.min_likelihood)
+    hair = generator.cards(args.latent)
     generator.write(hair, args.out)
     if args.strands:
         generator.write(hair, args.strands)
@@ -140,7 +122,7 @@ def cmd_project(args):
     from .generate import Source
 
     source = Source(args.model)
-    cfg = load_config(overrides=generative_part(source.config))
+    cfg = with_overrides(load_config(overrides=generative_part(source.config)), overrides(args))
     # the model's scalp sphere, so the mesh lands on the same roots
     cfg["scalp"]["center"], cfg["scalp"]["radius"] = list(map(float, source.scalp_center)), float(source.scalp_radius)
     t0 = time.perf_counter()
@@ -160,7 +142,7 @@ def cmd_project(args):
 def cmd_serve(args):
     from .serve import make_server
 
-    server = make_server(args.model, args.host, args.port, args.head, args.experiment, args.seed)
+    server = make_server(args.model, args.host, args.port, args.head, args.experiment, args.seed, overrides(args))
     host, port = server.server_address[:2]
     if host not in ("127.0.0.1", "::1", "localhost"):
         print(f"warning: serving on {host}, reachable from other machines on the network; anyone who can reach "
@@ -221,7 +203,8 @@ def cmd_activity(args):
     return 0
 
 
-def main(argv=None):
+def build_parser():
+    """The ``artcg`` command's parser: one sub-command per verb, each with its ``run`` function."""
     ap = argparse.ArgumentParser(prog="artcg", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
@@ -234,9 +217,8 @@ def main(argv=None):
     g.add_argument("--latent", type=float, nargs="+", required=True, help="latent coordinates (q numbers)")
     g.add_argument("--out", required=True, help="the file to write; its suffix picks the format (below)")
     g.add_argument("--head", help="reference head mesh: scalp repair tests against its surface")
-    g.add_argument("--min-likelihood", type=float, help="refuse latents below this normalised likelihood")
     g.add_argument("--strands", help="also write the repaired strands to this .npz")
-    _card_options(g)
+    add_config_options(g, CARD_ALIASES + ("--min-likelihood",), HOST_TABLES)
     g.set_defaults(run=cmd_generate)
 
     p = sub.add_parser("preview", help="the manifold image beside rendered thumbnails across it")
@@ -247,7 +229,7 @@ def main(argv=None):
                    help="thumbnails at a grid over the window, or at the brightest likelihood peaks")
     p.add_argument("--thumb", type=int_in(32, 2048), default=192, help="thumbnail view size, pixels (32-2048)")
     p.add_argument("--head", help="reference head mesh (silhouette and scalp repair)")
-    _card_options(p)
+    add_config_options(p, CARD_ALIASES, HOST_TABLES)
     p.set_defaults(run=cmd_preview)
 
     j = sub.add_parser("project", help="an existing hairstyle -> latent coordinates and likelihood")
@@ -255,6 +237,7 @@ def main(argv=None):
     j.add_argument("mesh", help="hair mesh (OBJ, GLB, PLY, ...)")
     j.add_argument("--head", help="reference head mesh (root distances)")
     j.add_argument("--json", action="store_true", help="print JSON")
+    add_config_options(j, (), ("mesh",))
     j.set_defaults(run=cmd_project)
 
     w = sub.add_parser("serve", help="the browser explorer: decode in the page with onnxruntime-web")
@@ -265,6 +248,7 @@ def main(argv=None):
     w.add_argument("--experiment", type=int_in(0, 50), default=0, metavar="N",
                    help="run the latent application experiment: N target hairstyles to find (1-50)")
     w.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0, help="the experiment's choice of targets")
+    add_config_options(w, CARD_ALIASES + ("--min-likelihood",), HOST_TABLES)
     w.set_defaults(run=cmd_serve)
 
     a = sub.add_parser("activity", help="activity logs -> tables, path plots and an HTML report (experiments)")
@@ -272,8 +256,11 @@ def main(argv=None):
     a.add_argument("--out", help="report folder (default RUN_DIR/activity-report)")
     a.add_argument("--logs", nargs="+", help="more logs: files or folders (the Blender add-on's log folder)")
     a.set_defaults(run=cmd_activity)
+    return ap
 
-    args = ap.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
+
+def main(argv=None):
+    args = build_parser().parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     from .serve import ServeError
     from .generator import LikelihoodError
     from .files import recover_run

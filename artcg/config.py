@@ -58,9 +58,16 @@ MAX_GRID_SIDE, MAX_POINTS, MAX_VALUES, MAX_ITERS = 1000, 1000, 2_000_000, 1_000_
 
 
 def _check(cfg, source):
+    """Raise ConfigError naming ``source`` and the key when a value of the resolved ``cfg`` is wrong."""
     def fail(msg):
         raise ConfigError(f"{source}: {msg}")
 
+    for check in (_check_extraction, _check_train, _check_cards, _check_generate_and_scalp):
+        check(cfg, fail)
+
+
+def _check_extraction(cfg, fail):
+    """The tables that decide the generative input: roots, strands, selection, mesh, repair."""
     r = cfg["roots"]
     for k in ("polar_count", "azimuth_count"):
         if not _int(r[k], 1, MAX_GRID_SIDE):
@@ -93,6 +100,9 @@ def _check(cfg, source):
         v = cfg[table][key]
         if not _real(v):
             fail(f"{table}.{key} must be a finite non-negative number, got {v!r}")
+
+
+def _check_train(cfg, fail):
     t = cfg["train"]
     r = t["restarts"]
     if r != "auto" and not _int(r, 0, 100):
@@ -129,6 +139,9 @@ def _check(cfg, source):
             fail(f"train.{key} must be true or false, got {t[key]!r}")
     if not isinstance(t["kernel"], str) or not t["kernel"]:
         fail(f"train.kernel must be a kernel name such as 'rbf' or 'rbf+linear', got {t['kernel']!r}")
+
+
+def _check_cards(cfg, fail):
     c = cfg["cards"]
     if not _real(c["width"], hi=10.0):
         fail(f"cards.width must be a number in [0, 10] (scalp radii), got {c['width']!r}")
@@ -153,6 +166,9 @@ def _check(cfg, source):
         v = c[key]
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not lo <= v <= hi:  # NaN fails too
             fail(f"cards.{key} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+
+
+def _check_generate_and_scalp(cfg, fail):
     g = cfg["generate"]
     if not isinstance(g["smooth"], int) or isinstance(g["smooth"], bool) or not 0 <= g["smooth"] <= 100:
         fail(f"generate.smooth must be an integer in [0, 100], got {g['smooth']!r}")
@@ -246,6 +262,134 @@ def load_config(path=None, overrides=None, overrides_source="command-line option
     if not layers:
         _check(cfg, "built-in defaults")
     return cfg
+
+
+# Command-line spellings of config keys: one table, from which train.py, export.py and every artcg verb
+# take their everyday flags (each program names the ones it offers). Any key is also ``--set table.key=value``.
+ALIASES = {
+    "--kernel": ("train", "kernel", "rbf, exponential, linear, matern32, matern52, bias, white or a sum (rbf+linear)"),
+    "--model": ("train", "model", "gplvm (MAP / maximum likelihood X) or bayesian (variational q(X), inducing inputs)"),
+    "--inducing": ("train", "inducing", "inducing inputs of the Bayesian GP-LVM"),
+    "--latent-dim": ("train", "latent_dim", "latent dimension q"),
+    "--seed": ("train", "seed", "the training's random seed"),
+    "--adam-iters": ("train", "adam_iters", "Adam steps of the restarts"),
+    "--lbfgs-iters": ("train", "lbfgs_iters", "L-BFGS iterations"),
+    "--restarts": ("train", "restarts", "extra optimiser starts; the best optimum is kept"),
+    "--mean": ("train", "mean", "prior mean of the strands: data or scalp"),
+    "--prior": ("train", "prior", "N(0, I) prior on X (MAP)"),
+    "--mirror": ("augment", "mirror", "add left-right mirrored copies (mesh folders)"),
+    "--width": ("cards", "width", "card width at the root, scalp radii"),
+    "--tip": ("cards", "tip", "tip width as a fraction of the root width"),
+    "--profile": ("cards", "profile", "taper root -> tip: linear, quadratic or constant"),
+    "--segments": ("cards", "segments", "quads along each card (level of detail, 1-256; 0: one per segment)"),
+    "--crossed": ("cards", "crossed", "add a second ribbon at 90 degrees"),
+    "--margin": ("generate", "margin", "scalp repair margin, scalp radii"),
+    "--min-likelihood": ("generate", "min_likelihood", "refuse latents below this normalised likelihood"),
+}
+# what a trained model's users may change: how hair is drawn and generated (and which way meshes point);
+# the other tables are fixed by its training
+HOST_TABLES = ("cards", "generate", "mesh")
+CARD_ALIASES = ("--width", "--tip", "--profile", "--segments", "--crossed", "--margin")  # every verb that draws hair
+
+
+def add_config_options(ap, aliases=(), tables=None):
+    """Give an argparse parser ``--set table.key=value`` (repeatable) and the named :data:`ALIASES`.
+
+    ``tables``: the tables ``--set`` may change (default: all). Read the result with :func:`overrides`.
+    """
+    from argparse import SUPPRESS
+
+    what = "any config key" if tables is None else "a key of " + ", ".join(f"[{t}]" for t in tables)
+    ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", dest="config_set",
+                    help=f"override {what} (a TOML value; repeatable), e.g. --set cards.width=0.1")
+    for flag in aliases:
+        table, key, text = ALIASES[flag]
+        default = DEFAULTS[table][key]
+        dest = f"config__{table}__{key}"
+        if isinstance(default, bool):
+            ap.add_argument(flag, dest=dest, action="store_true", default=SUPPRESS, help=f"{text} ({table}.{key})")
+        else:
+            ap.add_argument(flag, dest=dest, type=_typed(table, key), default=SUPPRESS, metavar=key.upper(),
+                            help=f"{text} ({table}.{key}, default {default!r})")
+    ap.set_defaults(config_tables=tables)
+
+
+def overrides(args):
+    """``{table: {key: value}}`` from the ``--set`` and alias options of :func:`add_config_options`,
+    each value checked against the config's type (ConfigError listing the valid keys otherwise)."""
+    out = {}
+    for name, value in vars(args).items():
+        if name.startswith("config__"):
+            _, table, key = name.split("__")
+            out.setdefault(table, {})[key] = value
+    tables = getattr(args, "config_tables", None)
+    for item in getattr(args, "config_set", None) or []:
+        table, key, value = parse_setting(item, tables)
+        out.setdefault(table, {})[key] = value
+    return out
+
+
+def parse_setting(item, tables=None):
+    """``"table.key=value"`` -> (table, key, value), the value read as TOML (a bare word is a string)
+    and checked against the key's type in :data:`DEFAULTS`."""
+    name, eq, text = item.partition("=")
+    table, dot, key = name.strip().partition(".")
+    if not eq or not dot:
+        raise ConfigError(f"--set {item!r}: write it as table.key=value, e.g. --set cards.width=0.1")
+    allowed = tables or tuple(DEFAULTS)
+    if table not in allowed:
+        fixed = "" if table not in DEFAULTS else f" ([{table}] is fixed by the model's training; retrain to change it)"
+        raise ConfigError(f"--set {item!r}: unknown table [{table}]{fixed}; valid tables: {', '.join(allowed)}")
+    if key not in DEFAULTS[table]:
+        raise ConfigError(f"--set {item!r}: unknown key {table}.{key}; valid keys of [{table}]: "
+                          f"{', '.join(DEFAULTS[table])}")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()  # a bare word: rbf, MASK, #3b2619
+    return table, key, _as_type(table, key, value, f"--set {item!r}")
+
+
+def _typed(table, key):
+    """An argparse type for a config key: the text read as TOML, checked against the key's type and
+    its range (over the defaults), so a flag asking for unbounded work stops before any."""
+    def parse(text):
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        try:
+            value = _as_type(table, key, value, f"{table}.{key}")
+            trial = copy.deepcopy(DEFAULTS)
+            trial[table][key] = value
+            _check(trial, "value")
+        except ConfigError as exc:  # argparse names the flag; the message names the key and its range
+            from argparse import ArgumentTypeError
+            raise ArgumentTypeError(str(exc).removeprefix("value: ")) from None
+        return value
+    return parse
+
+
+def _as_type(table, key, value, source):
+    """``value`` as the type of DEFAULTS[table][key] (an int where a float is due is a float); ranges
+    are checked later, with the rest of the config (:func:`checked`)."""
+    default = DEFAULTS[table][key]
+    if default is None or isinstance(value, type(default)) and not (isinstance(value, bool) != isinstance(default, bool)):
+        return value
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(default, str) and table == "train" and key in ("restarts", "noise") and isinstance(value, (int, float)):
+        return value  # "auto" / "pca" or a number
+    kind = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}[type(default)]
+    raise ConfigError(f"{source}: {table}.{key} must be {kind} (like its default {default!r}), got {value!r}")
+
+
+def with_overrides(cfg, changes, source="command-line options"):
+    """A copy of the resolved ``cfg`` with ``changes`` ({table: {key: value}}) applied, checked."""
+    out = {t: dict(v) for t, v in cfg.items()}
+    for table, values in changes.items():
+        out[table].update(values)
+    return checked(out, source)
 
 
 def config_json(cfg):

@@ -176,8 +176,9 @@ def head_json(head):
             "faces": np.asarray(head.faces, np.int32).ravel().tolist()}
 
 
-def _experiment(onnx, head, n, seed):
-    """The experiment the page runs: ({session, targets}, PNG bytes of each target's render)."""
+def _experiment(onnx, head, n, seed, config):
+    """The experiment the page runs: ({session, targets}, PNG bytes of each target's render, made by the
+    generator with the page's ``config`` and the head)."""
     import io
 
     from .experiment import choose_targets, target_image
@@ -186,7 +187,7 @@ def _experiment(onnx, head, n, seed):
 
     source = Source(onnx)
     targets = choose_targets(source, n, seed)
-    generator = Generator(source, head=head)
+    generator = Generator(source, config, head)
     pictures = []
     for t in targets:
         buf = io.BytesIO()
@@ -230,7 +231,8 @@ class _Site:
     that makes the activity log's records, with the log's lock and post times (shared by the handler threads).
     """
 
-    def __init__(self, model, host, head=None, experiment=0, seed=0):
+    def __init__(self, model, host, head=None, experiment=0, seed=0, overrides=None):
+        from .config import resolved, with_overrides
         from .generator import Generator
         from .runtime import Runtime
 
@@ -240,7 +242,7 @@ class _Site:
         self.rt = Runtime(self.onnx)
         # the page repairs against the scalp sphere (hair.js, a port of this generator), so the log's records
         # do too: the log holds what was shown
-        self.generator = Generator(self.rt)
+        self.generator = Generator(self.rt, with_overrides(resolved(self.rt.meta.get("config")), overrides or {}))
         self.host = host
         self.token = secrets.token_urlsafe(24)
         self.routes = self._routes(head, experiment, seed)
@@ -261,7 +263,7 @@ class _Site:
         head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
         pictures = []
         if experiment:
-            meta["experiment"], pictures = _experiment(onnx, head_mesh, experiment, seed)
+            meta["experiment"], pictures = _experiment(onnx, head_mesh, experiment, seed, cfg)
         routes = {
             "/": (os.path.join(WEB, "index.html"), TYPES[".html"]),
             "/app.js": (os.path.join(WEB, "app.js"), TYPES[".js"]),
@@ -424,13 +426,14 @@ class _Handler(BaseHTTPRequestHandler):
         return self._send(HTTPStatus.OK, json.dumps({"ok": True, "record": record}).encode(), TYPES[".json"])
 
 
-def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, seed=0):
+def make_server(model, host="127.0.0.1", port=8000, head=None, experiment=0, seed=0, overrides=None):
     """A ThreadingHTTPServer for ``model`` (run directory or decoder.onnx); call serve_forever().
 
     ``experiment`` > 0: the page runs that many target trials (:mod:`artcg.experiment`; targets chosen
-    with ``seed``), their renders at ``/experiment/target-<k>.png``.
+    with ``seed``), their renders at ``/experiment/target-<k>.png``. ``overrides`` ({table: {key: value}},
+    e.g. from ``--set cards.width=0.1``) go over the decoder's config: the page and the log both use it.
     """
-    site = _Site(model, host, head, experiment, seed)
+    site = _Site(model, host, head, experiment, seed, overrides)
     server = ThreadingHTTPServer((host, port), _Handler)
     server.site = site
     server.log_path = site.log_path

@@ -32,8 +32,15 @@ def decoder(tmp_path_factory):
     ("--min-likelihood", "nan", "generate.min_likelihood must be in [0, 1]"),
 ])
 def test_generate_overrides_are_checked(decoder, tmp_path, capsys, option, value, message):
+    # a flag is checked as it is parsed (a usage error, exit 2); the same value through --set when the
+    # config is checked (exit 1); both name the key and its range
     out = tmp_path / "hair.obj"
-    assert cli.main(["generate", str(decoder), "--latent", "0", "0", option, value, "--out", str(out)]) == 1
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["generate", str(decoder), "--latent", "0", "0", option, value, "--out", str(out)])
+    assert exc.value.code == 2
+    table_key = message.split(" ")[0]
+    assert cli.main(["generate", str(decoder), "--latent", "0", "0", "--set", f"{table_key}={value}",
+                     "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not out.exists() and list(tmp_path.iterdir()) == []
@@ -42,7 +49,9 @@ def test_generate_overrides_are_checked(decoder, tmp_path, capsys, option, value
 @pytest.mark.parametrize("argv, message", [
     (["preview", "M", "--thumb", "0", "--out", "x.png"], "--thumb: 0 is not in [32, 2048]"),
     (["preview", "M", "--grid", "100", "--out", "x.png"], "--grid: 100 is not in [1, 16]"),
-    (["generate", "M", "--latent", "0", "0", "--segments", "100000", "--out", "x.obj"], "--segments: 100000"),
+    (["generate", "M", "--latent", "0", "0", "--segments", "100000", "--out", "x.obj"],
+     "--segments: cards.segments must be 0 (one quad per strand segment) or an integer up to 256, "
+     "got 100000"),
 ])
 def test_unbounded_work_and_empty_pictures_are_refused(decoder, tmp_path, capsys, argv, message):
     argv = [str(decoder) if a == "M" else str(tmp_path / a) if a.startswith("x.") else a for a in argv]

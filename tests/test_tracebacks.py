@@ -79,7 +79,7 @@ CASES = [
     ("train", ["--data", "D", "--config", "{T}/binary.toml"], "binary.toml: not a text file"),
     ("train", ["--data", "D", "--config", "{T}/table.toml"], "table.toml: train must be a table"),
     ("train", ["--data", "D", "--config", "{T}/huge.toml"], "roots.polar_count must be an integer in [1, 1000]"),
-    ("train", ["--data", "D", "--latent-dim", "100000"], "command-line options: train.latent_dim must be"),
+    ("train", ["--data", "D", "--latent-dim", "100000"], "argument --latent-dim: train.latent_dim must be an integer in [1, 64], got 100000"),
     ("train", ["--data", "D", "--out", "{T}/existing.txt"], "existing.txt is a file; --out is the run directory"),
     ("train", ["--data", "{T}/ngon.obj", "--head", "H"], "ngon.obj: no quad faces"),
     ("train", ["--data", "{T}/degenerate.obj", "--head", "H"], "degenerate.obj: all 1 quads are degenerate"),
