@@ -22,8 +22,8 @@ sys.path.insert(0, ROOT)
 
 from artcg.config import CARD_ALIASES, HOST_TABLES, add_config_options, overrides, resolved, with_overrides  # noqa: E402,E501
 from artcg.decoder import ExportError, export  # noqa: E402
-from artcg.files import InputError, check_output, recover_run  # noqa: E402
-from artcg.model import RUN_FILES, load_model  # noqa: E402
+from artcg.files import RUN_FILES, InputError, check_output, recover_run  # noqa: E402
+from artcg.model import load_model  # noqa: E402
 
 
 def _tolerance(text):

@@ -31,9 +31,9 @@ from artcg.dataset import (MESH_EXTENSIONS, TIME_LIMIT, describe, extract, load_
 from artcg.evaluate import leave_one_out, reconstruction  # noqa: E402
 from artcg.gp import GPLVMError  # noqa: E402
 from artcg.kernels import make_kernel  # noqa: E402
-from artcg.files import (InputError, OLD_TAG, TMP_TAG, check_output, recover_run, run_folder,  # noqa: E402
+from artcg.files import (RUN_FILES, InputError, OLD_TAG, TMP_TAG, check_output, recover_run, run_folder,  # noqa: E402
                          save_png, unlock_folder, write_json)
-from artcg.model import RUN_FILES, save_model  # noqa: E402
+from artcg.model import save_model  # noqa: E402
 from artcg.training import check_training_data, train_model  # noqa: E402
 from artcg.plots import loss_image, manifold_image  # noqa: E402
 

@@ -6,6 +6,7 @@ import copy
 import math
 import json
 import os
+import re
 import tomllib
 
 from .files import InputError
@@ -36,6 +37,22 @@ DEFAULTS = {
 # the tables that define extraction (mesh -> generative input): two datasets are comparable,
 # and a new mesh can be projected into a model, only if these agree
 EXTRACTION_TABLES = ("mesh", "roots", "strands", "repair", "selection")
+
+
+ALPHA_MODES = ("MASK", "BLEND")  # glTF's alphaMode values the cards use
+_HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
+
+
+def parse_color(value, name="cards.color"):
+    """(3,) floats in [0, 1] from "#rrggbb" or [r, g, b] in [0, 1]; ValueError saying which key is wrong."""
+    if isinstance(value, str):
+        m = _HEX.match(value.strip())
+        if m:
+            return tuple(int(m.group(1)[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
+    elif (isinstance(value, (list, tuple)) and len(value) == 3
+          and all(isinstance(c, (int, float)) and not isinstance(c, bool) and 0 <= c <= 1 for c in value)):
+        return tuple(float(c) for c in value)
+    raise ValueError(f"{name} must be a colour \"#rrggbb\" or [r, g, b] in [0, 1], got {value!r}")
 
 
 class ConfigError(InputError):
@@ -154,7 +171,6 @@ def _check_cards(cfg, fail):
     if c["v_scale"] not in ("card", "longest"):
         fail(f"cards.v_scale must be 'card' (v 0..1 on every card) or 'longest' (constant texel density), "
              f"got {c['v_scale']!r}")
-    from .material import ALPHA_MODES, parse_color
     for key in ("color", "tip_color"):
         try:
             parse_color(c[key], f"cards.{key}")

@@ -117,6 +117,7 @@ def save_png(img, path):
 
 # --- run directories: what a killed train.py leaves, and how every command recovers it ------------------
 
+RUN_FILES = ("model.npz", "model.json", "metrics.json", "manifold.png", "loss.png")  # what train.py writes
 TMP_TAG, OLD_TAG = "tmp", "old"  # .NAME.tmp-*: a run being written; .NAME.old-*/run: the previous run, moved aside
 FRESH_SECONDS = 10.0  # an empty, unlocked folder this young may be one train.py made a moment ago: not touched
 BUSY, FREE, UNKNOWN = "busy", "free", "unknown"
@@ -207,7 +208,6 @@ def _return_user_files(tmp, run):
     names = [e for e in os.listdir(tmp) if not e.startswith(".")]
     if not names:
         return []
-    from .model import RUN_FILES  # torch: only when a half-written run holds files
 
     moved = []
     for e in sorted(names):

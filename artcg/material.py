@@ -20,28 +20,15 @@ browser explorer and the Blender add-on (metadata ``hair_texture``).
 from __future__ import annotations
 
 import functools
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
-ALPHA_MODES = ("MASK", "BLEND")
+from .config import parse_color
+
 TEXTURE_WIDTH = 256      # pixels across a card (u)
 TEXTURE_HEIGHT = 1024    # pixels along it (v), root at the bottom
 STRANDS = 150            # strands drawn across the texture
-_HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
-
-
-def parse_color(value, name="cards.color"):
-    """(3,) floats in [0, 1] from "#rrggbb" or [r, g, b] in [0, 1]; ValueError saying which key is wrong."""
-    if isinstance(value, str):
-        m = _HEX.match(value.strip())
-        if m:
-            return tuple(int(m.group(1)[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
-    elif (isinstance(value, (list, tuple)) and len(value) == 3
-          and all(isinstance(c, (int, float)) and not isinstance(c, bool) and 0 <= c <= 1 for c in value)):
-        return tuple(float(c) for c in value)
-    raise ValueError(f"{name} must be a colour \"#rrggbb\" or [r, g, b] in [0, 1], got {value!r}")
 
 
 @dataclass(frozen=True)

@@ -181,7 +181,6 @@ def normalised_data(strands, roots, scalp_center, scalp_radius, train_config):
 
 
 # what train.py writes into a run directory (export.py adds decoder files; anything else is the user's)
-RUN_FILES = ("model.npz", "model.json", "metrics.json", "manifold.png", "loss.png")
 
 
 def save_model(model, folder):
