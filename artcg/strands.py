@@ -59,40 +59,66 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
     ends = np.array([[s[0], s[-1]] for s in strands])
     starts, tips = ends[:, 0], ends[:, 1]
     d_start = scalp_distance(starts)
-    # a piece that touches another strand's tip continues that strand (a cut
-    # card) even when hair hangs close enough to the head to look rooted
-    # itself; touching is a tenth of the attach vicinity, so dense clumps of
-    # separate short cards are not chained
-    n = len(strands)
-    continues = np.zeros(n, bool)
-    if n > 1:
-        tree = cKDTree(tips)
-        touch = 0.1 * attach_vicinity
-        for end in (0, 1):
-            pts = starts if end == 0 else tips
-            dist, owner = tree.query(pts, k=2)
-            pick = np.where(owner[:, 0] == np.arange(n), 1, 0)
-            dist, owner = dist[np.arange(n), pick], owner[np.arange(n), pick]
-            # ...but a copy of that strand (overlapping cards, both rooted at the same
-            # spot) touches its tip too: a continuation starts somewhere else
-            same_start = np.linalg.norm(starts - starts[owner], axis=1) <= touch
-            hit = (dist <= touch) & (d_start > d_start[owner]) & ~same_start & ~continues
-            if end == 1:  # its far end touches a tip: it runs the other way
-                strands = [s[::-1] if h else s for s, h in zip(strands, hit)]
-            continues |= hit
-    # hair gathered up off the head (a cap tied at the crown into a plait or a ponytail) has its lowest
-    # flow potential at the tie, off the scalp, and its roots at the far end, on it: such a strand, not
-    # the continuation of another, grows from that end
-    d_tip = scalp_distance(tips) if n else np.zeros(0)
-    grows_back = (d_start > root_vicinity) & (d_tip <= root_vicinity) & ~continues
-    strands = [s[::-1] if g else s for s, g in zip(strands, grows_back)]
-    d_start = np.where(grows_back, d_tip, d_start)
+    strands, continues = _continuations(strands, starts, tips, d_start, 0.1 * attach_vicinity)
+    strands, d_start, grows_back = _grown_back(strands, scalp_distance(tips), d_start, continues, root_vicinity)
     report.reversed = int(grows_back.sum())
     rooted, floating = [], []
     for s, ds, cont in zip(strands, d_start, continues):
         (rooted if ds <= root_vicinity and not cont else floating).append(s)
     report.rooted = len(rooted)
+    rooted, floating = _attach_floating(rooted, floating, attach_vicinity, report)
+    report.discarded_floating = len(floating)
+    out = [s for s in rooted if polyline_length(s) >= min_length]
+    report.dropped_short = len(rooted) - len(out)
+    return out
 
+
+def _continuations(strands, starts, tips, d_start, touch):
+    """Strands that continue another strand: (strands, continues (n,) bool).
+
+    A piece that touches another strand's tip (within ``touch``: a tenth of the attach vicinity, so
+    dense clumps of separate short cards are not chained) continues that strand (a cut card) even when
+    hair hangs close enough to the head to look rooted itself. A piece whose far end touches a tip runs
+    the other way and is returned reversed. ``starts``, ``tips`` (n, 3) and ``d_start`` (n,) are of the
+    strands as given.
+    """
+    n = len(strands)
+    continues = np.zeros(n, bool)
+    if n < 2:
+        return strands, continues
+    tree = cKDTree(tips)
+    for end in (0, 1):
+        pts = starts if end == 0 else tips
+        dist, owner = tree.query(pts, k=2)
+        pick = np.where(owner[:, 0] == np.arange(n), 1, 0)
+        dist, owner = dist[np.arange(n), pick], owner[np.arange(n), pick]
+        # ...but a copy of that strand (overlapping cards, both rooted at the same
+        # spot) touches its tip too: a continuation starts somewhere else
+        same_start = np.linalg.norm(starts - starts[owner], axis=1) <= touch
+        hit = (dist <= touch) & (d_start > d_start[owner]) & ~same_start & ~continues
+        if end == 1:  # its far end touches a tip: it runs the other way
+            strands = [s[::-1] if h else s for s, h in zip(strands, hit)]
+        continues |= hit
+    return strands, continues
+
+
+def _grown_back(strands, d_tip, d_start, continues, root_vicinity):
+    """Hair gathered up off the head, reversed to grow from the scalp: (strands, d_start, grows_back).
+
+    A cap tied at the crown into a plait or a ponytail has its lowest flow potential at the tie, off
+    the scalp, and its roots at the far end, on it: such a strand, not the continuation of another,
+    grows from that end (its scalp distance ``d_tip`` becomes its start's).
+    """
+    grows_back = (d_start > root_vicinity) & (d_tip <= root_vicinity) & ~continues
+    strands = [s[::-1] if g else s for s, g in zip(strands, grows_back)]
+    return strands, np.where(grows_back, d_tip, d_start), grows_back
+
+
+def _attach_floating(rooted, floating, attach_vicinity, report):
+    """Append floating strands to the rooted strand whose tip their nearer end lies within
+    ``attach_vicinity`` of (one per tip per pass), pass after pass until nothing more attaches, so
+    chains of segments grow tip by tip. Returns (rooted, the floating strands left); counts
+    ``report.attached``."""
     while floating and rooted:
         tips = cKDTree(np.array([s[-1] for s in rooted]))
         near_s, tip_s = tips.query(np.array([f[0] for f in floating]))
@@ -116,11 +142,7 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
         if not taken:
             break
         floating = keep
-    report.discarded_floating = len(floating)
-
-    out = [s for s in rooted if polyline_length(s) >= min_length]
-    report.dropped_short = len(rooted) - len(out)
-    return out
+    return rooted, floating
 
 
 def resample(polyline, n_points, sampling="arclength", curvature_weight=4.0):

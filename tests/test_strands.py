@@ -56,6 +56,19 @@ def test_repair_chains_segments_tip_by_tip():
     assert len(out[0]) == 13  # shared join points not repeated
 
 
+def test_repair_turns_hair_rooted_at_its_far_end_and_continues_cut_cards():
+    # gathered up off the head to a tie: only its far end is on the scalp, so it grows from there
+    report = RepairReport()
+    out = repair([line(2.0, 0.5, 1.0)], scalp_plane, 0.05, 0.02, 0.0, report)
+    assert report.reversed == 1 and report.rooted == 1 and np.isclose(out[0][0, 1], 1.0)
+    # a piece whose far end touches a rooted strand's tip continues it, turned, though that end is
+    # near enough to the scalp to look like a root
+    report = RepairReport()
+    out = repair([line(0.0, 1.0, 0.97), line(0.0, 0.2, 0.97)], scalp_plane, 0.05, 0.02, 0.0, report)
+    assert (report.reversed, report.rooted, report.attached) == (0, 1, 1)
+    assert len(out) == 1 and len(out[0]) == 9 and np.isclose(out[0][-1, 1], 0.2)
+
+
 def unit_scalp():
     return Scalp([0.0, 0.0, 0.0], 1.0)
 
