@@ -47,11 +47,13 @@ How each definition is read here (where fidelity.md leaves a choice):
 * Accuracy: every point of every real strand; exact point-to-triangle
   distance to the source surface (candidates from a KD-tree of triangle
   centroids, no sampling error).
-* Model (--model RUN_DIR): decoding is what ``artcg generate --head`` does
-  (decode, scalp repair ``push_outside`` with the model config's generate
-  margin and smoothing, cards with its ``cards`` table), with one Scalp for
-  all decodes. Meshes are extracted with the model's generative config and
-  scalp sphere (as ``artcg project`` does), so strands share its roots.
+* Model (--model RUN_DIR): every decode is the hair ``artcg generate --head``
+  makes, by the same code: one artcg.generator.Generator of the model, its
+  own config and the head (decode, scalp repair against the head with the
+  config's generate margin and smoothing, cards with its ``cards`` table),
+  ``Generator.cards`` per latent point with no likelihood gate. Meshes are
+  extracted with the model's generative config and scalp sphere (as
+  ``artcg project`` does), so strands share its roots.
   Reconstruction IoU and crown ratio use reference ribbons of the decoded
   real strands, as the definitions say; the same figures with the cards
   ``artcg generate`` makes (config widths, strands >= cards min_length) are
@@ -126,19 +128,15 @@ SOURCE_COLOUR = (120, 82, 50)
 # ---------------------------------------------------------------- model
 
 
-def decode_repaired(source, latent, scalp, cfg=None):
-    """What ``artcg generate --head`` does, batched: decode, scalp repair, cards.
+def decode_repaired(generator, latent):
+    """What ``artcg generate --head`` makes of latent points (B, q) or (q,): the generator's
+    :meth:`~artcg.generator.Generator.cards` of each, every point kept (no likelihood gate).
 
     Returns (strands (B, S, P, 3) repaired, likelihood (B,), list of B Cards).
     """
-    from artcg.generate import configured_cards
-    from artcg.scalp_repair import push_outside
-
-    cfg = cfg or source.config
-    g = cfg["generate"]
-    strands, _, likelihood = source.decode(np.atleast_2d(np.asarray(latent, np.float64)))
-    strands, _ = push_outside(np.asarray(strands, np.float64), scalp, g["margin"], g["smooth"])
-    return strands, np.asarray(likelihood, np.float64), [configured_cards(s, source, cfg) for s in strands]
+    hairs = [generator.cards(z, min_likelihood=0.0) for z in np.atleast_2d(np.asarray(latent, np.float64))]
+    return (np.stack([h.strands for h in hairs]), np.array([h.likelihood for h in hairs], np.float64),
+            [h.cards for h in hairs])
 
 
 def training_strands(source):
@@ -219,37 +217,43 @@ def _rates(per):
             "spike_styles": float(np.mean([p["spikes"] > 0 for p in per]))}
 
 
-def plausibility(source, scalp, n=GRID, train=None, cfg=None):
+def plausibility(generator, n=GRID, train=None):
     """Defects of an n x n grid of decoded hairstyles over the manifold window, beside the training strands'.
 
-    The training strands (default: the run's model data) get the same tests, with
-    cards from the same config (as extracted: length > 0 is real), as the baseline.
+    ``generator`` : :class:`artcg.generator.Generator` of the model, with the head. The training strands
+    (default: the run's model data) get the same tests, with cards from the generator's config (as
+    extracted: length > 0 is real), as the baseline.
     """
-    from artcg.generate import configured_cards
-
-    cfg = cfg or source.config
-    r, c = source.scalp_radius, source.scalp_center
+    source, scalp = generator.decoder, generator.scalp
+    r, c = scalp.radius, scalp.center
     z = grid_latents(source, n)
-    strands, lik, cards = decode_repaired(source, z, scalp, cfg)
+    strands, lik, cards = decode_repaired(generator, z)
     per = defects(strands, cards, scalp, c, r, DECODED_REAL)
     out = {"grid": n, "points": int(len(z)), **_rates(per)}
     train = training_strands(source) if train is None else train
     if train is not None and len(train):
-        base = _rates(defects(train, [configured_cards(s, source, cfg) for s in train], scalp, c, r, 0.0))
+        base = _rates(defects(train, [generator.card_mesh(s) for s in train], scalp, c, r, 0.0))
         out.update({k + "_training": v for k, v in base.items()})
-    lik = np.asarray(lik, np.float64)
+    out.update(_likelihood_by_defect(lik, per))
+    out["likelihood_mean"] = float(lik.mean())
+    out["per_point"] = [{"latent": zi.tolist(), "likelihood": float(li), **p} for zi, li, p in zip(z, lik, per)]
+    return out
+
+
+def _likelihood_by_defect(lik, per):
+    """Mean likelihood of the grid points with and without each kind of defect, and the Spearman
+    correlation of likelihood with a point's through-head rate."""
     kinds = {"any": [p["through_head"] + p["folded"] + p["spikes"] > 0 for p in per],
              "through_head": [p["through_head"] > 0 for p in per],
              "through_head_deep": [p["through_head_deep"] > 0 for p in per],
              "folded": [p["folded"] > 0 for p in per], "spike": [p["spikes"] > 0 for p in per]}
+    out = {}
     for kind, flag in kinds.items():
         flag = np.asarray(flag)
         out[f"likelihood_{kind}_with"] = float(lik[flag].mean()) if flag.any() else float("nan")
         out[f"likelihood_{kind}_without"] = float(lik[~flag].mean()) if (~flag).any() else float("nan")
     seg_rate = np.array([p["through_head"] / max(p["segments"], 1) for p in per])
     out["likelihood_vs_through_head_spearman"] = _spearman(lik, seg_rate)
-    out["likelihood_mean"] = float(lik.mean())
-    out["per_point"] = [{"latent": zi.tolist(), "likelihood": float(li), **p} for zi, li, p in zip(z, lik, per)]
     return out
 
 
@@ -260,38 +264,52 @@ def _spearman(a, b):
     return float(spearmanr(a, b)[0])
 
 
-def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
+def model_measures(generator, items, rays, size=MASK_SIZE, grid=GRID):
     """Reconstruction, projection vs nearest neighbour and plausibility of a trained model.
 
     Parameters
     ----------
-    source : artcg.generate.Source
+    generator : artcg.generator.Generator
+        Of the model (an :class:`artcg.generate.Source`), its config and the head: every decode is
+        its hair, scalp repair and the through-head test use its scalp.
     items : list of dicts with ``name``, ``mesh`` (trimesh source surface), ``strands``
         (S, P, 3) extracted with the model's config, ``windows`` (:func:`view_windows`) and
         ``measures`` (:func:`extraction_measures`). Items that get decoded receive
         ``recon_strands`` and ``recon_cards`` (and ``projected`` for unseen styles).
-    scalp : artcg.scalp.Scalp with the head (scalp repair, through-head test)
     rays : from :func:`crown_rays`
 
     Returns
     -------
     {"reconstruction": {name: ...}, "projection": {name: ...}, "plausibility": ...}
     """
-    r, c = source.scalp_radius, source.scalp_center
-    names = list(map(str, source.names))
-    X = np.asarray(source.training_latent, np.float64)
+    source = generator.decoder
     train = training_strands(source)
-    by_name = {it["name"]: it for it in items}
     if train is None:  # an ONNX decoder only: the extraction of the training meshes given
+        by_name = {it["name"]: it for it in items}
         train = np.stack([by_name[n]["strands"] if n in by_name else np.full_like(items[0]["strands"], np.nan)
-                          for n in names])
+                          for n in map(str, source.names)])
+    recon = reconstruction(generator, items, rays, size)
+    projection = projection_vs_nearest(generator, items, train, recon, size)
+    t0 = time.perf_counter()
+    plaus = plausibility(generator, grid, training_strands(source) if source.model is not None else
+                         train[np.isfinite(train).all(axis=(1, 2, 3))])
+    plaus["seconds"] = time.perf_counter() - t0
+    return {"reconstruction": recon, "projection": projection, "plausibility": plaus}
+
+
+def reconstruction(generator, items, rays, size=MASK_SIZE):
+    """Each training style among ``items`` decoded at its own latent point against its source:
+    {name: {latent, likelihood, real_strands, iou, crown_ratio, ..., *_cards}} (see :func:`model_measures`)."""
+    source, c, r = generator.decoder, generator.scalp.center, generator.scalp.radius
+    X = np.asarray(source.training_latent, np.float64)
+    by_name = {it["name"]: it for it in items}
     recon = {}
-    for i, name in enumerate(names):
+    for i, name in enumerate(map(str, source.names)):
         if name not in by_name:
             continue
         it = by_name[name]
-        s, lik, k = decode_repaired(source, X[i], scalp)
-        raw = np.asarray(source.decode(X[i][None])[0], np.float64)
+        s, lik, k = decode_repaired(generator, X[i])
+        raw = generator.decode(X[i])[0]
         rib, cards = reference_ribbons(s[0], c, r, DECODED_REAL), cards_mesh(k[0])
         cov_src = it["measures"]["crown_coverage_source"]
         cov, cov_cards = ray_coverage(rib, rays, c), ray_coverage(cards, rays, c)
@@ -307,16 +325,26 @@ def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
             "crown_ratio_cards": cov_cards / cov_src if cov_src > 0 else float("nan"),
         }
         it["recon_strands"], it["recon_cards"], it["decoded"] = s[0], k[0], raw[0]
+    return recon
+
+
+def projection_vs_nearest(generator, items, train, recon, size=MASK_SIZE):
+    """Each unseen style among ``items`` projected and decoded, against the reconstruction of the
+    training style nearest to it by strands (``train`` (n, S, P, 3), NaN where unknown); ``recon`` from
+    :func:`reconstruction` gives the nearest's IoU against its own source. {name: {...}}."""
+    source, c, r = generator.decoder, generator.scalp.center, generator.scalp.radius
+    names = list(map(str, source.names))
+    X = np.asarray(source.training_latent, np.float64)
     projection = {}
     for it in items:
         if it["name"] in names:
             continue
         z, _ = source.project(np.asarray(it["strands"], np.float64)[None])
-        s, lik, k = decode_repaired(source, z[0], scalp)
+        s, lik, k = decode_repaired(generator, z[0])
         dist = [point_distance(it["strands"], t, r) if np.isfinite(t).all() else np.inf for t in train]
         j = int(np.argmin(dist))
         near = names[j]
-        sn, _, kn = decode_repaired(source, X[j], scalp)
+        sn, _, kn = decode_repaired(generator, X[j])
 
         def iou(mesh):
             return silhouette_iou(it["mesh"], mesh, it["windows"], size)["mean"]
@@ -332,11 +360,7 @@ def model_measures(source, items, scalp, rays, size=MASK_SIZE, grid=GRID):
             "iou_projection_cards": iou_pc, "iou_nearest_cards": iou_nc, "win_cards": bool(iou_pc > iou_nc),
         }
         it["recon_strands"], it["recon_cards"], it["projected"] = s[0], k[0], True
-    t0 = time.perf_counter()
-    plaus = plausibility(source, scalp, grid, training_strands(source) if source.model is not None else
-                         train[np.isfinite(train).all(axis=(1, 2, 3))])
-    plaus["seconds"] = time.perf_counter() - t0
-    return {"reconstruction": recon, "projection": projection, "plausibility": plaus}
+    return projection
 
 
 # ---------------------------------------------------------------- pictures
@@ -359,20 +383,22 @@ def collapse(items, radius, apart=COLLAPSE_APART):
     return best
 
 
-def interpolation_sheet(source, scalp, pairs, head, steps=5, thumb=176, views=("front", "right", "top")):
-    """Rows of ``steps`` decodes (repaired, generated cards) along the straight latent line between
-    two training styles, each in ``views``; returns (PIL image, per-pair figures)."""
+def interpolation_sheet(generator, pairs, steps=5, thumb=176, views=("front", "right", "top")):
+    """Rows of ``steps`` decodes (the generator's repaired strands and cards, drawn with its head) along
+    the straight latent line between two training styles, each in ``views``; returns (PIL image,
+    per-pair figures)."""
     from artcg.plots import _font
 
+    source, scalp, head = generator.decoder, generator.scalp, generator.scalp.head
     names = list(map(str, source.names))
     X = np.asarray(source.training_latent, np.float64)
-    c, r = source.scalp_center, source.scalp_radius
+    c, r = scalp.center, scalp.radius
     rows, figures = [], {}
     for a, b in pairs:
         za, zb = X[names.index(a)], X[names.index(b)]
         t = np.linspace(0.0, 1.0, steps)
         z = (1 - t)[:, None] * za + t[:, None] * zb
-        s, lik, cards = decode_repaired(source, z, scalp)
+        s, lik, cards = decode_repaired(generator, z)
         ends = s[[0, -1]]
         figures[f"{a}->{b}"] = {
             "t": t.tolist(), "likelihood": lik.tolist(),
@@ -490,15 +516,7 @@ def _fmt(v):
     return str(v)
 
 
-def main(argv=None):
-    from artcg.config import ConfigError, load_config
-    from artcg.config import EXTRACTION_TABLES
-    from artcg.dataset import extract_mesh, mesh_inputs
-    from artcg.scalp import load_head, make_scalp
-    from artcg.files import save_png, write_json
-    from artcg.mesh import MeshError, load_mesh
-    from artcg.scalp import root_grid
-
+def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("meshes", nargs="*", help="hair mesh files or folders (default: ../shared MakeHuman styles)")
     ap.add_argument("--head", help="reference head mesh (default with no MESHES: ../shared's MakeHuman head)")
@@ -511,41 +529,53 @@ def main(argv=None):
     ap.add_argument("--interpolate", nargs="*", default=None, metavar="A:B",
                     help="training-style pairs for the 5-step interpolation sheet (default: "
                          f"{' '.join(INTERPOLATE)}, where the model has them)")
-    args = ap.parse_args(argv)
-    t_start = time.perf_counter()
+    return ap.parse_args(argv)
 
-    inputs, head_path = args.meshes, args.head
-    if not inputs:
+
+def inputs(args):
+    """(mesh files, head path) of the command line; the shared MakeHuman styles and head by default."""
+    from artcg.dataset import mesh_inputs
+
+    meshes, head_path = args.meshes, args.head
+    if not meshes:
         hair = os.path.join(SHARED, "makehuman-hair")
         if not os.path.isdir(hair):
             sys.exit(f"no MESHES given and the default MakeHuman data is not at {hair}; "
                      "pass hair meshes and --head HEAD")
-        inputs = [hair]
+        meshes = [hair]
         head_path = head_path or os.path.join(SHARED, "makehuman-head.obj")
     if head_path is None:
         sys.exit("the fidelity measures need the reference head (crown rays, windows, pictures): pass --head HEAD")
-    files = mesh_inputs(inputs, head_path)
+    files = mesh_inputs(meshes, head_path)
     if not files:
-        sys.exit(f"no mesh files found in {inputs}")
+        sys.exit(f"no mesh files found in {meshes}")
+    return files, head_path
+
+
+def open_model(path, cfg):
+    """The :class:`artcg.generate.Source` of ``--model``; ``cfg`` then extracts as ``artcg project``
+    does: with the model's generative config and scalp sphere (same roots)."""
+    from artcg.config import EXTRACTION_TABLES
+    from artcg.generate import Source
 
     try:
-        cfg = load_config(args.config)
-    except ConfigError as exc:
+        source = Source(path)
+    except (ValueError, FileNotFoundError) as exc:
         sys.exit(f"error: {exc}")
-    source = None
-    if args.model:
-        from artcg.generate import Source
-        try:
-            source = Source(args.model)
-        except (ValueError, FileNotFoundError) as exc:
-            sys.exit(f"error: {exc}")
-        # extract as `artcg project` does: the model's generative config and scalp sphere (same roots)
-        for table in EXTRACTION_TABLES:
-            if table in source.config and source.config[table] != cfg[table]:
-                print(f"note: using the model's [{table}] table for extraction")
-            cfg[table] = dict(source.config.get(table, cfg[table]))
-        cfg["scalp"]["center"] = list(map(float, source.scalp_center))
-        cfg["scalp"]["radius"] = float(source.scalp_radius)
+    for table in EXTRACTION_TABLES:
+        if table in source.config and source.config[table] != cfg[table]:
+            print(f"note: using the model's [{table}] table for extraction")
+        cfg[table] = dict(source.config.get(table, cfg[table]))
+    cfg["scalp"]["center"] = list(map(float, source.scalp_center))
+    cfg["scalp"]["radius"] = float(source.scalp_radius)
+    return source
+
+
+def scene(head_path, cfg):
+    """The reference head, its Scalp, the root grid and the crown rays; prints them."""
+    from artcg.mesh import MeshError
+    from artcg.scalp import load_head, make_scalp, root_grid
+
     t0 = time.perf_counter()
     try:
         head = load_head(head_path, cfg["mesh"]["up"])
@@ -553,10 +583,17 @@ def main(argv=None):
         sys.exit(f"error: {exc}")
     scalp = make_scalp(cfg, head)
     roots = root_grid(scalp, cfg["roots"])
-    c, r = scalp.center, scalp.radius
-    rays = crown_rays(head, c, r)
-    print(f"head {head_path}: scalp centre {np.round(c, 4).tolist()}, radius {r:.4f}; {len(roots)} roots; "
-          f"{len(rays[0])} crown rays ({time.perf_counter() - t0:.2f} s)")
+    rays = crown_rays(head, scalp.center, scalp.radius)
+    print(f"head {head_path}: scalp centre {np.round(scalp.center, 4).tolist()}, radius {scalp.radius:.4f}; "
+          f"{len(roots)} roots; {len(rays[0])} crown rays ({time.perf_counter() - t0:.2f} s)")
+    return head, scalp, roots, rays
+
+
+def extracted_items(files, cfg, head, scalp, roots, rays):
+    """Each mesh extracted and measured (:func:`extraction_measures`): a list of dicts with ``name``,
+    ``path``, ``mesh`` (source surface), ``strands``, ``windows`` and ``measures``."""
+    from artcg.dataset import extract_mesh
+    from artcg.mesh import MeshError, load_mesh
 
     items = []
     for path in files:
@@ -570,7 +607,7 @@ def main(argv=None):
         mesh = source_surface(load_mesh(path, cfg["mesh"]["up"]))
         windows = view_windows(mesh, head)
         t0 = time.perf_counter()
-        m = extraction_measures(mesh, strands, roots, c, r, head, rays, windows)
+        m = extraction_measures(mesh, strands, roots, scalp.center, scalp.radius, head, rays, windows)
         m["seconds"]["extract"] = t_ext
         m["seconds"]["measures"] = time.perf_counter() - t0
         if int(real.sum()) != m["real_strands"]:
@@ -580,7 +617,11 @@ def main(argv=None):
         print(f"{name:12s} extracted in {t_ext:.2f} s, measured in {m['seconds']['measures']:.2f} s")
     if not items:
         sys.exit("nothing could be extracted")
+    return items
 
+
+def extraction_table(items):
+    """Prints the per-mesh extraction table; returns the summary's extraction figures."""
     print()
     print(f"{'style':12s} {'real':>7s} {'root cov':>14s} {'crown':>6s} {'(src':>5s} {'rib)':>5s} "
           f"{'IoU':>5s} {'F':>5s} {'B':>5s} {'L':>5s} {'R':>5s} {'T':>5s} {'compl r':>8s} {'acc r':>8s}")
@@ -600,92 +641,128 @@ def main(argv=None):
     summary.update(_stats("iou", [m["iou"] for m in ms], names))
     summary.update(_stats("completeness", [m["completeness"] for m in ms], names, "max"))
     summary.update(_stats("accuracy", [m["accuracy"] for m in ms], names, "max"))
+    return summary
 
-    model_out = None
-    if source is not None:
-        t0 = time.perf_counter()
-        model_out = model_measures(source, items, scalp, rays, grid=args.grid)
-        rec, proj, pl = model_out["reconstruction"], model_out["projection"], model_out["plausibility"]
-        for it in items:
-            it["recon_iou"] = (rec.get(it["name"]) or {}).get("iou", (proj.get(it["name"]) or {}).get(
-                "iou_projection"))
-        print(f"\nmodel {args.model} ({len(source.names)} training styles), {time.perf_counter() - t0:.1f} s")
-        if rec:
-            print(f"{'reconstruction':14s} {'IoU':>5s} {'crown':>6s} {'dist r':>7s} {'lik':>5s} {'real':>5s}   "
-                  f"with the generated cards instead of ribbons: {'IoU':>5s} {'crown':>6s}")
-            by_name = {it["name"]: it for it in items}
-            for name, v in rec.items():
-                ext = by_name[name]["measures"]
-                print(f"{name:14s} {v['iou']:5.2f} {v['crown_ratio']:6.2f} {v['distance']:7.3f} "
-                      f"{v['likelihood']:5.2f} {v['real_strands']:5d}   {'':44s}{v['iou_cards']:5.2f} "
-                      f"{v['crown_ratio_cards']:6.2f}   decoded {v['distance_decoded']:.4f} r; IoU "
-                      f"{v['iou'] / ext['iou']:.3f} x extraction, crown {v['crown_ratio'] / ext['crown_ratio']:.3f} x")
-            ratio, pairs, worst = collapse(items, r)
-            print(f"no collapse: {pairs} pairs of styles > {COLLAPSE_APART:g} r apart; smallest ratio of decoded "
-                  f"to dataset distance {ratio:.3f} ({' / '.join(worst) if worst else '-'})")
-            summary["collapse_ratio_min"] = ratio
-            summary["recon_distance_decoded_max"] = max(rec[n]["distance_decoded"] for n in rec)
-            summary["recon_iou_ratio_min"] = min(rec[n]["iou"] / by_name[n]["measures"]["iou"] for n in rec)
-            summary["recon_crown_ratio_min"] = min(rec[n]["crown_ratio"] / by_name[n]["measures"]["crown_ratio"]
-                                                   for n in rec)
-            rn = list(rec)
-            summary.update(_stats("recon_iou", [rec[n]["iou"] for n in rn], rn))
-            summary.update(_stats("recon_crown", [rec[n]["crown_ratio"] for n in rn], rn))
-            summary.update(_stats("recon_distance", [rec[n]["distance"] for n in rn], rn, "max"))
-            summary.update(_stats("recon_cards_iou", [rec[n]["iou_cards"] for n in rn], rn))
-            summary.update(_stats("recon_cards_crown", [rec[n]["crown_ratio_cards"] for n in rn], rn))
-        if proj:
-            print(f"{'projection':14s} {'IoU':>5s} {'nearest':>12s} {'IoU':>5s} {'(own)':>6s} {'result':>6s}   "
-                  f"with cards: {'IoU':>5s} {'near':>5s} {'result':>6s}")
-            for name, v in proj.items():
-                print(f"{name:14s} {v['iou_projection']:5.2f} {v['nearest']:>12s} {v['iou_nearest']:5.2f} "
-                      f"{v['iou_nearest_own']:6.2f} {'win' if v['win'] else 'lose':>6s}   {'':11s} "
-                      f"{v['iou_projection_cards']:5.2f} {v['iou_nearest_cards']:5.2f} "
-                      f"{'win' if v['win_cards'] else 'lose':>6s}")
-            summary["projection_wins"] = sum(v["win"] for v in proj.values())
-            summary["projection_wins_cards"] = sum(v["win_cards"] for v in proj.values())
-            summary["projection_tried"] = len(proj)
-            summary["projection_iou_mean"] = float(np.mean([v["iou_projection"] for v in proj.values()]))
-            summary["nearest_iou_mean"] = float(np.mean([v["iou_nearest"] for v in proj.values()]))
-        else:
-            print("projection: every mesh is a training style (no unseen style to project)")
-        tr = lambda k: pl.get(k + "_training", float("nan"))  # noqa: E731
-        print(f"plausibility ({pl['grid']} x {pl['grid']} grid, {pl['seconds']:.1f} s), grid vs training strands:")
-        print(f"  segments through the head  {pl['through_head_segments']:7.2%} vs {tr('through_head_segments'):7.2%}"
-              f"   (deeper than {DEEP:g} r: {pl['through_head_deep_segments']:.2%} vs "
-              f"{tr('through_head_deep_segments'):.2%}; styles with any {pl['through_head_styles']:.0%})")
-        print(f"  folded card quads          {pl['folded_quads']:7.2%} vs {tr('folded_quads'):7.2%}"
-              f"   (styles with any {pl['folded_styles']:.0%})")
-        print(f"  upward spikes              {pl['spike_rate']:7.2%} vs {tr('spike_rate'):7.2%}"
-              f"   of real strands (styles with any {pl['spike_styles']:.0%})")
-        print("  mean likelihood with / without: " + ", ".join(
-            f"{k} {pl[f'likelihood_{k}_with']:.3f} / {pl[f'likelihood_{k}_without']:.3f}"
-            for k in ("any", "through_head", "through_head_deep", "folded", "spike")) +
-            f"; Spearman(likelihood, through-head rate) {pl['likelihood_vs_through_head_spearman']:.2f}")
-        for key in ("through_head_segments", "through_head_segments_training", "through_head_deep_segments",
-                    "through_head_deep_segments_training", "folded_quads", "folded_quads_training", "spike_rate",
-                    "spike_rate_training", "likelihood_any_with", "likelihood_any_without",
-                    "likelihood_through_head_deep_with", "likelihood_through_head_deep_without",
-                    "likelihood_folded_with", "likelihood_folded_without"):
-            summary[key] = pl.get(key, float("nan"))
 
-    if source is not None:
-        wanted = INTERPOLATE if args.interpolate is None else args.interpolate
-        pairs = [tuple(p.split(":", 1)) for p in wanted if ":" in p]
-        pairs = [p for p in pairs if all(n in list(map(str, source.names)) for n in p)]
-        if pairs:
-            img, figs = interpolation_sheet(source, scalp, pairs, head, thumb=args.thumb)
-            save_png(img, os.path.join(args.out, "interpolation.png"))
-            model_out["interpolation"] = figs
-            for key, f in figs.items():
-                print(f"interpolation {key}: likelihood " + " ".join(f"{v:.2f}" for v in f["likelihood"]) +
-                      "; distance to start " + " ".join(f"{v:.2f}" for v in f["distance_to_start"]) +
-                      " r; spikes " + " ".join(str(v) for v in f["spikes"]) +
-                      "; folded quads " + " ".join(str(v) for v in f["folded"]))
-            print(f"wrote {os.path.join(args.out, 'interpolation.png')}")
-
+def model_table(generator, items, rays, grid, model_path):
+    """Measures the model (:func:`model_measures`) and prints its reconstruction, projection and
+    plausibility lines; returns (model measures, the summary's model figures)."""
+    source = generator.decoder
     t0 = time.perf_counter()
-    sheet = contact_sheet(items, head, c, r, thumb=args.thumb, with_model=source is not None)
+    out = model_measures(generator, items, rays, grid=grid)
+    rec, proj = out["reconstruction"], out["projection"]
+    for it in items:
+        it["recon_iou"] = (rec.get(it["name"]) or {}).get("iou", (proj.get(it["name"]) or {}).get(
+            "iou_projection"))
+    print(f"\nmodel {model_path} ({len(source.names)} training styles), {time.perf_counter() - t0:.1f} s")
+    summary = {}
+    if rec:
+        summary.update(reconstruction_lines(rec, items, generator.scalp.radius))
+    if proj:
+        summary.update(projection_lines(proj))
+    else:
+        print("projection: every mesh is a training style (no unseen style to project)")
+    summary.update(plausibility_lines(out["plausibility"]))
+    return out, summary
+
+
+def reconstruction_lines(rec, items, radius):
+    """Prints the reconstruction table and the no-collapse line; returns their summary figures."""
+    print(f"{'reconstruction':14s} {'IoU':>5s} {'crown':>6s} {'dist r':>7s} {'lik':>5s} {'real':>5s}   "
+          f"with the generated cards instead of ribbons: {'IoU':>5s} {'crown':>6s}")
+    by_name = {it["name"]: it for it in items}
+    for name, v in rec.items():
+        ext = by_name[name]["measures"]
+        print(f"{name:14s} {v['iou']:5.2f} {v['crown_ratio']:6.2f} {v['distance']:7.3f} "
+              f"{v['likelihood']:5.2f} {v['real_strands']:5d}   {'':44s}{v['iou_cards']:5.2f} "
+              f"{v['crown_ratio_cards']:6.2f}   decoded {v['distance_decoded']:.4f} r; IoU "
+              f"{v['iou'] / ext['iou']:.3f} x extraction, crown {v['crown_ratio'] / ext['crown_ratio']:.3f} x")
+    ratio, pairs, worst = collapse(items, radius)
+    print(f"no collapse: {pairs} pairs of styles > {COLLAPSE_APART:g} r apart; smallest ratio of decoded "
+          f"to dataset distance {ratio:.3f} ({' / '.join(worst) if worst else '-'})")
+    summary = {"collapse_ratio_min": ratio,
+               "recon_distance_decoded_max": max(rec[n]["distance_decoded"] for n in rec),
+               "recon_iou_ratio_min": min(rec[n]["iou"] / by_name[n]["measures"]["iou"] for n in rec),
+               "recon_crown_ratio_min": min(rec[n]["crown_ratio"] / by_name[n]["measures"]["crown_ratio"]
+                                            for n in rec)}
+    rn = list(rec)
+    summary.update(_stats("recon_iou", [rec[n]["iou"] for n in rn], rn))
+    summary.update(_stats("recon_crown", [rec[n]["crown_ratio"] for n in rn], rn))
+    summary.update(_stats("recon_distance", [rec[n]["distance"] for n in rn], rn, "max"))
+    summary.update(_stats("recon_cards_iou", [rec[n]["iou_cards"] for n in rn], rn))
+    summary.update(_stats("recon_cards_crown", [rec[n]["crown_ratio_cards"] for n in rn], rn))
+    return summary
+
+
+def projection_lines(proj):
+    """Prints the projection vs nearest table; returns its summary figures."""
+    print(f"{'projection':14s} {'IoU':>5s} {'nearest':>12s} {'IoU':>5s} {'(own)':>6s} {'result':>6s}   "
+          f"with cards: {'IoU':>5s} {'near':>5s} {'result':>6s}")
+    for name, v in proj.items():
+        print(f"{name:14s} {v['iou_projection']:5.2f} {v['nearest']:>12s} {v['iou_nearest']:5.2f} "
+              f"{v['iou_nearest_own']:6.2f} {'win' if v['win'] else 'lose':>6s}   {'':11s} "
+              f"{v['iou_projection_cards']:5.2f} {v['iou_nearest_cards']:5.2f} "
+              f"{'win' if v['win_cards'] else 'lose':>6s}")
+    return {"projection_wins": sum(v["win"] for v in proj.values()),
+            "projection_wins_cards": sum(v["win_cards"] for v in proj.values()),
+            "projection_tried": len(proj),
+            "projection_iou_mean": float(np.mean([v["iou_projection"] for v in proj.values()])),
+            "nearest_iou_mean": float(np.mean([v["iou_nearest"] for v in proj.values()]))}
+
+
+PLAUSIBILITY_SUMMARY = (
+    "through_head_segments", "through_head_segments_training", "through_head_deep_segments",
+    "through_head_deep_segments_training", "folded_quads", "folded_quads_training", "spike_rate",
+    "spike_rate_training", "likelihood_any_with", "likelihood_any_without", "likelihood_through_head_deep_with",
+    "likelihood_through_head_deep_without", "likelihood_folded_with", "likelihood_folded_without")
+
+
+def plausibility_lines(pl):
+    """Prints the plausibility lines (grid vs training strands); returns their summary figures."""
+    tr = lambda k: pl.get(k + "_training", float("nan"))  # noqa: E731
+    print(f"plausibility ({pl['grid']} x {pl['grid']} grid, {pl['seconds']:.1f} s), grid vs training strands:")
+    print(f"  segments through the head  {pl['through_head_segments']:7.2%} vs {tr('through_head_segments'):7.2%}"
+          f"   (deeper than {DEEP:g} r: {pl['through_head_deep_segments']:.2%} vs "
+          f"{tr('through_head_deep_segments'):.2%}; styles with any {pl['through_head_styles']:.0%})")
+    print(f"  folded card quads          {pl['folded_quads']:7.2%} vs {tr('folded_quads'):7.2%}"
+          f"   (styles with any {pl['folded_styles']:.0%})")
+    print(f"  upward spikes              {pl['spike_rate']:7.2%} vs {tr('spike_rate'):7.2%}"
+          f"   of real strands (styles with any {pl['spike_styles']:.0%})")
+    print("  mean likelihood with / without: " + ", ".join(
+        f"{k} {pl[f'likelihood_{k}_with']:.3f} / {pl[f'likelihood_{k}_without']:.3f}"
+        for k in ("any", "through_head", "through_head_deep", "folded", "spike")) +
+        f"; Spearman(likelihood, through-head rate) {pl['likelihood_vs_through_head_spearman']:.2f}")
+    return {key: pl.get(key, float("nan")) for key in PLAUSIBILITY_SUMMARY}
+
+
+def interpolation(generator, wanted, out_dir, thumb):
+    """The interpolation sheet of the training-style pairs ``wanted`` ("A:B") the model has, written to
+    ``out_dir/interpolation.png``, with its figures printed; returns the figures (None: no such pair)."""
+    from artcg.files import save_png
+
+    names = list(map(str, generator.decoder.names))
+    pairs = [tuple(p.split(":", 1)) for p in wanted if ":" in p]
+    pairs = [p for p in pairs if all(n in names for n in p)]
+    if not pairs:
+        return None
+    img, figs = interpolation_sheet(generator, pairs, thumb=thumb)
+    save_png(img, os.path.join(out_dir, "interpolation.png"))
+    for key, f in figs.items():
+        print(f"interpolation {key}: likelihood " + " ".join(f"{v:.2f}" for v in f["likelihood"]) +
+              "; distance to start " + " ".join(f"{v:.2f}" for v in f["distance_to_start"]) +
+              " r; spikes " + " ".join(str(v) for v in f["spikes"]) +
+              "; folded quads " + " ".join(str(v) for v in f["folded"]))
+    print(f"wrote {os.path.join(out_dir, 'interpolation.png')}")
+    return figs
+
+
+def write_report(args, items, head, scalp, cfg, head_path, summary, model_out, t_start):
+    """The contact sheet ``fidelity.png`` and every number in ``fidelity.json``; prints the last lines."""
+    from artcg.files import save_png, write_json
+
+    c, r = scalp.center, scalp.radius
+    t0 = time.perf_counter()
+    sheet = contact_sheet(items, head, c, r, thumb=args.thumb, with_model=model_out is not None)
     png = os.path.join(args.out, "fidelity.png")
     save_png(sheet, png)
     t_sheet = time.perf_counter() - t0
@@ -704,6 +781,34 @@ def main(argv=None):
     print(f"\nwrote {out_json} and {png} ({sheet.size[0]} x {sheet.size[1]}, {t_sheet:.1f} s); "
           f"total {summary['seconds_total']:.1f} s")
     print("fidelity: " + " ".join(f"{k}={_fmt(v)}" for k, v in summary.items()))
+
+
+def main(argv=None):
+    from artcg.config import ConfigError, load_config
+    from artcg.generator import Generator
+
+    args = parse_args(argv)
+    t_start = time.perf_counter()
+    files, head_path = inputs(args)
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        sys.exit(f"error: {exc}")
+    source = open_model(args.model, cfg) if args.model else None
+    head, scalp, roots, rays = scene(head_path, cfg)
+    items = extracted_items(files, cfg, head, scalp, roots, rays)
+    summary = extraction_table(items)
+    model_out = None
+    if source is not None:
+        # the hair `artcg generate --head` makes: the model's own config, scalp repair against the head
+        generator = Generator(source, source.config, head)
+        model_out, figures = model_table(generator, items, rays, args.grid, args.model)
+        summary.update(figures)
+        figs = interpolation(generator, INTERPOLATE if args.interpolate is None else args.interpolate, args.out,
+                             args.thumb)
+        if figs is not None:
+            model_out["interpolation"] = figs
+    write_report(args, items, head, scalp, cfg, head_path, summary, model_out, t_start)
     return 0
 
 

@@ -166,6 +166,48 @@ def test_command_line_on_synthetic_meshes(tmp_path, capsys):
     assert (out / "fidelity.png").stat().st_size > 1000
 
 
+def test_command_line_with_a_model_makes_its_hair_by_the_generator(small_run, tmp_path, capsys):
+    """--model: reconstruction, projection, plausibility and interpolation run, and every decode is the
+    hair the generator (what `artcg generate --head` runs) makes at that latent point."""
+    import shutil
+
+    from artcg.generate import Source
+    from artcg.generator import Generator
+    from artcg.scalp import reference_head
+    from artcg.synth import write_set
+    from benchmarks.fidelity import DECODED_REAL
+
+    meshes = sorted(p for p in (small_run / "meshes").glob("*.obj") if p.name != "head.obj")[:2]
+    unseen = shutil.copy(write_set(tmp_path / "other", 1, seed=5)[0], tmp_path / "unseen.obj")
+    a, b = (p.stem for p in meshes)
+    out = tmp_path / "out"
+    assert main([*map(str, meshes), str(unseen), "--head", str(small_run / "head.obj"), "--model", str(small_run),
+                 "--grid", "3", "--thumb", "48", "--interpolate", f"{a}:{b}", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "plausibility (3 x 3 grid" in text and f"interpolation {a}->{b}" in text
+    mm = json.loads((out / "fidelity.json").read_text())["model_measures"]
+    assert set(mm["reconstruction"]) == {a, b} and set(mm["projection"]) == {"unseen"}
+    assert len(mm["plausibility"]["per_point"]) == 9 and (out / "interpolation.png").stat().st_size > 1000
+
+    source = Source(small_run)
+    gen = Generator(source, source.config, reference_head(str(small_run / "head.obj"), source.config))
+    names = list(map(str, source.names))
+    for name in (a, b):
+        hair = gen.cards(source.training_latent[names.index(name)], min_likelihood=0.0)
+        rec = mm["reconstruction"][name]
+        assert rec["likelihood"] == pytest.approx(hair.likelihood, rel=1e-6)
+        assert rec["real_strands"] == int(real_mask(hair.strands, gen.scalp.radius, DECODED_REAL).sum())
+    for point in mm["plausibility"]["per_point"]:
+        hair = gen.cards(point["latent"], min_likelihood=0.0)
+        assert point["likelihood"] == pytest.approx(hair.likelihood, rel=1e-6)
+        assert point["quads"] == len(hair.cards.quads)
+        assert point["folded"] == int(folded_quads(hair.cards).sum())
+    steps = mm["interpolation"][f"{a}->{b}"]
+    ends = gen.cards(source.training_latent[names.index(b)], min_likelihood=0.0)
+    assert steps["likelihood"][-1] == pytest.approx(ends.likelihood, rel=1e-6)
+    assert steps["folded"][-1] == int(folded_quads(ends.cards).sum())
+
+
 def test_source_surface_splits_quads():
     from artcg.mesh import HairMesh
 
