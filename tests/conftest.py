@@ -8,6 +8,29 @@ SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 MAKEHUMAN = os.path.join(SHARED, "makehuman-hair")
 MAKEHUMAN_HEAD = os.path.join(SHARED, "makehuman-head.obj")
 
+# Heavy tests (markers registered in pyproject.toml): deselected by the default run (addopts -m "not heavy"),
+# run by `python -m pytest -m heavy` (only them) or `-m ""` (everything, as .ci/run does after the extras).
+# A test marked with one of these kinds is heavy; a test that uses the makehuman fixture is marked makehuman.
+HEAVY_KINDS = ("blender", "browser", "makehuman", "fuzz", "slow")
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "makehuman" in getattr(item, "fixturenames", ()) and item.get_closest_marker("makehuman") is None:
+            item.add_marker(pytest.mark.makehuman)
+        if any(item.get_closest_marker(kind) for kind in HEAVY_KINDS):
+            item.add_marker(pytest.mark.heavy)
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    deselected = terminalreporter.stats.get("deselected", [])
+    if config.getoption("markexpr") == "not heavy" and deselected:
+        terminalreporter.write_line(
+            f"{len(deselected)} heavy tests ({', '.join(HEAVY_KINDS)}) deselected: "
+            "python -m pytest -m heavy runs them, -m \"\" runs every test")
+
+
 
 @pytest.fixture(scope="session")
 def makehuman():

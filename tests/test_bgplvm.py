@@ -75,6 +75,7 @@ def test_fit_raises_the_bound_and_predicts():
     assert far[0].abs().max().item() < 1e-3 * np.abs(Y).max()  # back to the prior mean far from the data
 
 
+@pytest.mark.slow
 def test_bayesian_run_end_to_end(tmp_path):
     from artcg.config import load_config
     from artcg.dataset import synthetic_dataset

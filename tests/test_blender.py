@@ -22,6 +22,8 @@ from artcg.scalp_repair import push_outside
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+pytestmark = pytest.mark.blender
+
 
 def blender_python():
     exe = os.environ.get("ARTCG_BLENDER_PYTHON") or os.path.join(ROOT, ".venv-blender", "bin", "python")

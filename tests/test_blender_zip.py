@@ -272,6 +272,7 @@ def check(result, out, decoder):
     assert d["op"] == ["FINISHED"] and not d["enabled"] and not d["scene_property"] and d["types_left"] == []
 
 
+@pytest.mark.blender
 def test_the_installed_zip_runs_every_entry_point_without_artcg(zip_setup, tmp_path):
     exe, zpath, decoder = zip_setup
     with zipfile.ZipFile(zpath) as z:
@@ -295,6 +296,7 @@ def without(zpath, module, target):
     return hits[0][len("_artcg/"):-len(".py")].replace("/", ".")
 
 
+@pytest.mark.blender
 @pytest.mark.parametrize("module, step", [
     ("config", "load_decoder"),   # named in _deps: the add-on's first use fails
     ("manifold", "load_decoder"),  # imported by runtime at top level, not named in _deps

@@ -122,6 +122,7 @@ def test_check_selection_and_missing_model(tmp_path):
         make_server(tmp_path)
 
 
+@pytest.mark.browser
 def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     missing = browser_prereqs()
     if missing:
@@ -168,6 +169,7 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     print(f"decode + draw per mouse move (median of {len(st['stats']['total_ms'])}): {med:.2f} ms")
 
 
+@pytest.mark.browser
 def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
     """`artcg generate` -> GLB -> three.js GLTFLoader in headless Chromium: textured, alpha-tested, double-sided."""
     missing = browser_prereqs()
@@ -214,6 +216,7 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
     assert 0.05 < inner.mean() < 0.95
 
 
+@pytest.mark.browser
 def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
     """hair.js (the page's repair and cards) in Node against Python: through-head chords, curls, hairpins,
     stubs, kinks; crossed cards, level of detail, taper profiles and constant texel density."""

@@ -137,6 +137,7 @@ def _scripted_paths(targets):
     return paths
 
 
+@pytest.mark.browser
 def test_an_experiment_of_three_targets_end_to_end(run_dir, tmp_path):
     """The page shows 3 targets in turn; scripted mouse paths (direct, wandering, direct) and clicks; then
     `artcg activity` reports each trial's path length and target distance as the paths give them (1 px) and

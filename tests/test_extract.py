@@ -60,7 +60,7 @@ def construction_sets(tmp_path_factory):
     return base
 
 
-@pytest.mark.parametrize("kind", ["plain", "tri", "split"])
+@pytest.mark.parametrize("kind", ["plain", pytest.param("tri", marks=pytest.mark.slow), "split"])
 def test_every_construction_follows_its_ground_truth(construction_sets, kind):
     """Strands lie within 0.01 r of the truth flow (a tube's: its centre line) and >= 99 % of
     their segments run the truth's way, root -> tip, for every construction."""
@@ -84,6 +84,7 @@ def test_every_construction_follows_its_ground_truth(construction_sets, kind):
         assert all(r["quads_recovered"] == r["quads"] for r in ds.reports)
 
 
+@pytest.mark.slow
 def test_constructions_triangulated_give_the_same_strands(construction_sets):
     plain = artcg.extract([construction_sets / "plain"], head=construction_sets / "plain" / "head.obj")
     tri = artcg.extract([construction_sets / "tri"], head=construction_sets / "tri" / "head.obj")

@@ -14,6 +14,8 @@ import pytest
 from conftest import grid_quads, small_decoder, strip_vertices, write_obj
 from artcg.files import InputError
 
+pytestmark = pytest.mark.fuzz
+
 
 def _outcome(path, load):
     """'loaded' or 'refused' (an InputError naming ``path``); anything else fails the test."""

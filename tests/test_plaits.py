@@ -24,7 +24,7 @@ def plait_sets(tmp_path_factory):
     return base
 
 
-@pytest.mark.parametrize("variant", ["plain", "tri"])
+@pytest.mark.parametrize("variant", ["plain", pytest.param("tri", marks=pytest.mark.slow)])
 def test_plaits_are_extracted_whole(plait_sets, variant):
     folder = plait_sets / variant
     ds = artcg.extract([folder], head=folder / "head.obj")

@@ -170,6 +170,7 @@ def test_port_and_exposed_host(capsys):
     assert "not a TCP port" in capsys.readouterr().err
 
 
+@pytest.mark.browser
 def test_a_page_on_another_origin_cannot_write_the_log(server, tmp_path):
     """Playwright: a page served by a second local server POSTs to artcg serve; nothing is logged."""
     if shutil.which("node") is None or not os.path.isfile("/usr/bin/chromium") or \
