@@ -157,22 +157,23 @@ class BayesianGPLVM(LatentGP):
     loss = nll
 
     def posterior_parts(self):
-        """(inputs Z, alpha (m, d), factor (m, m), jitter) of the sparse predictive distribution.
+        """(inputs Z, blend (m, n), factor (m, m), jitter) of the sparse predictive distribution.
 
-        ``alpha = Sigma Psi1^T Y / s2`` with ``Sigma = (Kmm + Psi2 / s2)^-1``; the latent
-        variance is ``k** - k*^T (Kmm^-1 - Sigma) k*`` and ``Kmm^-1 - Sigma = F F^T``
+        The mean is ``k(x, Z) alpha`` with ``alpha = blend Y``, ``blend = Sigma Psi1^T / s2`` and
+        ``Sigma = (Kmm + Psi2 / s2)^-1``, so ``k(x, Z) blend`` are its weights on the training styles;
+        the latent variance is ``k** - k*^T (Kmm^-1 - Sigma) k*`` and ``Kmm^-1 - Sigma = F F^T``
         with ``F = L^-T chol(I - B^-1)``.
         """
         with torch.no_grad():
             p = self._pieces()
             L, LB, c, s2 = p.L, p.LB, p.c, p.s2
             eye = torch.eye(self.m, dtype=torch.float64)
-            LBi_cY = torch.linalg.solve_triangular(LB.T, c @ self.Y, upper=True)
-            alpha = torch.linalg.solve_triangular(L.T, LBi_cY, upper=True) / s2
+            LBi_c = torch.linalg.solve_triangular(LB.T, c, upper=True)
+            blend = torch.linalg.solve_triangular(L.T, LBi_c, upper=True) / s2
             Binv = torch.cholesky_solve(eye, LB)
             R, jitter = jitchol(eye - Binv, "I - B^-1")
             factor = torch.linalg.solve_triangular(L.T, R, upper=True)
-            return self.Z.detach().clone(), alpha, factor, jitter
+            return self.Z.detach().clone(), blend, factor, jitter
 
 
 def inducing_init(X, m, seed=0):

@@ -31,6 +31,7 @@ from torch import nn
 
 from . import __version__
 from .files import atomic_write
+from .gp import convex_weights
 
 OPSET = 18  # >= 17 asked for; 18 is what the torch.export-based exporter emits natively
 # the variance each model kind writes into the graph (likelihood_definition states the one exported)
@@ -100,14 +101,14 @@ class Decoder(nn.Module):
         with torch.no_grad():
             self.kernel = frozen_kernel(post.kernel).to(dtype)
             self.register_buffer("X", post.inputs.to(dtype))                              # X or inducing Z
-            # the GP-LVM's mean as (k(x, X) L^-T)(L^-1 Y): the first factor is the variance's w, bounded
-            # by sqrt(k(x, x)), so float32 keeps its precision where K^-1 Y (a small noise makes it
-            # large and alternating) would cancel; the sparse model keeps its alpha
+            # the mean's weights on the training styles, k(x, X) K^-1, as (k(x, X) L^-T) L^-1 for the
+            # GP-LVM: the first factor is the variance's w, bounded by sqrt(k(x, x)), so float32 keeps
+            # its precision where K^-1 (large and alternating at a small noise) would cancel; the
+            # sparse model's are k(x, Z) blend. They are made convex in the graph (gp.convex_weights).
             self.whitened = model.gplvm.kind == "gplvm"
-            if self.whitened:
-                alpha = post.factor.T @ model.gplvm.Y * model.scale                       # (n, d) L^-1 Y
-            else:
-                alpha = post.alpha * model.scale
+            self.convex = post.convex
+            self.register_buffer("blend", (post.factor.T if self.whitened else post.blend).contiguous().to(dtype))
+            alpha = post.Y * model.scale                                                  # (n, d) the styles
             # the representation's linear part is applied here, once, to the mean and to alpha's rows,
             # so the products below yield lifted values and the graph runs only its non-linear finish;
             # one (alpha, mean) pair per lifted part, so the graph need not split one product's output
@@ -127,7 +128,8 @@ class Decoder(nn.Module):
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
         w = Ks @ self.factor                                               # (B, r)
-        c = w if self.whitened else Ks
+        c = (w if self.whitened else Ks) @ self.blend                      # (B, n) weights on the styles
+        c = convex_weights(c) if self.convex else c
         strands = self.to_strands.finish_parts(*(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}")
                                                  for i in range(self.parts)))      # (B, S, P, 3)
         prior = self.kernel.diag(latent)

@@ -242,23 +242,33 @@ def _fit(model, adam_iters, adam_lr, lbfgs_iters, adam_latent, progress, desc):
 class Posterior:
     """Predictive distribution of a trained model, precomputed once.
 
-    ``mean(x*) = k(x*, inputs) alpha`` and ``var(x*) = k(x*, x*) - |k(x*, inputs) factor|^2``
-    (latent function, normalised units). For the GP-LVM the inputs are X,
-    ``alpha = K^-1 Y`` and ``factor = L^-T`` (K = L L^T); the Bayesian GP-LVM gives
-    its inducing inputs and the matching sparse quantities (``model.posterior_parts``).
+    ``var(x*) = k(x*, x*) - |k(x*, inputs) factor|^2`` (latent function, normalised units), and the
+    mean is the GP mean ``k(x*, inputs) blend Y``, an affine blend of the training data, or with
+    ``convex`` the same weights made a convex blend (:func:`convex_weights`: what a hair model
+    decodes). For the GP-LVM the inputs are X, ``blend = K^-1`` and ``factor = L^-T`` (K = L L^T);
+    the Bayesian GP-LVM gives its inducing inputs and the matching sparse quantities
+    (``model.posterior_parts``).
     """
 
-    def __init__(self, model):
+    def __init__(self, model, convex=False):
+        self.convex = convex
         with torch.no_grad():
             # a frozen copy: projection differentiates w.r.t. new latent points only
             self.kernel = copy.deepcopy(model.kernel).requires_grad_(False)
             self.noise = model.noise.item()
-            self.inputs, self.alpha, self.factor, self.jitter = model.posterior_parts()
+            self.inputs, self.blend, self.factor, self.jitter = model.posterior_parts()
+            self.Y = model.Y.detach().clone()
+
+    def weights(self, Xnew, Ks=None):
+        """(B, n) weights of the training data in the mean at ``Xnew`` (B, q): affine, or convex."""
+        Ks = self.kernel(Xnew, self.inputs) if Ks is None else Ks
+        a = Ks @ self.blend
+        return convex_weights(a) if self.convex else a
 
     def predict(self, Xnew):
         """Mean (B, d) and latent variance (B,) at latent points ``Xnew`` (B, q); differentiable in Xnew."""
         Ks = self.kernel(Xnew, self.inputs)
-        return Ks @ self.alpha, self._variance(Xnew, Ks)
+        return self.weights(Xnew, Ks) @ self.Y, self._variance(Xnew, Ks)
 
     def variance(self, Xnew):
         """Latent variance (B,) only: O(B n^2), for dense grids such as the manifold image."""
@@ -281,6 +291,24 @@ class Posterior:
         """
         prior = self.kernel.diag(Xnew)
         return (1.0 - var / prior.clamp_min(1e-300)).clamp(0.0, 1.0)
+
+
+def convex_weights(a):
+    """The GP mean's weights ``a`` (B, n) on the training styles, made a convex blend (B, n).
+
+    In data units the GP mean is ``sum_i a_i F_i + (1 - sum_i a_i) mean``: an affine blend of the
+    training styles F_i and the prior mean. Between and beyond the styles some weights go negative
+    and others above 1, so the mean extrapolates: strands longer than any style has at that root,
+    antennae rising from the crown, curtains over the face. Here negative weights (the prior mean's
+    included) are dropped and the rest renormalised, so every output is a blend of training styles
+    (and the prior mean) with weights in [0, 1]: no length can exceed the longest training strand at
+    its root, and a style's own point, where the weights are one-hot to within the noise, decodes
+    as before. Far from every style the weights fall to the prior mean. Returned without the prior
+    mean's weight, which multiplies a zero row in normalised units.
+    """
+    rest = 1.0 - a.sum(-1, keepdim=True)
+    b = torch.cat([a, rest], -1).clamp_min(0.0)
+    return (b / b.sum(-1, keepdim=True))[..., :-1]
 
 
 OBJECTIVES = ("distance", "density")

@@ -92,10 +92,11 @@ class GPLVM(LatentGP):
         return value
 
     def posterior_parts(self):
-        """(inputs X, alpha = K^-1 Y, factor = L^-T, jitter) for :class:`artcg.gp.Posterior`."""
+        """(inputs X, blend = K^-1 (n, n), factor = L^-T, jitter) for :class:`artcg.gp.Posterior`:
+        the mean is ``k(x, X) K^-1 Y``, so ``k(x, X) blend`` are its weights on the training styles."""
         L, jitter = jitchol(self.covariance())
         eye = torch.eye(self.n, dtype=torch.float64)
         factor = torch.linalg.solve_triangular(L, eye, upper=False).T
-        return self.latent().detach().clone(), torch.cholesky_solve(self.Y, L), factor, jitter
+        return self.latent().detach().clone(), factor @ factor.T, factor, jitter
 
 

@@ -89,10 +89,12 @@ class HairModel:
     representation: Representation = None   # features the GP-LVM models; default: world points
 
     def __post_init__(self):
-        if self.posterior is None:
-            self.posterior = Posterior(self.gplvm)
+        if self.posterior is None:  # the decoded hair is a convex blend of the training styles
+            self.posterior = Posterior(self.gplvm, convex=True)
         if self.representation is None:
             self.representation = Representation("world", self.roots, self.scalp_center, self.scalp_radius)
+        if self.representation.rise_max is None:  # from the training strands, decoded unbounded
+            self.representation.bound_rises(self.representation.decode(self.mean + self.scale * self.gplvm.Y.numpy()))
         self._features_to_strands = self.representation.decoder()
 
     @property

@@ -68,6 +68,12 @@ class Representation:
         self.frames = root_frames(self.roots - self.center)            # (S, 3, 3) rows t, b, n
         self.axes = None if axes is None else np.asarray(axes, np.float64)
         self.reach = None if reach is None else np.asarray(reach, np.float64)
+        self.rise_max = None  # (S,) set by bound_rises: how high a decoded strand may rise above its root
+
+    def bound_rises(self, strands):
+        """Bound decoded strands' rise by the training strands (m, S, P, 3): see :func:`rise_bound`."""
+        self.rise_max = rise_bound(strands, self.roots)
+        return self
 
     # -------------------------------------------------------------- fitting
 
@@ -129,6 +135,29 @@ class Representation:
             return self.decoder()(torch.as_tensor(np.asarray(feats, np.float64))).numpy()
 
 
+NEIGHBOURS = 9  # a root and its 8 nearest roots: the neighbourhood whose training strands bound a decoded one
+
+
+def rise_bound(strands, roots, neighbours=NEIGHBOURS):
+    """(S,) the highest rise (along +Y, mesh units) of any real training strand (length > 0) above
+    its own root, its first point, at each root's neighbourhood: the root and its
+    ``neighbours - 1`` nearest roots (the measure of ../shared/fidelity.md).
+
+    Blends of a strand swept up (a ponytail, a crown plait) and one hanging down turn through
+    "up" on the way: without this bound the map grows antennae from the crown. Roots whose
+    neighbourhood has no real training strand get 0.
+    """
+    from scipy.spatial import cKDTree
+
+    s = np.asarray(strands, np.float64)
+    roots = np.asarray(roots, np.float64)
+    length = np.linalg.norm(np.diff(s, axis=2), axis=-1).sum(-1)              # (m, S)
+    rise = np.where(length > 0, (s[..., 1] - s[..., :1, 1]).max(-1), 0.0)     # (m, S)
+    top = np.maximum(rise.max(0), 0.0)                                         # (S,)
+    _, near = cKDTree(roots).query(roots, min(neighbours, len(roots)))
+    return top[near.reshape(len(roots), -1)].max(-1)
+
+
 def segment_axes(direction_sum, root_frames_):
     """Per segment the log-map frame (S, P-1, 3, 3): rows e1, e2 and the typical direction.
 
@@ -172,6 +201,9 @@ class FeatureDecoder(torch.nn.Module):
         self.kind = rep.kind
         self.S = S
         self.register_buffer("roots", torch.as_tensor(rep.roots, dtype=dtype))
+        self.bounded = rep.rise_max is not None
+        if self.bounded:
+            self.register_buffer("rise_max", torch.as_tensor(rep.rise_max, dtype=dtype))
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
@@ -214,7 +246,7 @@ class FeatureDecoder(torch.nn.Module):
         """:meth:`finish` of a lifted vector given as its :meth:`lifted_parts`, each (B, length)."""
         B = parts[0].shape[0]
         if self.kind == "world":
-            return parts[0].reshape(B, self.S, -1, 3)
+            return self.bound(parts[0].reshape(B, self.S, -1, 3))
         S, P = self.S, self.P
         start, t, lengths = parts
         start = start.reshape(B, 1, 3, S)
@@ -226,7 +258,20 @@ class FeatureDecoder(torch.nn.Module):
         # exp map at the typical direction d: u = t / theta * sin theta + d cos theta
         seg = t * (torch.sin(theta) / theta * lengths) + (torch.cos(theta) * lengths) * self.typical
         points = torch.cumsum(torch.cat([start, seg], dim=1), dim=1)                       # (B, P, 3, S)
-        return points.permute(0, 3, 1, 2)                                                    # (B, S, P, 3)
+        return self.bound(points.permute(0, 3, 1, 2))                                        # (B, S, P, 3)
+
+    def bound(self, strands):
+        """Strands (B, S, P, 3) whose rise above their root (first point) exceeds the root's
+        ``rise_max`` squeezed vertically: every height above the root scaled by rise_max / rise, so
+        the strand keeps its shape and reaches exactly as high as the training strands around it
+        (continuous in the input; strands within the bound are unchanged)."""
+        if not self.bounded:
+            return strands
+        y = strands[..., 1]                                                                   # (B, S, P)
+        above = torch.relu(y - y[..., :1])
+        rise = above.amax(-1, keepdim=True)                                                   # (B, S, 1)
+        keep = torch.clamp(self.rise_max[:, None] / rise.clamp_min(1e-30), max=1.0)
+        return torch.cat([strands[..., :1], (y - (1.0 - keep) * above)[..., None], strands[..., 2:]], -1)
 
     def forward(self, feats):
         return self.finish(self.lift(feats))
