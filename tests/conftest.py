@@ -1,4 +1,5 @@
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -27,9 +28,8 @@ def pytest_terminal_summary(terminalreporter, config):
     deselected = terminalreporter.stats.get("deselected", [])
     if config.getoption("markexpr") == "not heavy" and deselected:
         terminalreporter.write_line(
-            f"{len(deselected)} heavy tests ({', '.join(HEAVY_KINDS)}) deselected: "
+            f"{len(deselected)} heavy test{'s' * (len(deselected) != 1)} ({', '.join(HEAVY_KINDS)}) deselected: "
             "python -m pytest -m heavy runs them, -m \"\" runs every test")
-
 
 
 @pytest.fixture(scope="session")
@@ -47,14 +47,11 @@ def small_run(tmp_path_factory):
     """A run directory as train.py + export.py leave it (model files and decoder.onnx), trained quickly
     on a small synthetic set; built once per test run. Also holds the synthetic ``head.obj`` and one of
     the synthetic hair meshes as ``hair.obj``, and the whole synthetic set in ``meshes/``."""
-    import shutil
-
     from artcg.model import save_model
 
     run, model, _ = small_decoder(tmp_path_factory, 6, 2)
     save_model(model, run)
-    meshes = tmp_path_factory.getbasetemp() / "synth0"  # small_decoder's synthetic set
-    folder = next(p for p in meshes.iterdir() if p.is_dir())
+    folder = synthetic_meshes(tmp_path_factory, 6, 2)  # small_decoder's synthetic set
     shutil.copy(folder / "head.obj", run / "head.obj")
     shutil.copy(sorted(p for p in folder.glob("*.obj") if p.name != "head.obj")[0], run / "hair.obj")
     shutil.copytree(folder, run / "meshes")
@@ -82,20 +79,60 @@ def write_obj(path, vertices, faces):
     return str(path)
 
 
-def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
-    """Train a quick model on a synthetic set and export it: (run dir with decoder.onnx, HairModel, Dataset)."""
-    from artcg.config import load_config
+def synthetic_set(tmp_path_factory, count, seed, config):
+    """``synthetic_dataset(folder, count, seed, config)`` in one folder for the whole test run: the meshes of a
+    (count, seed) are written once and each config's extraction is made once, later calls load it from
+    its .npz (a new Dataset each call). (Dataset, path of the .npz)."""
     from artcg.dataset import synthetic_dataset
-    from artcg.decoder import export
-    from artcg.training import train_model
 
-    cfg = load_config(os.path.join(ROOT, "configs", config))
-    cfg["train"].update({"adam_iters": 30, "lbfgs_iters": 150, **train})
-    ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), count, seed, cfg)
-    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    folder = tmp_path_factory.getbasetemp() / "synthetic-sets"
+    folder.mkdir(exist_ok=True)
+    return synthetic_dataset(folder, count, seed, config)
+
+
+def synthetic_meshes(tmp_path_factory, count, seed):
+    """The folder of :func:`synthetic_set`'s meshes (the hairstyles and head.obj) of a (count, seed)."""
+    from artcg.synth import VERSION
+
+    return tmp_path_factory.getbasetemp() / "synthetic-sets" / f"synth{VERSION}-{count}-s{seed}"
+
+
+_DECODERS = {}  # (basetemp, arguments) -> (run dir as exported, HairModel, Dataset): one training per test run
+
+
+def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
+    """Train a quick model on a synthetic set and export it: (run dir with decoder.onnx, HairModel, Dataset).
+
+    Each set of arguments is trained and exported once per test run; every call gets its own copy of the
+    exported run directory (callers add model files and more to it), the model and dataset are shared."""
+    key = (str(tmp_path_factory.getbasetemp()), count, seed, config, tuple(sorted(train.items())))
+    if key not in _DECODERS:
+        from artcg.config import load_config
+        from artcg.decoder import export
+        from artcg.training import train_model
+
+        cfg = load_config(os.path.join(ROOT, "configs", config))
+        cfg["train"].update({"adam_iters": 30, "lbfgs_iters": 150, **train})
+        ds, _ = synthetic_set(tmp_path_factory, count, seed, cfg)
+        model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+        exported = tmp_path_factory.mktemp("decoder")
+        export(model, exported / "decoder.onnx")
+        _DECODERS[key] = exported, model, ds
+    exported, model, ds = _DECODERS[key]
     run = tmp_path_factory.mktemp("run")
-    export(model, run / "decoder.onnx")
+    shutil.copytree(exported, run, dirs_exist_ok=True)
     return run, model, ds
+
+
+@pytest.fixture(scope="session")
+def makehuman_dataset(makehuman):
+    """The 8 MakeHuman styles extracted with the default config (as train.py --data ... --head ...), once per
+    test run; the Dataset is shared, so tests must not change it."""
+    from artcg.config import load_config
+    from artcg.dataset import extract
+
+    files, head = makehuman
+    return extract(files, load_config(), head=head)
 
 
 def flow_truth_error(strands, real, truth, vertices, faces, radius, tubes_only=False):

@@ -17,7 +17,7 @@ def decoder(tmp_path_factory):
     """decoder.onnx in a run directory that also holds the model files."""
     from artcg.model import save_model
 
-    run, model, _ = small_decoder(tmp_path_factory, 6, 11)
+    run, model, _ = small_decoder(tmp_path_factory, 6, 2)  # the one small_run and others use
     save_model(model, run)
     return run / "decoder.onnx"
 

@@ -8,7 +8,7 @@ import pytest
 import export as export_cli
 import train
 from artcg.config import load_config
-from artcg.dataset import synthetic_dataset
+from conftest import synthetic_set
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "configs", "small.toml")
@@ -17,7 +17,7 @@ FAST = ["--adam-iters", "20", "--lbfgs-iters", "60", "--no-loo", "--kernel", "rb
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    return synthetic_dataset(tmp_path_factory.mktemp("synth"), count=6, seed=2, config=load_config(SMALL))[1]
+    return synthetic_set(tmp_path_factory, 6, 2, load_config(SMALL))[1]  # small_decoder(.., 6, 2)'s data
 
 
 @pytest.fixture()

@@ -17,16 +17,15 @@ def _overlap(a, b):
 
 
 @pytest.fixture(scope="module")
-def makehuman_run(makehuman, tmp_path_factory):
+def makehuman_run(makehuman, makehuman_dataset, tmp_path_factory):
     """The shared MakeHuman styles trained with the defaults (as README's MakeHuman command)."""
     from artcg.config import load_config
-    from artcg.dataset import extract
     from artcg.model import save_model
     from artcg.training import train_model
 
-    files, head = makehuman
+    _, head = makehuman
     cfg = load_config()
-    ds = extract(files, cfg, head=head)
+    ds = makehuman_dataset
     model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
     run = tmp_path_factory.mktemp("mh")
     save_model(model, run)

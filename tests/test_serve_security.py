@@ -24,7 +24,7 @@ def run_dir(tmp_path_factory):
     if not os.path.isfile(os.path.join(VENDOR, "ort-wasm-simd-threaded.wasm")):
         pytest.skip(f"front-end files not vendored in {VENDOR}: bash .ci/extras "
                     "(or npm ci --prefix web && npm run --prefix web vendor)")
-    return small_decoder(tmp_path_factory, 6, 7)[0]
+    return small_decoder(tmp_path_factory, 6, 2)[0]  # the one small_run and others use
 
 
 def serving(path, **kw):
@@ -39,6 +39,15 @@ def server(run_dir):
     yield srv
     srv.shutdown()
     srv.server_close()
+
+
+@pytest.fixture()
+def quick_timeout(server, monkeypatch):
+    """The server with its socket timeout (SOCKET_TIMEOUT) cut to 2 s, for the tests that wait it out: the
+    same drop and 408, without waiting the full timeout."""
+    assert server.RequestHandlerClass.timeout == SOCKET_TIMEOUT  # what artcg serve really uses
+    monkeypatch.setattr(server.RequestHandlerClass, "timeout", 2.0)
+    return server
 
 
 def call(srv, method, path, body=None, headers=None, host=None):
@@ -112,7 +121,8 @@ def test_posts_from_other_sites_are_refused(server):
     assert log_size(server) > before
 
 
-def test_bad_numbers_and_deep_json_get_an_answer(server):
+def test_bad_numbers_and_deep_json_get_an_answer(quick_timeout):
+    server = quick_timeout
     ok = own_headers(server)
     bodies = [selection().replace(b'"seconds": 1.0', b'"seconds": 1e400'),
               selection().replace(b'"seconds": 1.0', b'"seconds": ' + b"9" * 5000),
@@ -132,7 +142,8 @@ def test_selections_per_minute_are_capped(server):
     assert codes[:MAX_POSTS_PER_MINUTE].count(200) == MAX_POSTS_PER_MINUTE and codes[-1] == 429
 
 
-def test_a_half_sent_request_times_out_while_others_are_served(server):
+def test_a_half_sent_request_times_out_while_others_are_served(quick_timeout):
+    server = quick_timeout
     port = server.server_address[1]
     token = own_headers(server)["X-Artcg-Token"]
     line = socket.create_connection(server.server_address[:2])

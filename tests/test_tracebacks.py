@@ -38,7 +38,7 @@ def world(tmp_path_factory):
     meshes = sorted(os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs if f.startswith("synth")
                     and f.endswith(".obj"))
     head = next(os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs if f == "head.obj")
-    run, model, _ = small_decoder(tmp_path_factory, 4, 6)
+    run, model, _ = small_decoder(tmp_path_factory, 6, 2)  # the one small_run and others use
     save_model(model, run)
     return {"meshes": meshes, "head": head, "dataset": dataset, "run": run, "onnx": run / "decoder.onnx"}
 
@@ -228,13 +228,10 @@ def test_a_polygon_soup_is_extracted_with_a_warning(world, tmp_path, capsys):
     assert "warning: triangles: only" in err and "warning: quads:" in err and "2 with warnings" in err
 
 
-def test_the_eight_makehuman_styles_get_no_warning(makehuman):
+def test_the_eight_makehuman_styles_get_no_warning(makehuman, makehuman_dataset):
     """The not-hair warnings do not fire on real hair cards."""
-    from artcg.config import load_config as cfg
-    from artcg.dataset import extract
-
-    files, head = makehuman
-    ds = extract(files, cfg(), head=head)
+    files, _ = makehuman
+    ds = makehuman_dataset  # extracted with the default config
     assert [r["warnings"] for r in ds.reports] == [[]] * len(files)
 
 
