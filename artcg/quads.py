@@ -85,7 +85,13 @@ def _candidates(vertices, triangles):
     c = t[tri_a, (side_a + 2) % 3]
     d = t[tri_b, (side_b + 2) % 3]
     cand_quads = np.stack([a, d, b, c], axis=1)
+    cand_score, cand_ok = _shapes(vertices, cand_quads)
+    return edges, tri_edges, cand_tris, cand_edge, cand_quads, cand_score, cand_ok
 
+
+def _shapes(vertices, cand_quads):
+    """(C,) float shape score in [0, 1] (1 is best) and (C,) bool acceptable (not degenerate) of the
+    candidate quads (C, 4) (a, d, b, c): tri_a (a, b, c) and tri_b (a, d, b)."""
     p = np.asarray(vertices, dtype=np.float64)[cand_quads]  # (C, 4, 3)
     side = np.roll(p, -1, axis=1) - p  # side i: corner i -> corner i+1
     length = np.linalg.norm(side, axis=2)
@@ -114,7 +120,7 @@ def _candidates(vertices, triangles):
     corner_cos = np.abs(np.einsum("ijk,ijk->ij", unit, -np.roll(unit, 1, axis=1)))
     rect = 1.0 - corner_cos.mean(axis=1)
     cand_score = (rect * par) * np.clip(fold, 0.0, 1.0) * np.where(convex, 1.0, 0.5)
-    return edges, tri_edges, cand_tris, cand_edge, cand_quads, cand_score, cand_ok
+    return cand_score, cand_ok
 
 
 class _Solver:
@@ -261,20 +267,37 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
     if n_tri == 0:
         return QuadRecovery(np.zeros((0, 4), np.int64), t, np.zeros((0, 2), np.int64))
     edges, tri_edges, cand_tris, cand_edge, cand_quads, cand_score, cand_ok = _candidates(vertices, t)
-    n_edge = len(edges)
     n_vert = int(max(t.max() + 1, len(vertices)))
+    edge_cand, state = _edge_states(len(edges), cand_edge, cand_ok)
+    need = _needed_diagonals(edges, tri_edges, n_vert)
+    state, match = _propagate(t, edges, tri_edges, cand_tris, cand_ok, edge_cand, state, need)
+    _match_open(match, state, edge_cand, cand_tris, cand_score)
+    _pair_leftovers(match, cand_tris, cand_score, cand_ok)
+    match = _rematch_broken_counts(t, edges, cand_tris, cand_edge, cand_score, cand_ok, need, match)
+    used = np.unique(match[match >= 0])
+    return QuadRecovery(cand_quads[used], t[match < 0], cand_tris[used])
 
-    # candidate of each edge (or -1): at most one per edge by construction
+
+def _edge_states(n_edge, cand_edge, cand_ok):
+    """(E,) candidate of each edge or -1, and (E,) int8 state: UNKNOWN for an acceptable candidate's
+    shared edge, REAL for every other edge."""
+    # at most one candidate per edge by construction
     edge_cand = np.full(n_edge, -1, np.int64)
     edge_cand[cand_edge[cand_ok]] = np.flatnonzero(cand_ok)
     state = np.full(n_edge, REAL, np.int8)
     state[cand_edge[cand_ok]] = UNKNOWN
+    return edge_cand, state
 
-    # Poles (valence 3 or 5) make their vertex's count wrong and the error runs along
-    # the row until it meets the grid elsewhere, so where propagation meets a
-    # contradiction, the count that started the chain of implications is
-    # dropped and that piece of the mesh is solved again.
-    need = _needed_diagonals(edges, tri_edges, n_vert)
+
+def _propagate(t, edges, tri_edges, cand_tris, cand_ok, edge_cand, state, need):
+    """Unit propagation of the vertex counts ``need`` (V,) from the edge states ``state`` (E,): the edge
+    states (E,) and the candidate matched to each triangle (T,) (-1: none yet) it arrives at.
+
+    Poles (valence 3 or 5) make their vertex's count wrong and the error runs along the row until it
+    meets the grid elsewhere, so where propagation meets a contradiction, the count that started the
+    chain of implications is dropped and that piece of the mesh is solved again.
+    """
+    n_tri, n_vert = len(t), len(need)
     # one pass over the whole mesh; then only the connected pieces that met a
     # contradiction are solved again, each with its blamed counts dropped
     solver = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need)
@@ -287,24 +310,35 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
         vert_piece[t.ravel()] = np.repeat(piece, 3)
         for p in np.unique(vert_piece[solver.suspects]).tolist():
             tris_p = np.flatnonzero(piece == p)
-            verts_p = np.unique(t[tris_p])
             edges_p = np.unique(tri_edges[tris_p])
-            need_p = need.copy()
-            need_p[solver.suspects] = -1
-            for _ in range(_POLE_PASSES):
-                sub = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need_p)
-                sub.propagate([(tri, -1) for tri in tris_p.tolist()],
-                              [(v, -1) for v in verts_p[need_p[verts_p] >= 0].tolist()])
-                fresh = [v for v in sub.suspects if need_p[v] >= 0]
-                if not fresh:  # (solving again with the same counts would give the same result)
-                    break
-                need_p[fresh] = -1
+            sub = _solve_piece(t, edges, tri_edges, cand_tris, edge_cand, state, need, solver.suspects, tris_p)
             final_state[edges_p] = np.asarray(sub.state, np.int8)[edges_p]
             final_match[tris_p] = np.asarray(sub.match, np.int64)[tris_p]
-    # what propagation left open (around poles) is solved as a
-    # maximum-cardinality, best-shape matching
-    match = final_match
-    open_c = edge_cand[final_state == UNKNOWN].tolist()
+    return final_state, final_match
+
+
+def _solve_piece(t, edges, tri_edges, cand_tris, edge_cand, state, need, suspects, tris_p):
+    """The :class:`_Solver` of one connected piece (its triangles ``tris_p``) solved again without the
+    counts of ``suspects`` and of the vertices its own contradictions blame, up to ``_POLE_PASSES``
+    times."""
+    verts_p = np.unique(t[tris_p])
+    need_p = need.copy()
+    need_p[suspects] = -1
+    for _ in range(_POLE_PASSES):
+        sub = _Solver(edges, tri_edges, cand_tris, edge_cand, state, need_p)
+        sub.propagate([(tri, -1) for tri in tris_p.tolist()],
+                      [(v, -1) for v in verts_p[need_p[verts_p] >= 0].tolist()])
+        fresh = [v for v in sub.suspects if need_p[v] >= 0]
+        if not fresh:  # (solving again with the same counts would give the same result)
+            break
+        need_p[fresh] = -1
+    return sub
+
+
+def _match_open(match, state, edge_cand, cand_tris, cand_score):
+    """Pair, in ``match`` (T,), the triangles of the candidates propagation left open (around poles) by a
+    maximum-cardinality, best-shape matching."""
+    open_c = edge_cand[state == UNKNOWN].tolist()
     graph = nx.Graph()
     for c in open_c:
         ta, tb = cand_tris[c]
@@ -313,16 +347,15 @@ def recover_quads(vertices, triangles) -> QuadRecovery:
     for ta, tb in nx.max_weight_matching(graph, maxcardinality=True):
         c = graph.edges[ta, tb]["cand"]
         match[ta], match[tb] = c, c
-    # pair whatever is left with any free neighbour, best shape first
+
+
+def _pair_leftovers(match, cand_tris, cand_score, cand_ok):
+    """Pair, in ``match`` (T,), whatever is left with any free neighbour, best shape first."""
     free = np.flatnonzero(cand_ok)
     for c in free[np.argsort(-cand_score[free])].tolist():
         ta, tb = cand_tris[c]
         if match[ta] < 0 and match[tb] < 0:
             match[ta], match[tb] = c, c
-
-    match = _rematch_broken_counts(t, edges, cand_tris, cand_edge, cand_score, cand_ok, need, match)
-    used = np.unique(match[match >= 0])
-    return QuadRecovery(cand_quads[used], t[match < 0], cand_tris[used])
 
 
 def _needed_diagonals(edges, tri_edges, n_vert):
