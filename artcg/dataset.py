@@ -396,6 +396,24 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
     """
     cfg = config if isinstance(config, dict) else load_config(config)
     mirror = cfg["augment"]["mirror"] if mirror is None else bool(mirror)
+    files = _checked_inputs(inputs, head, time_limit)
+    _worker_state(cfg, head, mirror)  # the scalp and roots here too; no orphan watch in the caller
+    scalp, roots = _WORKER["scalp"], _WORKER["roots"]
+    names = style_names(files)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(files), unit="mesh", desc="extract")
+    results = _extract_files(files, names, cfg, head, mirror, jobs, time_limit, on_mesh, bar)
+    if bar is not None:
+        bar.close()
+    return _assemble(files, results, cfg, scalp, roots)
+
+
+def _checked_inputs(inputs, head, time_limit):
+    """The mesh files of ``inputs`` (files or folders), else InputError when there are none or none
+    exists; ValueError for a time limit that is not a positive number."""
     files = mesh_inputs(inputs, head)
     if not files:
         raise InputError(f"no mesh files found in {list(map(os.fspath, inputs))} "
@@ -405,14 +423,12 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
         raise InputError(f"no such mesh file or folder: {', '.join(map(os.fspath, missing))}")
     if time_limit is not None and not time_limit > 0:
         raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
-    _worker_state(cfg, head, mirror)  # the scalp and roots here too; no orphan watch in the caller
-    scalp, roots = _WORKER["scalp"], _WORKER["roots"]
-    names = style_names(files)
+    return files
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(files), unit="mesh", desc="extract")
+
+def _extract_files(files, names, cfg, head, mirror, jobs, time_limit, on_mesh, bar):
+    """{path: (result, error)} of every file: with a time limit in a worker process each, else in a pool
+    of ``jobs`` workers, else here. ``on_mesh`` and the progress bar hear of each mesh as it finishes."""
     results = {}
     if time_limit is not None:
         for path, res, err in _run_time_limited(files, names, cfg, head, mirror, max(1, jobs), time_limit):
@@ -429,9 +445,12 @@ def extract(inputs, config=None, head=None, mirror=None, jobs=1, progress=False,
             path, res, err = _worker_run(path, names[path])
             results[path] = (res, err)
             _notify(on_mesh, res, err, path, bar)
-    if bar is not None:
-        bar.close()
+    return results
 
+
+def _assemble(files, results, cfg, scalp, roots):
+    """The :class:`Dataset` of the extracted meshes, in the order of ``files``, with a report for each
+    (its error for a skipped one); InputError when none was extracted."""
     items, reports = [], []
     for path in files:
         res, err = results[path]
