@@ -10,7 +10,7 @@ The graph is checked (onnx.checker, full) and run with onnxruntime against the
 torch model on a latent grid over the manifold and random points beyond it;
 when strands differ by more than 1e-4 scalp radii nothing is written and the
 exit status is 1. The measured figure is printed either way. Hosts decode with
-artcg.runtime (numpy + onnxruntime only) or any ONNX runtime.
+artcg.runtime.decoder (numpy + onnxruntime only) or any ONNX runtime.
 """
 
 import argparse
@@ -21,9 +21,9 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, ROOT)
 
 from artcg.config import CARD_ALIASES, HOST_TABLES, add_config_options, overrides, resolved, with_overrides  # noqa: E402,E501
-from artcg.decoder import ExportError, export  # noqa: E402
+from artcg.model.export import ExportError, export  # noqa: E402
 from artcg.files import RUN_FILES, InputError, check_output, recover_run  # noqa: E402
-from artcg.model import load_model  # noqa: E402
+from artcg.model.hair_model import load_model  # noqa: E402
 
 
 def _tolerance(text):

@@ -26,16 +26,16 @@ sys.path.insert(0, ROOT)
 
 from artcg.config import (ConfigError, add_config_options, generative_part, load_config, overrides,  # noqa: E402
                           with_overrides)
-from artcg.dataset import (MESH_EXTENSIONS, TIME_LIMIT, describe, extract, load_dataset,  # noqa: E402
+from artcg.extraction.dataset import (MESH_EXTENSIONS, TIME_LIMIT, describe, extract, load_dataset,  # noqa: E402
                            synthetic_dataset)
-from artcg.evaluate import leave_one_out, reconstruction  # noqa: E402
-from artcg.gp import GPLVMError  # noqa: E402
-from artcg.kernels import make_kernel  # noqa: E402
+from artcg.model.evaluate import leave_one_out, reconstruction  # noqa: E402
+from artcg.model.gp import GPLVMError  # noqa: E402
+from artcg.model.kernels import make_kernel  # noqa: E402
 from artcg.files import (RUN_FILES, InputError, OLD_TAG, TMP_TAG, check_output, recover_run, run_folder,  # noqa: E402
                          save_png, unlock_folder, write_json)
-from artcg.model import save_model  # noqa: E402
-from artcg.training import check_training_data, train_model  # noqa: E402
-from artcg.plots import loss_image, manifold_image  # noqa: E402
+from artcg.model.hair_model import save_model  # noqa: E402
+from artcg.model.training import check_training_data, train_model  # noqa: E402
+from artcg.model.plots import loss_image, manifold_image  # noqa: E402
 
 DEFAULT_DATA = os.path.join(ROOT, "data")
 DEFAULT_COUNT, DEFAULT_SEED = 30, 0

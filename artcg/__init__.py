@@ -1,25 +1,31 @@
 """artcg: assisted real-time content generation of stylised virtual hair.
 
-Pipeline stages, one module each, data flowing one way:
-mesh -> quads -> loops -> strands -> scalp / selection (generative input) -> dataset
--> kernels / gplvm (GP-LVM) -> model (strands in mesh units, model file) -> decoder (ONNX)
--> runtime (numpy + onnxruntime only, for hosts).
+One sub-package per pipeline stage, data flowing one way (tests/test_layers.py holds it):
 
-Names below are imported on first use, so ``import artcg.runtime`` in a host
-application loads neither torch nor trimesh.
+- ``geometry``: mesh -> quads -> loops -> strands, the scalp and its repair, hair cards, material
+- ``extraction``: selection onto the root grid (generative input), datasets, synthetic truth, fidelity
+- ``model``: kernels, GP-LVM / Bayesian GP-LVM, training, representation, manifold, model files, ONNX export
+- ``runtime``: the decoder file, the one generator behind every host, the output writers (numpy +
+  onnxruntime only)
+- ``hosts``: the ``artcg`` command, the browser explorer, the experiment, the activity log, previews
+
+over ``config`` and ``files``. The names below are imported on first use, so ``import artcg`` in a
+host application loads neither torch nor trimesh.
 """
 
 __version__ = "0.1.0"
 
 _EXPORTS = {
     "ConfigError": "config", "load_config": "config",
-    "Dataset": "dataset", "extract": "dataset", "load_dataset": "dataset", "save_dataset": "dataset",
-    "HairMesh": "mesh", "MeshError": "mesh", "load_mesh": "mesh",
-    "recover_quads": "quads",
-    "GPLVMError": "gp",
-    "HairModel": "model", "load_model": "model", "save_model": "model", "train_model": "training",
-    "export_decoder": "decoder",
-    "Runtime": "runtime",
+    "Dataset": "extraction.dataset", "extract": "extraction.dataset", "load_dataset": "extraction.dataset",
+    "save_dataset": "extraction.dataset",
+    "HairMesh": "geometry.mesh", "MeshError": "geometry.mesh", "load_mesh": "geometry.mesh",
+    "recover_quads": "geometry.quads",
+    "GPLVMError": "model.gp",
+    "HairModel": "model.hair_model", "load_model": "model.hair_model", "save_model": "model.hair_model",
+    "train_model": "model.training",
+    "export_decoder": "model.export",
+    "Runtime": "runtime.decoder",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

@@ -6,7 +6,7 @@ Cases as benchmarks/fit_vs_gpy.py: the MakeHuman library (plain, mirrored;
 skipped with a message without ../shared) and synthetic n = 10, 20, 30 at
 2,700 / 10,260 / 38,850 values. Both fit an RBF-ARD Bayesian GP-LVM with the
 same normalised Y, the same initial q(X) (PCA means, variance train.x_variance),
-the same inducing inputs (artcg.bgplvm.inducing_init, train.inducing of them)
+the same inducing inputs (artcg.model.bgplvm.inducing_init, train.inducing of them)
 and the same initial hyperparameters. GPy runs its default L-BFGS-B
 (max_iters=1000); artcg runs exactly what ``train.py --model bayesian`` runs.
 Times are medians over the repeats (GPy's fits take seconds to minutes, so it
@@ -27,9 +27,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
-from artcg.bgplvm import inducing_init  # noqa: E402
-from artcg.model import normalised_data  # noqa: E402
-from artcg.training import initial_state  # noqa: E402
+from artcg.model.bgplvm import inducing_init  # noqa: E402
+from artcg.model.hair_model import normalised_data  # noqa: E402
+from artcg.model.training import initial_state  # noqa: E402
 from fit_vs_gpy import cases, compare, ours, timed  # noqa: E402
 
 

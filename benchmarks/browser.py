@@ -25,7 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 
-from artcg.serve import make_server  # noqa: E402
+from artcg.hosts.serve import make_server  # noqa: E402
 from decode import prepared_model  # noqa: E402
 
 

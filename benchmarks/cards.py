@@ -30,8 +30,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 
-from artcg.cards import hair_cards  # noqa: E402
-from artcg.generator import Generator  # noqa: E402
+from artcg.geometry.cards import hair_cards  # noqa: E402
+from artcg.runtime.generator import Generator  # noqa: E402
 from decode import prepared_model  # noqa: E402
 
 DISSERTATION_S = 0.1

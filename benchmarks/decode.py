@@ -5,14 +5,14 @@
 The model: RBF GP-LVM on the embedded default data (n = 30 synthetic styles,
 S = 342 roots x P = 10 points = 10,260 values), exported as float32. Single
 latency is the median over --calls individual calls of one latent point
-(onnxruntime with one intra-op thread; the full artcg.runtime.decode,
+(onnxruntime with one intra-op thread; the full artcg.runtime.decoder.decode,
 input checks included, and the bare session.run), measured in --processes
 fresh child processes that import numpy and onnxruntime only, as a host
 application would; the median over processes is reported (single-call
 latency varies from process to process and from day to day on this shared
 machine, so compare rows of one run, not runs). Batch throughput is the
 median over 7 runs of --batch random latents in the manifold window
-(artcg.runtime decodes them BATCH_CHUNK rows per session.run). The anchor
+(artcg.runtime.decoder decodes them BATCH_CHUNK rows per session.run). The anchor
 row is the same data trained with ``train.representation = "world"``: its
 graph is the kernel, one matrix product and a reshape, the floor under the
 default root-frame decoder's non-linear finish (Sin, Cos, CumSum). GPy's
@@ -40,7 +40,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from artcg.runtime import Runtime  # noqa: E402
+from artcg.runtime.decoder import Runtime  # noqa: E402
 
 
 def median_seconds(f, runs, warm):
@@ -120,10 +120,10 @@ def main():
 
     if args.prepare:  # child process 1: train and export, so the timing child starts on a quiet machine
         from artcg.config import load_config
-        from artcg.dataset import synthetic_dataset
-        from artcg.decoder import export
-        from artcg.model import save_model
-        from artcg.training import train_model
+        from artcg.extraction.dataset import synthetic_dataset
+        from artcg.model.export import export
+        from artcg.model.hair_model import save_model
+        from artcg.model.training import train_model
         folder, representation = args.prepare
         cfg = load_config(os.path.join(ROOT, "configs", "default.toml"))
         cfg["train"]["representation"] = representation
@@ -153,7 +153,7 @@ def main():
 
     import torch
 
-    from artcg.model import load_model
+    from artcg.model.hair_model import load_model
     model = load_model(tmp)
     n, (S, P) = len(model.names), model.shape
     import onnx
@@ -168,7 +168,7 @@ def main():
     many32 = rng.uniform(lo, hi, (args.batch, model.latent_dim)).astype(np.float32)
 
     single_rt, batch_rt = h["single_rt"], h["batch_rt"]
-    rows = [("onnxruntime, artcg.runtime.decode", single_rt, batch_rt),
+    rows = [("onnxruntime, artcg.runtime.decoder.decode", single_rt, batch_rt),
             ("onnxruntime, bare session.run", h["single_run"], None),
             (f"onnxruntime, {os.cpu_count()} threads (batch)", None, h["batch_rt_all"]),
             ("anchor: world-representation decoder, rt", anchor["single_rt"],
@@ -179,7 +179,7 @@ def main():
     single_torch = per_call(lambda: model.predict(one64), args.calls)
     batch_torch = per_batch(lambda: model.predict(many32.astype(np.float64)), args.batch)
     rows.append(("torch eager, HairModel.predict (float64)", single_torch, batch_torch))
-    from artcg.decoder import Decoder
+    from artcg.model.export import Decoder
     dec = Decoder(model, torch.float32).eval()
     t_one, t_many = torch.from_numpy(one32), torch.from_numpy(many32)
     with torch.no_grad():

@@ -21,12 +21,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from artcg.config import load_config  # noqa: E402
-from artcg.dataset import extract_mesh  # noqa: E402
-from artcg.scalp import make_scalp  # noqa: E402
-from artcg.mesh import load_mesh  # noqa: E402
-from artcg.quads import recover_quads  # noqa: E402
-from artcg.scalp import root_grid  # noqa: E402
-from artcg.synth import random_diagonals as retriangulate  # noqa: E402
+from artcg.extraction.dataset import extract_mesh  # noqa: E402
+from artcg.geometry.scalp import make_scalp  # noqa: E402
+from artcg.geometry.mesh import load_mesh  # noqa: E402
+from artcg.geometry.quads import recover_quads  # noqa: E402
+from artcg.geometry.scalp import root_grid  # noqa: E402
+from artcg.extraction.synth import random_diagonals as retriangulate  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 DISSERTATION_S_PER_MESH = 1321 / 30

@@ -25,7 +25,7 @@ How each definition is read here (where fidelity.md leaves a choice):
   root "has hair over it" when some sample lies within 10 degrees of the
   root's direction from c (an angular KD-tree on unit directions) at a
   distance from c in [0.8 r, 3 r]. Root coverage = fraction of those roots
-  whose strand is real. Roots are the config's grid (artcg.scalp.root_grid).
+  whose strand is real. Roots are the config's grid (artcg.geometry.scalp.root_grid).
 * Crown rays: 8,000 even samples of the head surface (trimesh
   sample_surface_even, seed 0), kept where polar < 90 degrees and not
   (|azimuth| < 50 and polar > 55). The ray of a sample p runs along
@@ -48,7 +48,7 @@ How each definition is read here (where fidelity.md leaves a choice):
   distance to the source surface (candidates from a KD-tree of triangle
   centroids, no sampling error).
 * Model (--model RUN_DIR): every decode is the hair ``artcg generate --head``
-  makes, by the same code: one artcg.generator.Generator of the model, its
+  makes, by the same code: one artcg.runtime.generator.Generator of the model, its
   own config and the head (decode, scalp repair against the head with the
   config's generate margin and smoothing, cards with its ``cards`` table),
   ``Generator.cards`` per latent point with no likelihood gate. Meshes are
@@ -85,7 +85,7 @@ How each definition is read here (where fidelity.md leaves a choice):
   correlation of likelihood with a point's through-head rate.
 * Contact sheet: every column shows strands as reference ribbons (original:
   the source mesh), one window per view and style (the IoU windows), the
-  head drawn Lambert-shaded in depth order (artcg.render.render_meshes).
+  head drawn Lambert-shaded in depth order (artcg.geometry.render.render_meshes).
 """
 
 from __future__ import annotations
@@ -104,13 +104,13 @@ sys.path.insert(0, ROOT)
 
 from PIL import Image, ImageDraw  # noqa: E402
 
-from artcg.fidelity import (  # noqa: E402, F401  (the extraction measures, re-exported)
+from artcg.extraction.fidelity import (  # noqa: E402, F401  (the extraction measures, re-exported)
     COLLAPSED, COMPLETENESS_SAMPLES, CROWN_SAMPLES, IOU_VIEWS, MASK_SIZE, RAY_BELOW, RAY_REACH, RIBBON_WIDTH,
     ROOT_ANGLE, ROOT_SAMPLES, ROOT_SHELL, accuracy, cards_mesh, completeness, crown_rays, extraction_measures, mesh_distance,
     point_distance, polyline_distance, radial_hits, ray_coverage, real_mask, reference_ribbons, ribbon_arrays,
     root_coverage, root_hair, silhouette_iou, source_surface, strand_lengths, surface_points, view_windows,
 )
-from artcg.render import HAIR, hair_colour, head_layer, mask_view, render_meshes, view_window  # noqa: E402
+from artcg.geometry.render import HAIR, hair_colour, head_layer, mask_view, render_meshes, view_window  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 SHEET_VIEWS = ("front", "right", "back", "top")
@@ -130,7 +130,7 @@ SOURCE_COLOUR = (120, 82, 50)
 
 def decode_repaired(generator, latent):
     """What ``artcg generate --head`` makes of latent points (B, q) or (q,): the generator's
-    :meth:`~artcg.generator.Generator.cards` of each, every point kept (no likelihood gate).
+    :meth:`~artcg.runtime.generator.Generator.cards` of each, every point kept (no likelihood gate).
 
     Returns (strands (B, S, P, 3) repaired, likelihood (B,), list of B Cards).
     """
@@ -194,7 +194,7 @@ def grid_latents(source, n=GRID):
 
 def defects(strands, cards, scalp, center, radius, min_length=DECODED_REAL):
     """Per hairstyle (list of dicts): segments / through_head / through_head_deep, quads / folded,
-    real_strands / spikes, for strands (B, S, P, 3) and their cards (list of B artcg.cards.Cards)."""
+    real_strands / spikes, for strands (B, S, P, 3) and their cards (list of B artcg.geometry.cards.Cards)."""
     out = []
     for s, k in zip(strands, cards):
         seg, th, deep = through_head(s, scalp, radius, min_length)
@@ -220,7 +220,7 @@ def _rates(per):
 def plausibility(generator, n=GRID, train=None):
     """Defects of an n x n grid of decoded hairstyles over the manifold window, beside the training strands'.
 
-    ``generator`` : :class:`artcg.generator.Generator` of the model, with the head. The training strands
+    ``generator`` : :class:`artcg.runtime.generator.Generator` of the model, with the head. The training strands
     (default: the run's model data) get the same tests, with cards from the generator's config (as
     extracted: length > 0 is real), as the baseline.
     """
@@ -269,8 +269,8 @@ def model_measures(generator, items, rays, size=MASK_SIZE, grid=GRID):
 
     Parameters
     ----------
-    generator : artcg.generator.Generator
-        Of the model (an :class:`artcg.generate.Source`), its config and the head: every decode is
+    generator : artcg.runtime.generator.Generator
+        Of the model (an :class:`artcg.runtime.source.Source`), its config and the head: every decode is
         its hair, scalp repair and the through-head test use its scalp.
     items : list of dicts with ``name``, ``mesh`` (trimesh source surface), ``strands``
         (S, P, 3) extracted with the model's config, ``windows`` (:func:`view_windows`) and
@@ -387,7 +387,7 @@ def interpolation_sheet(generator, pairs, steps=5, thumb=176, views=("front", "r
     """Rows of ``steps`` decodes (the generator's repaired strands and cards, drawn with its head) along
     the straight latent line between two training styles, each in ``views``; returns (PIL image,
     per-pair figures)."""
-    from artcg.plots import _font
+    from artcg.model.plots import _font
 
     source, scalp, head = generator.decoder, generator.scalp, generator.scalp.head
     names = list(map(str, source.names))
@@ -431,7 +431,7 @@ def interpolation_sheet(generator, pairs, steps=5, thumb=176, views=("front", "r
 
 def contact_sheet(items, head, center, radius, views=SHEET_VIEWS, thumb=176, with_model=False):
     """The contact sheet: a row per style, columns original | extracted | reconstruction, each in ``views``."""
-    from artcg.plots import _font
+    from artcg.model.plots import _font
 
     columns = ["original mesh", f"extracted strands (reference ribbons, {RIBBON_WIDTH:g} r)"]
     if with_model:
@@ -534,7 +534,7 @@ def parse_args(argv=None):
 
 def inputs(args):
     """(mesh files, head path) of the command line; the shared MakeHuman styles and head by default."""
-    from artcg.dataset import mesh_inputs
+    from artcg.extraction.dataset import mesh_inputs
 
     meshes, head_path = args.meshes, args.head
     if not meshes:
@@ -553,10 +553,10 @@ def inputs(args):
 
 
 def open_model(path, cfg):
-    """The :class:`artcg.generate.Source` of ``--model``; ``cfg`` then extracts as ``artcg project``
+    """The :class:`artcg.runtime.source.Source` of ``--model``; ``cfg`` then extracts as ``artcg project``
     does: with the model's generative config and scalp sphere (same roots)."""
     from artcg.config import EXTRACTION_TABLES
-    from artcg.generate import Source
+    from artcg.runtime.source import Source
 
     try:
         source = Source(path)
@@ -573,8 +573,8 @@ def open_model(path, cfg):
 
 def scene(head_path, cfg):
     """The reference head, its Scalp, the root grid and the crown rays; prints them."""
-    from artcg.mesh import MeshError
-    from artcg.scalp import load_head, make_scalp, root_grid
+    from artcg.geometry.mesh import MeshError
+    from artcg.geometry.scalp import load_head, make_scalp, root_grid
 
     t0 = time.perf_counter()
     try:
@@ -592,8 +592,8 @@ def scene(head_path, cfg):
 def extracted_items(files, cfg, head, scalp, roots, rays):
     """Each mesh extracted and measured (:func:`extraction_measures`): a list of dicts with ``name``,
     ``path``, ``mesh`` (source surface), ``strands``, ``windows`` and ``measures``."""
-    from artcg.dataset import extract_mesh
-    from artcg.mesh import MeshError, load_mesh
+    from artcg.extraction.dataset import extract_mesh
+    from artcg.geometry.mesh import MeshError, load_mesh
 
     items = []
     for path in files:
@@ -785,7 +785,7 @@ def write_report(args, items, head, scalp, cfg, head_path, summary, model_out, t
 
 def main(argv=None):
     from artcg.config import ConfigError, load_config
-    from artcg.generator import Generator
+    from artcg.runtime.generator import Generator
 
     args = parse_args(argv)
     t_start = time.perf_counter()

@@ -7,7 +7,7 @@ mirrored, 10,260 values; skipped with a message when ../shared is absent) and
 synthetic sets of n = 10, 20, 30 hairstyles at 2,700 / 10,260 / 38,850 values
 (the grid of the dissertation's table 4.7). Both fit an RBF-ARD GP-LVM to the
 same normalised Y from the same PCA latent points and the same initial
-hyperparameters (artcg.training.initial_state: noise and kernel variance from
+hyperparameters (artcg.model.training.initial_state: noise and kernel variance from
 PCA); GPy runs its default L-BFGS-B to convergence (max_iters=1000); artcg
 runs what train.py runs with the config's defaults, except for the choices
 that change the model itself, set to GPy's model (GPY_EQUIVALENT: world
@@ -36,9 +36,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from artcg.config import load_config  # noqa: E402
-from artcg.dataset import extract, synthetic_dataset  # noqa: E402
-from artcg.model import normalised_data  # noqa: E402
-from artcg.training import initial_state, train_model  # noqa: E402
+from artcg.extraction.dataset import extract, synthetic_dataset  # noqa: E402
+from artcg.model.hair_model import normalised_data  # noqa: E402
+from artcg.model.training import initial_state, train_model  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 CONFIGS = {2700: "configs/small.toml", 10260: "configs/default.toml", 38850: "configs/large.toml"}

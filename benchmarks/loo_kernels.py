@@ -27,10 +27,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from artcg.config import load_config  # noqa: E402
-from artcg.dataset import extract  # noqa: E402
-from artcg.evaluate import leave_one_out, loo_groups, point_distance, reconstruction  # noqa: E402
-from artcg.representation import Representation  # noqa: E402
-from artcg.training import train_model  # noqa: E402
+from artcg.extraction.dataset import extract  # noqa: E402
+from artcg.model.evaluate import leave_one_out, loo_groups, point_distance, reconstruction  # noqa: E402
+from artcg.model.representation import Representation  # noqa: E402
+from artcg.model.training import train_model  # noqa: E402
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 KERNELS = "linear,rbf,exponential,matern32,matern52,rbf+linear,rbf+bias"

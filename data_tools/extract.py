@@ -15,9 +15,9 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from artcg.cli import int_in  # noqa: E402
+from artcg.hosts.cli import int_in  # noqa: E402
 from artcg.config import ConfigError, load_config  # noqa: E402
-from artcg.dataset import TIME_LIMIT, describe, extract, save_dataset  # noqa: E402
+from artcg.extraction.dataset import TIME_LIMIT, describe, extract, save_dataset  # noqa: E402
 from artcg.files import InputError, check_output  # noqa: E402
 
 

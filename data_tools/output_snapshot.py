@@ -36,7 +36,7 @@ def snapshot(run, out, checkout, head=None):
     env = {**os.environ, "PYTHONPATH": checkout}
 
     def artcg(*args):
-        res = subprocess.run([sys.executable, "-m", "artcg.cli", *map(str, args)], cwd=checkout, env=env,
+        res = subprocess.run([sys.executable, "-m", "artcg.hosts.cli", *map(str, args)], cwd=checkout, env=env,
                              capture_output=True, text=True)
         if res.returncode:
             raise SystemExit(f"artcg {' '.join(map(str, args))} failed:\n{res.stderr[-2000:]}")

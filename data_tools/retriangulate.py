@@ -12,8 +12,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from artcg.files import InputError, check_output  # noqa: E402
-from artcg.mesh import load_mesh  # noqa: E402
-from artcg.synth import random_diagonals, write_obj  # noqa: E402
+from artcg.geometry.mesh import load_mesh  # noqa: E402
+from artcg.extraction.synth import random_diagonals, write_obj  # noqa: E402
 
 
 def main(argv=None):

@@ -15,7 +15,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from artcg.files import InputError, check_output  # noqa: E402
-from artcg.synth import ALL_KINDS, write_set  # noqa: E402
+from artcg.extraction.synth import ALL_KINDS, write_set  # noqa: E402
 
 MAX_COUNT = 10000
 

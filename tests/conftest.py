@@ -47,7 +47,7 @@ def small_run(tmp_path_factory):
     """A run directory as train.py + export.py leave it (model files and decoder.onnx), trained quickly
     on a small synthetic set; built once per test run. Also holds the synthetic ``head.obj`` and one of
     the synthetic hair meshes as ``hair.obj``, and the whole synthetic set in ``meshes/``."""
-    from artcg.model import save_model
+    from artcg.model.hair_model import save_model
 
     run, model, _ = small_decoder(tmp_path_factory, 6, 2)
     save_model(model, run)
@@ -83,7 +83,7 @@ def synthetic_set(tmp_path_factory, count, seed, config):
     """``synthetic_dataset(folder, count, seed, config)`` in one folder for the whole test run: the meshes of a
     (count, seed) are written once and each config's extraction is made once, later calls load it from
     its .npz (a new Dataset each call). (Dataset, path of the .npz)."""
-    from artcg.dataset import synthetic_dataset
+    from artcg.extraction.dataset import synthetic_dataset
 
     folder = tmp_path_factory.getbasetemp() / "synthetic-sets"
     folder.mkdir(exist_ok=True)
@@ -92,7 +92,7 @@ def synthetic_set(tmp_path_factory, count, seed, config):
 
 def synthetic_meshes(tmp_path_factory, count, seed):
     """The folder of :func:`synthetic_set`'s meshes (the hairstyles and head.obj) of a (count, seed)."""
-    from artcg.synth import VERSION
+    from artcg.extraction.synth import VERSION
 
     return tmp_path_factory.getbasetemp() / "synthetic-sets" / f"synth{VERSION}-{count}-s{seed}"
 
@@ -108,8 +108,8 @@ def small_decoder(tmp_path_factory, count, seed, config="small.toml", **train):
     key = (str(tmp_path_factory.getbasetemp()), count, seed, config, tuple(sorted(train.items())))
     if key not in _DECODERS:
         from artcg.config import load_config
-        from artcg.decoder import export
-        from artcg.training import train_model
+        from artcg.model.export import export
+        from artcg.model.training import train_model
 
         cfg = load_config(os.path.join(ROOT, "configs", config))
         cfg["train"].update({"adam_iters": 30, "lbfgs_iters": 150, **train})
@@ -129,7 +129,7 @@ def makehuman_dataset(makehuman):
     """The 8 MakeHuman styles extracted with the default config (as train.py --data ... --head ...), once per
     test run; the Dataset is shared, so tests must not change it."""
     from artcg.config import load_config
-    from artcg.dataset import extract
+    from artcg.extraction.dataset import extract
 
     files, head = makehuman
     return extract(files, load_config(), head=head)

@@ -39,11 +39,12 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from artcg import __version__, training  # noqa: E402
+from artcg import __version__  # noqa: E402
+from artcg.model import training  # noqa: E402
 from artcg.config import load_config  # noqa: E402
-from artcg.dataset import synthetic_dataset  # noqa: E402
+from artcg.extraction.dataset import synthetic_dataset  # noqa: E402
 from artcg.files import atomic_savez  # noqa: E402
-from artcg.model import save_model  # noqa: E402
+from artcg.model.hair_model import save_model  # noqa: E402
 
 GOLDEN_DIR = os.path.join(ROOT, "tests", "golden")
 GOLDEN = {"gplvm": os.path.join(GOLDEN_DIR, "decoder.npz"),

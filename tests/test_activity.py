@@ -1,4 +1,4 @@
-"""The one activity-log schema (artcg.activity): records, validation, schema-1 logs, damaged lines."""
+"""The one activity-log schema (artcg.hosts.activity): records, validation, schema-1 logs, damaged lines."""
 
 import json
 import subprocess
@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from artcg import activity
+from artcg.hosts import activity
 
 S, P, Q = 4, 3, 2
 
@@ -81,7 +81,7 @@ def test_a_truncated_last_line_is_reported_and_skipped(tmp_path):
 
 
 def test_activity_needs_no_numpy_or_torch():
-    code = ("import sys; import artcg.activity as a; r = a.record(host='h', model='m', model_file='f', started='t', "
+    code = ("import sys; import artcg.hosts.activity as a; r = a.record(host='h', model='m', model_file='f', started='t', "
             "seconds=1, cursor_path=[[0, 0]], pixel=[0, 0], latent=[0], likelihood=1, variance=0, "
             "strands=[[[0, 0, 0]]]); assert a.validate(r, 1, (1, 1)) is None; "
             "assert not {'numpy', 'torch'} & set(sys.modules), sorted(sys.modules)")

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 from conftest import small_decoder
-from artcg import cli
+from artcg.hosts import cli
 from artcg.config import ConfigError, load_config
-from artcg.mesh import MeshError, load_mesh
+from artcg.geometry.mesh import MeshError, load_mesh
 
 
 @pytest.fixture(scope="module")
 def decoder(tmp_path_factory):
     """decoder.onnx in a run directory that also holds the model files."""
-    from artcg.model import save_model
+    from artcg.model.hair_model import save_model
 
     run, model, _ = small_decoder(tmp_path_factory, 6, 2)  # the one small_run and others use
     save_model(model, run)
@@ -96,7 +96,7 @@ def test_obj_index_zero_is_an_error(tmp_path):
 
 @pytest.fixture(scope="module")
 def dataset_file(tmp_path_factory):
-    from artcg.dataset import synthetic_dataset
+    from artcg.extraction.dataset import synthetic_dataset
     import os
     cfg = load_config(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs",
                                    "small.toml"))
@@ -115,7 +115,7 @@ def dataset_file(tmp_path_factory):
 ])
 def test_a_damaged_dataset_is_refused_naming_the_field(dataset_file, tmp_path, change, message):
     import train
-    from artcg.dataset import load_dataset
+    from artcg.extraction.dataset import load_dataset
 
     with np.load(dataset_file, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
@@ -130,7 +130,7 @@ def test_a_damaged_dataset_is_refused_naming_the_field(dataset_file, tmp_path, c
 
 
 def test_a_truncated_dataset_is_refused(dataset_file, tmp_path):
-    from artcg.dataset import load_dataset
+    from artcg.extraction.dataset import load_dataset
 
     bad = tmp_path / "cut.npz"
     data = open(dataset_file, "rb").read()
@@ -149,7 +149,7 @@ def test_a_damaged_model_file_is_refused_naming_the_field(decoder, tmp_path, fie
     import shutil
 
     import export as export_cli
-    from artcg.model import load_model
+    from artcg.model.hair_model import load_model
 
     run = tmp_path / "run"
     shutil.copytree(decoder.parent, run)
@@ -168,7 +168,7 @@ def test_a_damaged_model_file_is_refused_naming_the_field(decoder, tmp_path, fie
 def test_model_json_nested_deep_or_huge_numbers_is_refused(decoder, tmp_path):
     import shutil
 
-    from artcg.model import load_model
+    from artcg.model.hair_model import load_model
 
     run = tmp_path / "run"
     shutil.copytree(decoder.parent, run)
@@ -231,7 +231,7 @@ def test_a_complete_obj_without_a_final_newline_loads(tmp_path):
 
 
 def test_a_batch_skips_a_cut_off_obj_and_extracts_the_rest(tmp_path):
-    from artcg.dataset import extract
+    from artcg.extraction.dataset import extract
 
     text, n_lines, _ = _cards_obj_text()
     (tmp_path / "good.obj").write_text(text)

@@ -8,12 +8,12 @@ import pytest
 import torch
 
 import train
-from artcg.bgplvm import BayesianGPLVM, inducing_init, psi_linear, psi_quadrature, psi_rbf
-from artcg.decoder import export
-from artcg.gp import Posterior, fit, pca_latent
-from artcg.kernels import make_kernel
-from artcg.model import load_model
-from artcg.runtime import Runtime
+from artcg.model.bgplvm import BayesianGPLVM, inducing_init, psi_linear, psi_quadrature, psi_rbf
+from artcg.model.export import export
+from artcg.model.gp import Posterior, fit, pca_latent
+from artcg.model.kernels import make_kernel
+from artcg.model.hair_model import load_model
+from artcg.runtime.decoder import Runtime
 from test_gplvm import toy_data
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -78,7 +78,7 @@ def test_fit_raises_the_bound_and_predicts():
 @pytest.mark.slow
 def test_bayesian_run_end_to_end(tmp_path):
     from artcg.config import load_config
-    from artcg.dataset import synthetic_dataset
+    from artcg.extraction.dataset import synthetic_dataset
     ds, path = synthetic_dataset(tmp_path / "data", 7, 9, load_config(os.path.join(ROOT, "configs", "small.toml")))
     out = tmp_path / "run"
     assert train.main(["--data", path, "--out", str(out), "--model", "bayesian", "--inducing", "5",

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from conftest import small_decoder
-from artcg import activity
-from artcg.cards import cards_from_config
+from artcg.hosts import activity
+from artcg.geometry.cards import cards_from_config
 from artcg.config import resolved
-from artcg.runtime import Runtime
-from artcg.scalp import Scalp
-from artcg.scalp_repair import push_outside
+from artcg.runtime.decoder import Runtime
+from artcg.geometry.scalp import Scalp
+from artcg.geometry.scalp_repair import push_outside
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -114,7 +114,7 @@ def test_update_rate_is_measured(blender_run):
 
 def test_generated_glb_opens_in_blender_with_the_hair_material(blender_run, tmp_path):
     """`artcg generate` -> GLB -> Blender 5.0's glTF importer: the texture's colour and alpha drive the BSDF."""
-    from artcg.cli import main as artcg_main
+    from artcg.hosts.cli import main as artcg_main
 
     _, _, decoder = blender_run
     exe, _ = blender_python()
@@ -164,7 +164,7 @@ def test_the_experiment_runs_in_the_modal_operator(blender_run):
         assert rec["host"] == "blender" and rec["target_pixel"] == target["pixel"]
         assert rec["target_latent"] == target["latent"]
     # the same targets the browser would show for this decoder and seed
-    from artcg.experiment import choose_targets
-    from artcg.generate import Source
+    from artcg.hosts.experiment import choose_targets
+    from artcg.runtime.source import Source
     assert choose_targets(Source(decoder), 2, 5) == e["targets"]
 

@@ -188,14 +188,14 @@ def install_and_drive(exe, zpath, decoder, tmp):
 
 def check(result, out, decoder):
     """What a user gets from the installed zip: every entry point works on the bundled modules alone."""
-    from artcg import activity
-    from artcg.cards import cards_from_config
+    from artcg.hosts import activity
+    from artcg.geometry.cards import cards_from_config
     from artcg.config import resolved
-    from artcg.experiment import choose_targets
-    from artcg.generate import Source
-    from artcg.runtime import Runtime
-    from artcg.scalp import Scalp
-    from artcg.scalp_repair import push_outside
+    from artcg.hosts.experiment import choose_targets
+    from artcg.runtime.source import Source
+    from artcg.runtime.decoder import Runtime
+    from artcg.geometry.scalp import Scalp
+    from artcg.geometry.scalp_repair import push_outside
 
     assert result["failed"] is None, (f"step {result['failed']!r} of the installed zip failed: {result['error']}\n"
                                       f"{result.get('traceback', '')}")

@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from conftest import browser_prereqs, run_browser_driver, small_decoder
-from artcg.runtime import Runtime
-from artcg import activity
+from artcg.runtime.decoder import Runtime
+from artcg.hosts import activity
 from artcg.config import resolved
-from artcg.generator import Generator
-from artcg.scalp import Scalp
-from artcg.scalp_repair import push_outside
-from artcg.serve import VENDOR, ServeError, check_selection, make_server
+from artcg.runtime.generator import Generator
+from artcg.geometry.scalp import Scalp
+from artcg.geometry.scalp_repair import push_outside
+from artcg.hosts.serve import VENDOR, ServeError, check_selection, make_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
@@ -180,7 +180,7 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
 
     from PIL import Image
 
-    from artcg.cli import main as artcg_main
+    from artcg.hosts.cli import main as artcg_main
 
     rt = Runtime(run_dir / "decoder.onnx")
     site = tmp_path / "site"
@@ -222,8 +222,8 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
     stubs, kinks; crossed cards, level of detail, taper profiles and constant texel density."""
     if shutil.which("node") is None:
         pytest.skip("needs node; bash .ci/extras installs it")
-    import artcg.cards as cardmod
-    from artcg.cards import MIN_WIDTH, hair_cards
+    import artcg.geometry.cards as cardmod
+    from artcg.geometry.cards import MIN_WIDTH, hair_cards
 
     halvings, solve = [], cardmod._halvings  # how often the fold-free pass halves folded quads, per case
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from artcg.cards import TANGENT_BLEND, hair_cards, resample_arclength, ribbon_frames, taper
-from artcg.writers import write_cards
-from artcg.material import HairMaterial, hair_material, hair_texture
-from artcg.scalp import Scalp
-from artcg.scalp_repair import push_outside
+from artcg.geometry.cards import TANGENT_BLEND, hair_cards, resample_arclength, ribbon_frames, taper
+from artcg.runtime.writers import write_cards
+from artcg.geometry.material import HairMaterial, hair_material, hair_texture
+from artcg.geometry.scalp import Scalp
+from artcg.geometry.scalp_repair import push_outside
 
 C, R = np.array([0.0, 1.65, 0.0]), 0.1
 
@@ -239,7 +239,7 @@ def test_curls_and_stubs_narrow_their_cards_instead_of_folding():
     length = np.linalg.norm(np.diff(stub, axis=0), axis=1).sum() / R
     assert w[1].max() == pytest.approx(0.5 * length)  # a card is at most half as wide as its strand is long
     # the same curl with the limits off would fold: the test has something to catch
-    import artcg.cards as cardmod
+    import artcg.geometry.cards as cardmod
     span = cardmod._planes(0.15 * R * ribbon_frames(curl[None], C)[1])
     e = np.diff(cardmod._planes(curl[None]), axis=1)
     assert cardmod._folded(cardmod._triangle_normals(span, e))[0].any()
@@ -248,11 +248,11 @@ def test_curls_and_stubs_narrow_their_cards_instead_of_folding():
 def test_decoded_hair_has_no_folded_cards_and_no_reversed_normals(tmp_path_factory):
     """Many latents of a trained model, far ones included: every card quad flat-facing, every normal with its winding."""
     from artcg.config import load_config
-    from artcg.dataset import synthetic_dataset
-    from artcg.model import save_model
-    from artcg.generate import Source
-    from artcg.generator import Generator
-    from artcg.training import train_model
+    from artcg.extraction.dataset import synthetic_dataset
+    from artcg.model.hair_model import save_model
+    from artcg.runtime.source import Source
+    from artcg.runtime.generator import Generator
+    from artcg.model.training import train_model
 
     cfg = load_config()
     ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 12, 3, cfg)

@@ -3,7 +3,7 @@ import os
 import pytest
 
 from artcg.config import ConfigError, load_config
-from artcg.scalp import root_directions
+from artcg.geometry.scalp import root_directions
 
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 

@@ -91,8 +91,8 @@ def test_every_command_recovers_the_run_a_killed_train_left(run, tmp_path, capsy
     """export.py RUN, artcg generate RUN (or RUN/decoder.onnx), artcg preview RUN and artcg serve's model
     lookup find the run an interrupted train.py moved aside, and say so once on stderr; the half-written
     folder is removed."""
-    from artcg import cli
-    from artcg.serve import resolve_model
+    from artcg.hosts import cli
+    from artcg.hosts.serve import resolve_model
 
     metrics = (run / "metrics.json").read_bytes()
     (run / "activity.jsonl").write_text('{"a record": 1}\n')
@@ -206,7 +206,7 @@ def test_killing_extract_leaves_no_worker_behind(tmp_path):
     import sys
     import time
 
-    from artcg.synth import write_set
+    from artcg.extraction.synth import write_set
 
     meshes = tmp_path / "meshes"
     write_set(meshes, 40, seed=4)

@@ -12,11 +12,11 @@ from PIL import Image
 import export as export_cli
 from artcg.config import load_config
 from artcg.files import InputError
-from artcg.dataset import synthetic_dataset
-from artcg.decoder import FORBIDDEN_OPS, OPSET, ExportError, export
-from artcg.model import save_model
-from artcg.training import train_model
-from artcg.runtime import BATCH_CHUNK, Runtime
+from artcg.extraction.dataset import synthetic_dataset
+from artcg.model.export import FORBIDDEN_OPS, OPSET, ExportError, export
+from artcg.model.hair_model import save_model
+from artcg.model.training import train_model
+from artcg.runtime.decoder import BATCH_CHUNK, Runtime
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -159,7 +159,7 @@ def test_runtime_refuses_outputs_that_disagree_with_the_metadata(exported, tmp_p
 
 def test_runtime_imports_no_torch(exported):
     path, _ = exported
-    code = ("import sys; from artcg.runtime import Runtime; "
+    code = ("import sys; from artcg.runtime.decoder import Runtime; "
             f"s, v, l = Runtime({str(path)!r}).decode([[0.0, 0.0, 0.0]]); "
             "assert s.shape[0] == 1; bad = [m for m in ('torch', 'trimesh', 'scipy') if m in sys.modules]; "
             "assert not bad, bad; print('ok')")
@@ -175,7 +175,7 @@ def test_export_cli_errors_on_a_non_run(tmp_path, capsys):
 def test_a_decoder_always_sees_its_own_images(run_dir, tmp_path, monkeypatch):
     """Images are named by content and written first: an export killed before the decoder lands leaves the
     old decoder with its old images; a finished one removes them."""
-    import artcg.decoder as dec
+    import artcg.model.export as dec
     from artcg.files import atomic_write as real_write
 
     _, model = run_dir

@@ -113,7 +113,7 @@ def test_the_readme_python_blocks_run(tmp_path, small_run, monkeypatch):
 
 
 TRACKED_DIRS = ("artcg", "tests", "benchmarks", "data_tools", "integrations", "configs", "web")
-GENERATED = ("artcg/web/static/vendor", "web/node_modules", "tests/artifacts")  # made by builds and tests
+GENERATED = ("artcg/hosts/web/static/vendor", "web/node_modules", "tests/artifacts")  # made by builds and tests
 
 
 def test_every_project_path_in_the_readme_exists():
@@ -230,7 +230,7 @@ def test_every_readme_command_parses(command, monkeypatch, tmp_path):
     _parse_only(monkeypatch)
     monkeypatch.chdir(tmp_path)
     if argv[0] == "artcg":
-        from artcg import cli
+        from artcg.hosts import cli
         entry = lambda: cli.main(argv[1:])  # noqa: E731
     else:
         script = os.path.join(ROOT, argv[1])

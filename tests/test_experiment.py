@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from conftest import browser_prereqs, run_browser_driver, small_decoder
-from artcg import activity, cli
-from artcg.experiment import FOUND, choose_targets, read_logs, summary, trial_figures
-from artcg.generate import Source
-from artcg.serve import VENDOR, make_server
+from artcg.hosts import activity, cli
+from artcg.hosts.experiment import FOUND, choose_targets, read_logs, summary, trial_figures
+from artcg.runtime.source import Source
+from artcg.hosts.serve import VENDOR, make_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
@@ -23,7 +23,7 @@ ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    from artcg.model import save_model
+    from artcg.model.hair_model import save_model
 
     run, model, _ = small_decoder(tmp_path_factory, 8, 4)
     save_model(model, run)  # a run directory: model files and decoder.onnx
@@ -186,7 +186,7 @@ def test_an_experiment_of_three_targets_end_to_end(run_dir, tmp_path):
 
 
 def test_trial_fields_of_a_selection_post_are_checked():
-    from artcg.serve import check_selection
+    from artcg.hosts.serve import check_selection
 
     post = {"started": "2026-12-15T00:00:00Z", "seconds": 1.0, "cursor_path": [[1, 2], [3, 4]], "latent": [0.0, 0.0],
             "pixel": [3, 4], "target_latent": [0.1, 0.2], "target_pixel": [5, 6], "session": "s", "trial": 2}

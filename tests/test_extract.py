@@ -9,8 +9,8 @@ from scipy.spatial import cKDTree
 from conftest import flow_truth_error
 
 import artcg
-from artcg.dataset import load_dataset, save_dataset
-from artcg.synth import KINDS, load_truth, truth_kind, truth_parts, write_set
+from artcg.extraction.dataset import load_dataset, save_dataset
+from artcg.extraction.synth import KINDS, load_truth, truth_kind, truth_parts, write_set
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -28,7 +28,7 @@ def synth_sets(tmp_path_factory):
 def truth_error(ds, folder):
     """Per mesh: (mean distance of real strand points to the truth flow surface in scalp radii,
     fraction of segments running the truth's way)."""
-    from artcg.mesh import load_mesh
+    from artcg.geometry.mesh import load_mesh
     out = []
     for i, name in enumerate(ds.names):
         mesh = load_mesh(folder / f"{name}.obj")
@@ -64,7 +64,7 @@ def construction_sets(tmp_path_factory):
 def test_every_construction_follows_its_ground_truth(construction_sets, kind):
     """Strands lie within 0.01 r of the truth flow (a tube's: its centre line) and >= 99 % of
     their segments run the truth's way, root -> tip, for every construction."""
-    from artcg.mesh import load_mesh
+    from artcg.geometry.mesh import load_mesh
     folder = construction_sets / kind
     ds = artcg.extract([folder], head=folder / "head.obj")
     assert len(ds) == 2 * len(KINDS)
@@ -164,7 +164,7 @@ def test_makehuman_extracts_root_to_tip(makehuman_ds, makehuman):
     ds = makehuman_ds
     assert len(ds) == 8 and not np.isnan(ds.strands).any()
     _, head = makehuman
-    scalp = artcg.scalp.make_scalp(ds.config, head)
+    scalp = artcg.geometry.scalp.make_scalp(ds.config, head)
     real = ds.strands[ds.real]
     # root -> tip along the flow: down from the crown, or out from the head
     first, last = scalp.flow_potential(real[:, 0]), scalp.flow_potential(real[:, -1])
@@ -190,8 +190,8 @@ def test_makehuman_retriangulated_gives_the_same_strands(makehuman, makehuman_ds
 def test_pass_over_fills_roots_under_a_sheet():
     """A strip rooted at the front hairline and lying over the crown gives the crown roots its remainder."""
     from artcg.config import load_config
-    from artcg.dataset import _generative_input
-    from artcg.scalp import Scalp, root_grid
+    from artcg.extraction.dataset import _generative_input
+    from artcg.geometry.scalp import Scalp, root_grid
 
     cfg = load_config(os.path.join(ROOT, "configs", "small.toml"))
     scalp = Scalp([0.0, 0.0, 0.0], 1.0)
@@ -214,8 +214,8 @@ def test_pass_over_fills_roots_under_a_sheet():
 def test_guide_interpolation_follows_the_head():
     """A gap between guides gets a child strand built in its root's frame: it lies off the head
     like its guides, where averaging world positions would cut through the sphere."""
-    from artcg.scalp import Scalp, root_frames
-    from artcg.selection import interpolate_guides
+    from artcg.geometry.scalp import Scalp, root_frames
+    from artcg.extraction.selection import interpolate_guides
 
     scalp = Scalp([0.0, 0.0, 0.0], 1.0)
     az = np.radians([-40.0, 0.0, 40.0])
@@ -237,11 +237,11 @@ def test_guide_interpolation_follows_the_head():
 
 def test_makehuman_roots_under_hair_get_hair(makehuman_ds, makehuman):
     """Every root with source hair over it gets a real strand; roots with none stay collapsed."""
-    from artcg.mesh import load_mesh
-    from artcg.selection import hair_over
+    from artcg.geometry.mesh import load_mesh
+    from artcg.extraction.selection import hair_over
     files, head = makehuman
     ds = makehuman_ds
-    scalp = artcg.scalp.make_scalp(ds.config, head)
+    scalp = artcg.geometry.scalp.make_scalp(ds.config, head)
     r, sel = scalp.radius, ds.config["selection"]
     for i, path in enumerate(files):
         mesh = load_mesh(path)

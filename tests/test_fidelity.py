@@ -1,6 +1,6 @@
 """benchmarks/fidelity.py: the measures of shared/fidelity.md on synthetic cases with known answers.
 
-No ../shared needed: heads are spheres, hair is built here (or by artcg.synth for the command-line run).
+No ../shared needed: heads are spheres, hair is built here (or by artcg.extraction.synth for the command-line run).
 """
 
 import json
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from artcg.cards import Cards
-from artcg.render import VIEWS, mask_view, render_meshes, view_window
-from artcg.scalp import Scalp, root_directions
+from artcg.geometry.cards import Cards
+from artcg.geometry.render import VIEWS, mask_view, render_meshes, view_window
+from artcg.geometry.scalp import Scalp, root_directions
 from benchmarks.fidelity import (accuracy, completeness, crown_rays, extraction_measures, folded_quads,
                                  main, mesh_distance, polyline_distance, radial_hits, ray_coverage,
                                  real_mask, reference_ribbons, root_coverage, silhouette_iou, source_surface,
@@ -150,7 +150,7 @@ def test_defect_counts():
 
 
 def test_command_line_on_synthetic_meshes(tmp_path, capsys):
-    from artcg.synth import write_set
+    from artcg.extraction.synth import write_set
 
     paths = write_set(tmp_path / "meshes", 2, seed=3)
     out = tmp_path / "out"
@@ -171,10 +171,10 @@ def test_command_line_with_a_model_makes_its_hair_by_the_generator(small_run, tm
     hair the generator (what `artcg generate --head` runs) makes at that latent point."""
     import shutil
 
-    from artcg.generate import Source
-    from artcg.generator import Generator
-    from artcg.scalp import reference_head
-    from artcg.synth import write_set
+    from artcg.runtime.source import Source
+    from artcg.runtime.generator import Generator
+    from artcg.geometry.scalp import reference_head
+    from artcg.extraction.synth import write_set
     from benchmarks.fidelity import DECODED_REAL
 
     meshes = sorted(p for p in (small_run / "meshes").glob("*.obj") if p.name != "head.obj")[:2]
@@ -209,7 +209,7 @@ def test_command_line_with_a_model_makes_its_hair_by_the_generator(small_run, tm
 
 
 def test_source_surface_splits_quads():
-    from artcg.mesh import HairMesh
+    from artcg.geometry.mesh import HairMesh
 
     m = HairMesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0]], float), np.array([[0, 1, 2, 3]]),
                  np.array([[1, 4, 2]]))

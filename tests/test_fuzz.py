@@ -66,8 +66,8 @@ def test_mutated_obj_files_load_extract_or_are_refused(tmp_path):
     the file; a mesh that loads goes through extraction, which keeps it or skips it with a MeshError
     message, never an internal error (IndexError, ...)."""
     from artcg.config import load_config
-    from artcg.dataset import extract
-    from artcg.mesh import load_mesh
+    from artcg.extraction.dataset import extract
+    from artcg.geometry.mesh import load_mesh
 
     verts = np.concatenate([strip_vertices(6, 2, x0=x, top=1.1) for x in (-0.2, 0.0, 0.2)])
     quads = np.concatenate([grid_quads(6, 2, offset=k * 21) for k in range(3)])
@@ -101,7 +101,7 @@ def test_mutated_obj_files_load_extract_or_are_refused(tmp_path):
 @pytest.fixture(scope="module")
 def dataset_file(tmp_path_factory):
     from artcg.config import load_config
-    from artcg.dataset import save_dataset, synthetic_dataset
+    from artcg.extraction.dataset import save_dataset, synthetic_dataset
     from conftest import ROOT
 
     ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 4, 3, load_config(f"{ROOT}/configs/small.toml"))
@@ -153,7 +153,7 @@ def _cut_or_flip(data, rng):
 def test_mutated_datasets_load_train_or_are_refused(dataset_file, tmp_path):
     """200 mutations of a real dataset file (array changes, cut files, flipped bits): load_dataset loads it
     or refuses it naming the file; one that loads has finite strands of a consistent shape."""
-    from artcg.dataset import load_dataset
+    from artcg.extraction.dataset import load_dataset
 
     with np.load(dataset_file, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
@@ -180,7 +180,7 @@ def test_mutated_datasets_load_train_or_are_refused(dataset_file, tmp_path):
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    from artcg.model import save_model
+    from artcg.model.hair_model import save_model
 
     run, model, _ = small_decoder(tmp_path_factory, 5, 21)
     save_model(model, run)
@@ -212,7 +212,7 @@ def _mutate_json(meta, rng):
 def test_mutated_model_files_load_decode_or_are_refused(run_dir, tmp_path):
     """250 mutations of a trained run's model.json (nested fields included) and model.npz: load_model loads
     it, and the model then predicts finite strands, or it is refused naming the file."""
-    from artcg.model import load_model
+    from artcg.model.hair_model import load_model
 
     meta = json.loads((run_dir / "model.json").read_text())
     with np.load(run_dir / "model.npz", allow_pickle=False) as z:
@@ -250,7 +250,7 @@ def test_mutated_decoder_metadata_loads_decodes_or_is_refused(run_dir, tmp_path)
     InputError naming the file."""
     import onnx
 
-    from artcg.runtime import Runtime
+    from artcg.runtime.decoder import Runtime
 
     proto = onnx.load(run_dir / "decoder.onnx")
     keys = [e.key for e in proto.metadata_props]

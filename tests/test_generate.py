@@ -8,16 +8,16 @@ import pytest
 from scipy.spatial import cKDTree
 from PIL import Image
 
-from artcg import cli
+from artcg.hosts import cli
 from artcg.config import generative_part, load_config
-from artcg.dataset import extract, synthetic_dataset
-from artcg.decoder import export
-from artcg.synth import VERSION
-from artcg.generate import Source
-from artcg.generator import Generator, LikelihoodError
-from artcg.model import save_model
-from artcg.training import train_model
-from artcg.render import BACKGROUND, render
+from artcg.extraction.dataset import extract, synthetic_dataset
+from artcg.model.export import export
+from artcg.extraction.synth import VERSION
+from artcg.runtime.source import Source
+from artcg.runtime.generator import Generator, LikelihoodError
+from artcg.model.hair_model import save_model
+from artcg.model.training import train_model
+from artcg.geometry.render import BACKGROUND, render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -111,10 +111,10 @@ def test_round_trip_generate_then_extract(trained, tmp_path):
     mostly get their own strand back (median), though crowded crown cards can
     hand a root its neighbour's strand.
     """
-    from artcg.loops import pivotal_strands
-    from artcg.mesh import load_mesh
-    from artcg.scalp import Scalp
-    from artcg.strands import repair, resample
+    from artcg.geometry.loops import pivotal_strands
+    from artcg.geometry.mesh import load_mesh
+    from artcg.geometry.scalp import Scalp
+    from artcg.geometry.strands import repair, resample
 
     source = Source(trained["run"])
     r, cfg = source.scalp_radius, source.config

@@ -18,9 +18,9 @@ import torch
 
 from make_golden import (FROZEN, LATENT, MODELS, PERTURBATION, TOLERANCE, compare, compare_fit, golden_model, load_golden,
                          recipe_config)
-from artcg.decoder import export
-from artcg.model import load_model
-from artcg.runtime import Runtime
+from artcg.model.export import export
+from artcg.model.hair_model import load_model
+from artcg.runtime.decoder import Runtime
 
 SEEDS = (1, 2, 3, 4, 5)
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from artcg.gp import GPLVMError, Posterior, fit, jitchol, pca_init, pca_latent, project
-from artcg.gplvm import GPLVM
-from artcg.kernels import KERNELS, Positive, Sum, make_kernel, scale_variances, sq_dist
+from artcg.model.gp import GPLVMError, Posterior, fit, jitchol, pca_init, pca_latent, project
+from artcg.model.gplvm import GPLVM
+from artcg.model.kernels import KERNELS, Positive, Sum, make_kernel, scale_variances, sq_dist
 
 ALL_KERNELS = list(KERNELS) + ["rbf+linear", "matern52+bias+white"]
 

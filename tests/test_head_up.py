@@ -1,4 +1,4 @@
-"""``--head`` is loaded by one helper (artcg.scalp.reference_head) that honours the config's mesh.up."""
+"""``--head`` is loaded by one helper (artcg.geometry.scalp.reference_head) that honours the config's mesh.up."""
 
 import json
 import shutil
@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from artcg import cli, synth
+from artcg.hosts import cli
+from artcg.extraction import synth
 from artcg.config import load_config
-from artcg.dataset import synthetic_dataset
-from artcg.model import save_model
-from artcg.scalp import reference_head
-from artcg.training import train_model
+from artcg.extraction.dataset import synthetic_dataset
+from artcg.model.hair_model import save_model
+from artcg.geometry.scalp import reference_head
+from artcg.model.training import train_model
 from conftest import ROOT
 
 

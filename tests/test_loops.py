@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from artcg.loops import HairFlow, LoopReport, QuadGrid, pivotal_strands
-from artcg.scalp import Scalp
+from artcg.geometry.loops import HairFlow, LoopReport, QuadGrid, pivotal_strands
+from artcg.geometry.scalp import Scalp
 from conftest import grid_quads
 
 SCALP = Scalp([0.0, 0.0, 0.0], 1.0)
@@ -156,7 +156,7 @@ def test_no_quads_no_strands():
 def test_roots_in_a_row_along_one_flow_line_spread_over_the_sheet(monkeypatch):
     """A sheet fanning out down the back: roots in a column down its middle line would all take that
     line's tail and leave the hair beside it bare; each takes a line of the sheet beside it instead."""
-    from artcg import selection
+    from artcg.extraction import selection
 
     v, q = sheet(np.linspace(10, 110, 21), np.linspace(135, 225, 7))  # loops every 15 degrees round
     flow = HairFlow(v, q, SCALP)

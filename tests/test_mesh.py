@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from artcg.mesh import MeshError, load_mesh, to_y_up
+from artcg.geometry.mesh import MeshError, load_mesh, to_y_up
 from conftest import grid_quads, strip_vertices, write_obj
 
 

@@ -10,12 +10,12 @@ import pytest
 import torch
 
 from artcg.config import load_config
-from artcg.evaluate import point_distance
-from artcg.manifold import Window, relevant_dims
-from artcg.representation import Representation
-from artcg.scalp import Scalp, root_directions
-from artcg.scalp_repair import _segment_samples, push_outside
-from artcg.training import mds_latent, train_model
+from artcg.model.evaluate import point_distance
+from artcg.model.manifold import Window, relevant_dims
+from artcg.model.representation import Representation
+from artcg.geometry.scalp import Scalp, root_directions
+from artcg.geometry.scalp_repair import _segment_samples, push_outside
+from artcg.model.training import mds_latent, train_model
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "configs", "small.toml")
@@ -113,7 +113,7 @@ def test_segment_repair_leaves_no_segment_through_the_head():
 
 def test_a_strand_the_lifts_cannot_clear_ends_before_the_head(monkeypatch):
     """The last resort: with no lift passes left, a cutting strand ends at its first cut segment's start."""
-    import artcg.scalp_repair as repair
+    import artcg.geometry.scalp_repair as repair
 
     monkeypatch.setattr(repair, "SEGMENT_PASSES", 0)
     scalp = Scalp(C, R)
@@ -157,7 +157,7 @@ def test_window_maps_latent_and_pixels_both_ways():
 def test_mds_keeps_a_far_style_from_squeezing_the_rest():
     rng = np.random.default_rng(1)
     Y = np.concatenate([rng.normal(size=(7, 40)), 30.0 + rng.normal(size=(1, 40))])  # one style far away
-    from artcg.gp import pca_init
+    from artcg.model.gp import pca_init
     X_pca = pca_init(Y, 2)[0]
     X_mds = mds_latent(Y, X_pca)
 
@@ -171,7 +171,7 @@ def test_mds_keeps_a_far_style_from_squeezing_the_rest():
 
 @pytest.fixture(scope="module")
 def styles(tmp_path_factory):
-    from artcg.dataset import synthetic_dataset
+    from artcg.extraction.dataset import synthetic_dataset
     cfg = load_config(SMALL)
     ds, _ = synthetic_dataset(tmp_path_factory.mktemp("synth"), 8, 5, cfg)
     return ds, cfg
@@ -198,8 +198,8 @@ def test_bounded_noise_makes_training_styles_decode_to_themselves(styles):
 
 def test_lengthscale_floor_holds_and_blends_stay_likely(styles):
     ds, cfg = styles
-    from artcg.model import lengthscale_min
-    from artcg.training import lengthscale_floor
+    from artcg.model.hair_model import lengthscale_min
+    from artcg.model.training import lengthscale_floor
     cfg["train"].update(noise_max=1e-3, lengthscale_min=1.5, adam_iters=30, lbfgs_iters=200)
     model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
     ls = np.asarray(model.hyperparameters()["kernel"]["lengthscale"])

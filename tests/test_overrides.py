@@ -11,9 +11,9 @@ import pytest
 
 import export
 import train
-from artcg import cli
+from artcg.hosts import cli
 from artcg.config import ALIASES, DEFAULTS, ConfigError, parse_setting
-from artcg.runtime import Runtime
+from artcg.runtime.decoder import Runtime
 
 
 @pytest.mark.parametrize("item, want", [
@@ -92,7 +92,7 @@ def test_artcg_generate_takes_set_and_its_alias_is_the_same(run, tmp_path):
 
 
 def test_artcg_serve_takes_set(run):
-    from artcg.serve import make_server
+    from artcg.hosts.serve import make_server
 
     ap_args = cli.build_parser().parse_args(["serve", str(run), "--port", "0", "--set", "cards.width=0.1"])
     server = make_server(ap_args.model, "127.0.0.1", 0, overrides=cli.overrides(ap_args))
@@ -131,8 +131,8 @@ def test_a_wrongly_typed_alias_names_the_key(run, tmp_path, capsys):
 
 
 def test_card_widths_follow_the_override(run, tmp_path):
-    from artcg.generate import Source
-    from artcg.generator import Generator
+    from artcg.runtime.source import Source
+    from artcg.runtime.generator import Generator
     from artcg.config import with_overrides
 
     src = Source(run / "decoder.onnx")

@@ -1,6 +1,6 @@
 """Plaits (issue 28, item 7): a cap gathered at the nape or the crown into three interwoven tubes.
 
-Extraction keeps the hair after the cap: completeness and silhouette IoU (artcg.fidelity, the measures
+Extraction keeps the hair after the cap: completeness and silhouette IoU (artcg.extraction.fidelity, the measures
 of benchmarks/fidelity.py) against the source mesh, plain and re-triangulated. The measure's ceiling is
 the truth itself: its flow lines drawn as reference ribbons score only 0.77-0.91 IoU on these meshes
 (the 0.25 r ribbons lie flat on the head, a plait is round), so IoU is held to 0.84 here.
@@ -11,9 +11,9 @@ import pytest
 import trimesh
 
 import artcg
-from artcg.fidelity import completeness, reference_ribbons, silhouette_iou, source_surface, view_windows
-from artcg.mesh import load_mesh
-from artcg.synth import PLAIT_KINDS, write_set
+from artcg.extraction.fidelity import completeness, reference_ribbons, silhouette_iou, source_surface, view_windows
+from artcg.geometry.mesh import load_mesh
+from artcg.extraction.synth import PLAIT_KINDS, write_set
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from artcg import cli
-from artcg.preview import likelihood_peaks
+from artcg.hosts import cli
+from artcg.hosts.preview import likelihood_peaks
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -20,8 +20,8 @@ def _overlap(a, b):
 def makehuman_run(makehuman, makehuman_dataset, tmp_path_factory):
     """The shared MakeHuman styles trained with the defaults (as README's MakeHuman command)."""
     from artcg.config import load_config
-    from artcg.model import save_model
-    from artcg.training import train_model
+    from artcg.model.hair_model import save_model
+    from artcg.model.training import train_model
 
     _, head = makehuman
     cfg = load_config()
@@ -33,10 +33,10 @@ def makehuman_run(makehuman, makehuman_dataset, tmp_path_factory):
 
 
 def test_preview_of_the_makehuman_model_is_readable(makehuman_run, tmp_path, capsys):
-    from artcg.generate import Source
-    from artcg.generator import Generator
-    from artcg.preview import preview_points, preview_sheet
-    from artcg.scalp import load_head
+    from artcg.runtime.source import Source
+    from artcg.runtime.generator import Generator
+    from artcg.hosts.preview import preview_points, preview_sheet
+    from artcg.geometry.scalp import load_head
 
     run, head_path = makehuman_run
     out = tmp_path / "preview.png"

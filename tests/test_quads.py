@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from artcg.mesh import load_mesh
-from artcg.quads import recover_quads
-from artcg.synth import random_diagonals as retriangulate
+from artcg.geometry.mesh import load_mesh
+from artcg.geometry.quads import recover_quads
+from artcg.extraction.synth import random_diagonals as retriangulate
 from conftest import grid_quads, strip_vertices
 
 
@@ -68,7 +68,7 @@ def test_pole_grid():
 def test_a_run_of_wrong_pairs_beside_poles_is_re_paired():
     """A helmet shell whose crown poles let propagation settle a consistent run of 16 wrong pairs
     (found by searching seeds): the re-matching around broken counts recovers every quad."""
-    from artcg.synth import generate
+    from artcg.extraction.synth import generate
 
     shell = generate(1, seed=6, kinds=("shell",))[0]
     res = recover_quads(shell.vertices, retriangulate(shell.faces, np.random.default_rng([6, 1, 7])))
@@ -76,7 +76,7 @@ def test_a_run_of_wrong_pairs_beside_poles_is_re_paired():
 
 
 def test_rematch_repairs_broken_counts_and_keeps_a_right_pairing():
-    from artcg import quads
+    from artcg.geometry import quads
 
     v = sheared_grid(6, 6)
     q = grid_quads(6, 6)

@@ -50,8 +50,8 @@ def _log_two_selections(run):
     """Two selections in the run's activity log, as the browser explorer writes them (for artcg activity)."""
     import json
 
-    from artcg import activity
-    from artcg.runtime import Runtime
+    from artcg.hosts import activity
+    from artcg.runtime.decoder import Runtime
 
     rt = Runtime(run / "decoder.onnx")
     with open(run / "activity.jsonl", "w") as f:
@@ -67,7 +67,7 @@ def _log_two_selections(run):
 def _run(command, cwd):
     argv = shlex.split(command)
     if argv[0] == "artcg":
-        exe = [sys.executable, "-m", "artcg.cli"]
+        exe = [sys.executable, "-m", "artcg.hosts.cli"]
     else:  # python SCRIPT.py: the project's script, run from the work folder
         exe, argv = [sys.executable, os.path.join(ROOT, argv[1])], argv[1:]
     env = {**os.environ, "PYTHONPATH": ROOT}

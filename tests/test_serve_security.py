@@ -13,8 +13,8 @@ import onnx
 import pytest
 
 from conftest import small_decoder
-from artcg import cli
-from artcg.serve import MAX_POSTS_PER_MINUTE, SOCKET_TIMEOUT, VENDOR, ServeError, make_server
+from artcg.hosts import cli
+from artcg.hosts.serve import MAX_POSTS_PER_MINUTE, SOCKET_TIMEOUT, VENDOR, ServeError, make_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

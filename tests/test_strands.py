@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from artcg.scalp import Scalp, fit_head_sphere, root_directions
-from artcg.augment import mirror_strands
-from artcg.selection import select_strands
-from artcg.strands import RepairReport, polyline_length, repair, resample
+from artcg.geometry.scalp import Scalp, fit_head_sphere, root_directions
+from artcg.geometry.augment import mirror_strands
+from artcg.extraction.selection import select_strands
+from artcg.geometry.strands import RepairReport, polyline_length, repair, resample
 
 import trimesh
 
@@ -120,7 +120,7 @@ def test_sphere_fit_to_top_of_head():
 def test_lines_gathered_at_a_tie_spread_over_the_tail_they_go_on_along():
     """Cap lines that all end at one tie go on along every piece of the tail that starts there, not only the
     piece nearest the tie; a piece that starts apart, or turns back, is never taken."""
-    from artcg.selection import continue_lines
+    from artcg.extraction.selection import continue_lines
 
     scalp, reach = Scalp(np.zeros(3), 1.0), 0.12
     polar = np.radians(np.linspace(20.0, 90.0, 12))

@@ -1,4 +1,4 @@
-"""artcg.synth: every construction makes valid quad meshes whose ground truth lies on them and flows root -> tip."""
+"""artcg.extraction.synth: every construction makes valid quad meshes whose ground truth lies on them and flows root -> tip."""
 
 import functools
 import os
@@ -10,7 +10,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from artcg.synth import (ALL_KINDS, HEAD_CENTER, HEAD_RADIUS, KINDS, PLAIT_KINDS, generate, load_truth, truth_kind, truth_parts,
+from artcg.extraction.synth import (ALL_KINDS, HEAD_CENTER, HEAD_RADIUS, KINDS, PLAIT_KINDS, generate, load_truth, truth_kind, truth_parts,
                          write_set)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -86,7 +86,7 @@ def test_default_is_the_cards_set_unchanged():
         assert len(a.truth) == len(b.truth) and all(np.array_equal(x, y) for x, y in zip(a.truth, b.truth))
         assert a.style == b.style and "kind" not in a.style
         assert a.parts == ["cards"] * len(a.truth)
-    # figures of generate(3, 0) from before constructions existed (artcg.synth VERSION 2)
+    # figures of generate(3, 0) from before constructions existed (artcg.extraction.synth VERSION 2)
     assert [len(h.vertices) for h in old] == [2472, 2226, 2730]
     assert [len(h.faces) for h in old] == [1133, 1272, 1638]
     assert [len(h.truth) for h in old] == [206, 318, 273]

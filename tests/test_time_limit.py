@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from artcg import dataset, synth
+from artcg.extraction import dataset, synth
 from artcg.config import load_config
 from conftest import ROOT
 

@@ -15,9 +15,9 @@ import pytest
 import export as export_cli
 import train
 from conftest import ROOT, small_decoder, write_obj
-from artcg import cli
+from artcg.hosts import cli
 from artcg.config import load_config
-from artcg.dataset import synthetic_dataset
+from artcg.extraction.dataset import synthetic_dataset
 
 sys.path.insert(0, os.path.join(ROOT, "data_tools"))
 import extract as extract_cli  # noqa: E402
@@ -31,7 +31,7 @@ FAST = ["--adam-iters", "5", "--lbfgs-iters", "10", "--no-loo"]
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """A small synthetic library (meshes + head), its dataset file and a trained, exported run."""
-    from artcg.model import save_model
+    from artcg.model.hair_model import save_model
 
     folder = tmp_path_factory.mktemp("synth")
     ds, dataset = synthetic_dataset(folder, 4, 5, load_config(SMALL))
@@ -198,7 +198,7 @@ def test_colliding_style_names_are_told_apart(world, tmp_path, capsys):
     rc, err = _run(extract_cli.main, [str(tmp_path / "a"), str(tmp_path / "b"), "--head", world["head"],
                                       "--out", str(out), "--config", SMALL], capsys)
     assert rc == 0, err
-    from artcg.dataset import load_dataset
+    from artcg.extraction.dataset import load_dataset
     names = list(load_dataset(out).names)
     assert len(names) == 3 and len(set(names)) == 3, names
     assert "good.glb" in names
@@ -220,7 +220,7 @@ def test_a_polygon_soup_is_extracted_with_a_warning(world, tmp_path, capsys):
     rc, err = _run(extract_cli.main, [str(tmp_path / "triangles.obj"), str(tmp_path / "quads.obj"),
                                       world["meshes"][0], "--head", world["head"], "--out", str(out)], capsys)
     assert rc == 0, err
-    from artcg.dataset import load_dataset
+    from artcg.extraction.dataset import load_dataset
     reports = {r["name"]: r for r in load_dataset(out).reports if "name" in r}
     assert any("make quads" in w for w in reports["triangles"]["warnings"]), reports["triangles"]
     assert any("polygon soup" in w for w in reports["quads"]["warnings"]), reports["quads"]

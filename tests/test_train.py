@@ -9,12 +9,12 @@ from PIL import Image
 
 import train
 from artcg.config import load_config
-from artcg.dataset import Dataset, load_dataset, save_dataset, synthetic_dataset
-from artcg.evaluate import loo_groups
-from artcg.gp import pca_init
-from artcg.kernels import make_kernel
-from artcg.model import load_model, normalised_data, save_model
-from artcg.training import build_gplvm, initial_state, train_model
+from artcg.extraction.dataset import Dataset, load_dataset, save_dataset, synthetic_dataset
+from artcg.model.evaluate import loo_groups
+from artcg.model.gp import pca_init
+from artcg.model.kernels import make_kernel
+from artcg.model.hair_model import load_model, normalised_data, save_model
+from artcg.model.training import build_gplvm, initial_state, train_model
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "configs", "small.toml")
@@ -67,7 +67,7 @@ def test_manifold_markers_are_drawn_over_neighbouring_labels(small_set):
     import dataclasses
 
     import torch
-    from artcg.plots import manifold_image
+    from artcg.model.plots import manifold_image
     ds, _ = small_set
     model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names,
                            fast_config(manifold_size=256))

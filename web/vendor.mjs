@@ -1,12 +1,12 @@
 // Copy the front-end files artcg serve needs from node_modules into the Python package
-// (artcg/web/static/vendor), so serving needs no Node. Run after `npm ci`:
+// (artcg/hosts/web/static/vendor), so serving needs no Node. Run after `npm ci`:
 //   npm ci --prefix web && npm run --prefix web vendor
 import { copyFileSync, mkdirSync, readFileSync, writeFileSync } from "node:fs";
 import { dirname, join } from "node:path";
 import { fileURLToPath } from "node:url";
 
 const here = dirname(fileURLToPath(import.meta.url));
-const out = join(here, "..", "artcg", "web", "static", "vendor");
+const out = join(here, "..", "artcg", "hosts", "web", "static", "vendor");
 const files = {
   "onnxruntime-web/dist/ort.wasm.min.mjs": "ort.wasm.min.mjs",
   "onnxruntime-web/dist/ort-wasm-simd-threaded.mjs": "ort-wasm-simd-threaded.mjs",

@@ -52,11 +52,11 @@ RUNTIME = {"numpy", "onnxruntime", "bpy", "bpy_extras", "mathutils", "bmesh", "g
 # artcg modules that bundled modules import only inside functions the add-on never calls, and that cannot be
 # bundled (they need more than RUNTIME at top level): module (dotted, inside artcg) -> why the add-on never needs it
 LEFT_OUT = {
-    "model": "generate.Source on a run folder (a torch model); the add-on opens decoder.onnx",
-    "plots": "generate.Source.manifold_image of a run folder (torch); the add-on loads the decoder's PNG",
-    "preview": "experiment.target_image, the browser's pictures of the targets (Pillow)",
-    "render": "experiment.target_image, the browser's pictures of the targets (Pillow)",
-    "mesh": "scalp.load_head, a head mesh file (trimesh); the add-on's scalp is the decoder's sphere",
+    "model.hair_model": "runtime.source.Source on a run folder (a torch model); the add-on opens decoder.onnx",
+    "model.plots": "runtime.source.Source.manifold_image of a run folder (torch); the add-on loads the decoder's PNG",
+    "hosts.preview": "hosts.experiment.target_image, the browser's pictures of the targets (Pillow)",
+    "geometry.render": "hosts.experiment.target_image, the browser's pictures of the targets (Pillow)",
+    "geometry.mesh": "geometry.scalp.load_head, a head mesh file (trimesh); the add-on's scalp is the decoder's sphere",
 }
 
 

@@ -1,7 +1,7 @@
-// Run artcg/web/hair.js (the page's scalp repair and cards) in Node on cases written by tests/test_browser.py.
+// Run artcg/hosts/web/hair.js (the page's scalp repair and cards) in Node on cases written by tests/test_browser.py.
 //   node tests/browser/hair_parity.mjs IN.json OUT.json
 import { readFileSync, writeFileSync } from "node:fs";
-import { hairCards, pushOutside } from "../../artcg/web/hair.js";
+import { hairCards, pushOutside } from "../../artcg/hosts/web/hair.js";
 
 const [input, output] = process.argv.slice(2);
 const { S, P, C, R, strands, cases } = JSON.parse(readFileSync(input, "utf8"));

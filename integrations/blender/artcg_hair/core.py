@@ -220,7 +220,7 @@ def restore(scene, snap):
 
 
 def write_log(folder, record):
-    """One selection's activity record (artcg.activity) as JSON, written atomically; returns its path."""
+    """One selection's activity record (artcg.hosts.activity) as JSON, written atomically; returns its path."""
     folder = bpy.path.abspath(folder) if folder.startswith("//") else folder
     os.makedirs(folder, exist_ok=True)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
@@ -372,7 +372,7 @@ class Session:
 class Experiment:
     """The latent application experiment in Blender (dissertation section 4.2, as ``artcg serve --experiment``).
 
-    The targets are chosen as the browser's are (:func:`artcg.experiment.choose_targets`); each is shown
+    The targets are chosen as the browser's are (:func:`artcg.hosts.experiment.choose_targets`); each is shown
     as hair cards 3 scalp radii to the side of the live hair (the ``TARGET`` object), and each search
     is one :class:`Session` whose confirm logs a trial.
     """

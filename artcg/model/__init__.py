@@ -1,0 +1,1 @@
+"""The model: kernels, the GP-LVM and Bayesian GP-LVM, training, the representation the GP models, the manifold window, the model files and the ONNX export (torch). Its modules are imported one by one (this package imports nothing), so a host can use manifold alone."""

@@ -1,0 +1,305 @@
+"""The predictive mean and variance of a trained model, frozen into an ONNX graph.
+
+The graph maps ``latent`` (B, q) to
+
+* ``strands`` (B, S, P, 3): mesh units, normalisation undone inside the graph;
+* ``variance`` (B,): predictive variance of each strand coordinate, mesh units squared;
+* ``likelihood`` (B,): the normalised likelihood ``1 - v / k(x, x)`` in [0, 1]
+
+exactly as :meth:`artcg.model.hair_model.HairModel.predict` defines them. Everything that
+needs a factorisation is done once at export: ``alpha' = scale K^-1 Y`` and
+a variance factor F (``L^-T`` for the GP-LVM, K = L L^T), so
+``v = k(x, x) - |k(x, X) F|^2``, a sum of squares that stays accurate in float32
+where ``k K^-1 k`` would cancel badly). The graph is then kernel arithmetic, two matrix products and a few
+element-wise ops: standard ONNX, opset 18, no Cholesky, solve, inverse, cdist
+or ``com.microsoft`` ops.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import io
+import json
+import logging
+import os
+import warnings
+
+import numpy as np
+import torch
+from torch import nn
+
+from .. import __version__
+from ..files import atomic_write
+from .gp import convex_weights
+
+OPSET = 18  # >= 17 asked for; 18 is what the torch.export-based exporter emits natively
+# the variance each model kind writes into the graph (likelihood_definition states the one exported)
+LATENT_VARIANCE = {
+    "gplvm": "v = k(x,x) - k(x,X) K^-1 k(X,x), K = k(X,X) + noise I (the GP-LVM's exact predictive variance)",
+    "bayesian": "v = k(x,x) - k(x,Z) (Kmm^-1 - Sigma) k(Z,x), Sigma = (Kmm + Psi2 / noise)^-1 (the Bayesian "
+                "GP-LVM's sparse predictive variance over inducing inputs Z)",
+}
+VARIANCE_FEATURES = {
+    "world": "each strand coordinate",
+    "root_frame": "each root-frame feature (offsets, segment lengths, reach-scaled directions; lengths)",
+}
+
+
+def likelihood_definition(model):
+    """The ``likelihood_definition`` metadata string for this model kind."""
+    return (f"likelihood = 1 - v / k(x,x) in [0, 1], the share of the prior variance the training styles "
+            f"explain at x: 1 at a training style, 0 far from all; {LATENT_VARIANCE[model.gplvm.kind]}, "
+            "normalised units")
+
+
+def variance_definition(model):
+    """The ``variance_definition`` metadata string for this model's representation."""
+    return (f"variance = scale^2 * v: predictive variance of {VARIANCE_FEATURES[model.representation.kind]}, "
+            "mesh units squared")
+FORBIDDEN_OPS = {"Cholesky", "Inverse", "Solve", "CDist", "Det"}
+
+
+class ExportError(RuntimeError):
+    """Export refused (parity or validity); the message gives the measured figures."""
+
+
+def frozen_kernel(kernel):
+    """A copy of ``kernel`` with its positive hyperparameters evaluated once.
+
+    The raw parameters are replaced by their constrained values and each
+    positivity transform by the identity, so the exported graph holds the
+    hyperparameters as plain constants (no Softplus per call); stationary kernels
+    take exact differences (see ``Stationary.exact_distances``).
+    """
+    frozen = copy.deepcopy(kernel).requires_grad_(False)
+    for module in frozen.modules():
+        if hasattr(module, "positive"):
+            with torch.no_grad():
+                for _, p in module.named_parameters(recurse=False):
+                    p.copy_(module.positive(p))
+            module.positive = nn.Identity()
+        if hasattr(module, "exact_distances"):
+            module.exact_distances = True
+    return frozen
+
+
+class Decoder(nn.Module):
+    """latent (B, q) -> strands (B, S, P, 3), variance (B,), likelihood (B,), with constants precomputed.
+
+    Parameters
+    ----------
+    model : artcg.model.hair_model.HairModel
+    dtype : torch.float32 or torch.float64
+    """
+
+    def __init__(self, model, dtype=torch.float32):
+        super().__init__()
+        post = model.posterior
+        S, P = model.shape
+        self.S, self.P = S, P
+        with torch.no_grad():
+            self.kernel = frozen_kernel(post.kernel).to(dtype)
+            self.register_buffer("X", post.inputs.to(dtype))                              # X or inducing Z
+            # the mean's weights on the training styles, k(x, X) K^-1, as (k(x, X) L^-T) L^-1 for the
+            # GP-LVM: the first factor is the variance's w, bounded by sqrt(k(x, x)), so float32 keeps
+            # its precision where K^-1 (large and alternating at a small noise) would cancel; the
+            # sparse model's are k(x, Z) blend. They are made convex in the graph (gp.convex_weights).
+            self.whitened = model.gplvm.kind == "gplvm"
+            self.convex = post.convex
+            self.register_buffer("blend", (post.factor.T if self.whitened else post.blend).contiguous().to(dtype))
+            alpha = post.Y * model.scale                                                  # (n, d) the styles
+            # the representation's linear part is applied here, once, to the mean and to alpha's rows,
+            # so the products below yield lifted values and the graph runs only its non-linear finish;
+            # one (alpha, mean) pair per lifted part, so the graph need not split one product's output
+            self.to_strands = model.representation.decoder(dtype)                        # its finish: lifted -> world
+            lift = model.representation.decoder(torch.float64).lift
+            alpha = lift(alpha.double(), offset=False)
+            parts = self.to_strands.lifted_parts(alpha.shape[-1])
+            alpha = alpha.split(parts, dim=-1)                                            # (n, part) each
+            mean = lift(torch.from_numpy(np.asarray(model.mean, np.float64))).split(parts)  # (part,) each
+            self.parts = len(parts)
+            for i, (a, m) in enumerate(zip(alpha, mean)):
+                self.register_buffer(f"alpha{i}", a.contiguous().to(dtype))
+                self.register_buffer(f"mean{i}", m.contiguous().to(dtype))
+            self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
+            self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
+
+    def forward(self, latent):
+        Ks = self.kernel(latent, self.X)                                   # (B, n)
+        w = Ks @ self.factor                                               # (B, r)
+        c = (w if self.whitened else Ks) @ self.blend                      # (B, n) weights on the styles
+        c = convex_weights(c) if self.convex else c
+        strands = self.to_strands.finish_parts(*(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}")
+                                                 for i in range(self.parts)))      # (B, S, P, 3)
+        prior = self.kernel.diag(latent)
+        v = (prior - (w * w).sum(-1)).clamp_min(0.0)
+        return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0)
+
+
+def metadata(model, dtype_name, manifold_image=None):
+    """``metadata_props`` of the exported graph: everything a host needs besides the graph."""
+    S, P = model.shape
+    return {
+        "artcg_version": __version__,
+        "format": "artcg-decoder-1",
+        "kernel": model.kernel_spec,
+        "latent_dim": str(model.latent_dim),
+        "dtype": dtype_name,
+        "roots_count": str(S),
+        "points_per_strand": str(P),
+        "roots": json.dumps(np.asarray(model.roots).round(7).tolist()),
+        "scalp_center": json.dumps(np.asarray(model.scalp_center).tolist()),
+        "scalp_radius": repr(float(model.scalp_radius)),
+        # Gaussian noise variance per strand coordinate, mesh units squared: with ``variance`` it gives
+        # the full predictive variance, which projection (artcg project) needs
+        "noise_units": repr(float(model.posterior.noise * model.scale ** 2)),
+        "training_names": json.dumps(list(model.names)),
+        "training_latent": json.dumps(np.asarray(model.X).round(9).tolist()),
+        "manifold": json.dumps(model.manifold.as_dict()),
+        "manifold_image": manifold_image or "",
+        "manifold_pixel_mapping": ("image coordinates (u, v) in pixels from the top-left corner of the "
+                                   "size x size manifold image (pixel (i, j) covers [i, i+1) x [j, j+1)) <-> "
+                                   "latent[dims[0]] = bounds[0] + u * step, latent[dims[1]] = bounds[3] - v * step, "
+                                   "other dimensions = fixed; brightness = likelihood at the pixel centre"),
+        "outputs": "strands (B, S, P, 3) mesh units, Y up, root first; variance (B,); likelihood (B,)",
+        "likelihood_definition": likelihood_definition(model),
+        "variance_definition": variance_definition(model),
+        # the resolved config: lets a host extract new meshes onto the same roots (artcg project)
+        "config": json.dumps(model.config, sort_keys=True),
+    }
+
+
+def parity_latents(model, grid=24, beyond=256, seed=0):
+    """Latent points for the parity check: a grid over the manifold window plus random points beyond it."""
+    window = model.manifold
+    latent = window.grid(grid)
+    x0, x1, y0, y1 = window.bounds
+    rng = np.random.default_rng(seed)
+    far = np.tile(np.asarray(window.fixed), (beyond, 1))
+    cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2
+    far[:, window.dims[0]] = cx + rng.uniform(-4, 4, beyond) * half
+    far[:, window.dims[1]] = cy + rng.uniform(-4, 4, beyond) * half
+    if model.latent_dim > 2:
+        others = [d for d in range(model.latent_dim) if d not in window.dims]
+        far[:, others] += rng.normal(0, 2 * half, (beyond, len(others)))
+    return np.concatenate([latent, far])
+
+
+def to_onnx(model, dtype="float32"):
+    """The decoder as an ``onnx.ModelProto`` (not yet checked or written)."""
+    import onnx
+
+    tdtype = {"float32": torch.float32, "float64": torch.float64}[dtype]
+    dec = Decoder(model, tdtype).eval()
+    example = torch.zeros(2, model.latent_dim, dtype=tdtype)
+    # the torch.export-based exporter (needs onnxscript); the batch axis stays dynamic.
+    # Its notes about absent torchvision ops and internal deprecations are noise here.
+    logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        program = torch.onnx.export(dec, (example,), input_names=["latent"],
+                                    output_names=["strands", "variance", "likelihood"],
+                                    dynamic_shapes=({0: torch.export.Dim("batch")},),
+                                    opset_version=OPSET, dynamo=True, verbose=False)
+    return onnx.load_from_string(program.model_proto.SerializeToString())
+
+
+def check_graph(proto):
+    """onnx.checker with full checking, plus artcg's rules: opset >= 17, standard ops only."""
+    import onnx
+
+    onnx.checker.check_model(proto, full_check=True)
+    domains = {op.domain for op in proto.graph.node if op.domain not in ("", "ai.onnx")}
+    bad = FORBIDDEN_OPS.intersection(op.op_type for op in proto.graph.node)
+    opset = max(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx"))
+    if domains or bad or opset < OPSET:
+        raise ExportError(f"graph uses non-standard domains {sorted(domains)} or ops {sorted(bad)}, opset {opset}")
+    return sorted({op.op_type for op in proto.graph.node})
+
+
+def _named_png(stem, kind, img):
+    """(``<stem>_<kind>-<content hash>.png``, PNG bytes) of a PIL image."""
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return f"{stem}_{kind}-{hashlib.sha256(buf.getvalue()).hexdigest()[:12]}.png", buf.getvalue()
+
+
+def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
+    """Export, check and verify the decoder; write ``path`` only when parity holds.
+
+    Parameters
+    ----------
+    model : artcg.model.hair_model.HairModel
+    path : str, the .onnx file to write
+    dtype : "float32" or "float64"
+    tolerance : float
+        Maximum allowed |onnxruntime - torch| of strands, in scalp radii.
+    manifold_png : bool
+        Also write the manifold image beside the ONNX file as ``<stem>_manifold-<hash>.png``,
+        and the hair texture of the config's ``cards`` table as ``<stem>_hair-<hash>.png``
+        (metadata ``manifold_image`` and ``hair_texture`` name them). They are named by
+        content and written before the decoder, so a decoder never names an image that is
+        not there or not its own; the previous decoder's images go once the new one is in place.
+
+    Returns
+    -------
+    dict of measured figures: max strand error (mesh units and scalp radii), max variance and
+    likelihood errors, number of latent points checked, op types, file size.
+
+    Raises
+    ------
+    ExportError when the parity check fails (nothing is written).
+    """
+    import onnxruntime as ort
+
+    from ..config import resolved
+    from ..geometry.material import hair_material
+    from .plots import manifold_image
+
+    path = os.fspath(path)
+    stem = os.path.splitext(os.path.basename(path))[0]
+    images = {}  # name -> PNG bytes, named by content: an old decoder keeps naming its own images
+    png_name = hair_name = None
+    if manifold_png:
+        png_name, png = _named_png(stem, "manifold", manifold_image(model))
+        hair_name, hair = _named_png(stem, "hair", hair_material(resolved(model.config)["cards"]).texture)
+        images = {png_name: png, hair_name: hair}
+    proto = to_onnx(model, dtype)
+    meta = metadata(model, dtype, png_name)
+    meta["hair_texture"] = hair_name or ""
+    for key, value in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    ops = check_graph(proto)
+    data = proto.SerializeToString()
+
+    latent = parity_latents(model)
+    ref_strands, ref_var, ref_lik = model.predict(latent)
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sess = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+    strands, var, lik = sess.run(None, {"latent": latent.astype(dtype)})
+    err = float(np.abs(strands - ref_strands).max())
+    report = {
+        "points_checked": len(latent), "dtype": dtype,
+        "max_strand_error_units": err, "max_strand_error_radii": err / model.scalp_radius,
+        "tolerance_radii": tolerance,
+        "max_variance_error": float(np.abs(var - ref_var).max()),
+        "max_likelihood_error": float(np.abs(lik - ref_lik).max()),
+        "ops": ops, "bytes": len(data),
+    }
+    if not err / model.scalp_radius <= tolerance:
+        raise ExportError(f"parity check failed: onnxruntime strands differ from torch by {err:.3g} mesh units "
+                          f"= {err / model.scalp_radius:.3g} scalp radii > {tolerance:g} over {len(latent)} latent "
+                          f"points; nothing written (try --dtype float64)")
+    folder = os.path.dirname(os.path.abspath(path))
+    for name, png in images.items():  # the images first, under new names: no reader sees a mismatched pair
+        atomic_write(os.path.join(folder, name), lambda f, png=png: f.write(png), ".png")
+    atomic_write(path, lambda f: f.write(data), ".onnx")
+    for name in os.listdir(folder):  # the previous decoder's images, now named by nothing
+        if name.endswith(".png") and name not in images and any(
+                name.startswith(f"{stem}_{kind}") for kind in ("manifold-", "hair-", "manifold.", "hair.")):
+            os.remove(os.path.join(folder, name))
+    report["path"] = path
+    return report

@@ -1,0 +1,143 @@
+"""The one generator behind every host: latent point -> decode -> likelihood gate -> scalp repair ->
+hair cards -> material -> file.
+
+Every host (``artcg generate`` and ``preview``, ``artcg serve``, the experiment, the Blender add-on,
+the benchmarks and the fidelity report) makes its hair here, so a change to any step reaches all of
+them; the browser page's ``hair.js`` is a port of :meth:`Generator.strands` and
+:meth:`Generator.card_mesh`, held to it by tests/test_browser.py. The generator has no defaults of its
+own: every setting comes from the config (the decoder's ``meta.config``, or one a host passes).
+
+numpy + onnxruntime only (a run directory's torch model is read through :class:`artcg.runtime.source.Source`,
+which has the same ``decode``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ..geometry.cards import Cards, cards_from_config
+from ..config import checked, resolved
+from ..geometry.scalp import Scalp
+from ..geometry.scalp_repair import push_outside
+from .writers import format_of
+
+
+class LikelihoodError(ValueError):
+    """A latent point is outside what the model learned (likelihood below the threshold)."""
+
+
+@dataclass
+class Hair:
+    """One generated hairstyle."""
+
+    latent: np.ndarray          # (q,)
+    strands: np.ndarray         # (S, P, 3) mesh units, after scalp repair
+    likelihood: float
+    variance: float
+    repair: dict                # inside_before / inside_after fractions
+    cards: Optional[Cards]      # None from Generator.strands
+    seconds: dict               # decode / repair / cards, seconds
+
+
+class Generator:
+    """latent -> hair, from a decoder and a config.
+
+    Parameters
+    ----------
+    decoder : object with ``decode(latent (B, q)) -> strands (B, S, P, 3), variance (B,), likelihood (B,)``
+        and ``latent_dim``, ``scalp_center``, ``scalp_radius``, ``config``: an :class:`artcg.runtime.decoder.Runtime`
+        (a decoder file) or an :class:`artcg.runtime.source.Source`.
+    config : dict, optional
+        A config over the decoder's own (a host's settings: card width, margin, ...); checked.
+    head : trimesh.Trimesh, optional
+        The reference head in artcg's frame (:func:`artcg.geometry.scalp.reference_head`): scalp repair tests
+        against its surface instead of the scalp sphere.
+    """
+
+    def __init__(self, decoder, config=None, head=None):
+        self.decoder = decoder
+        base = config if config is not None else getattr(decoder, "config", None)
+        if base is None:  # a Runtime keeps its config in the decoder file's metadata
+            base = decoder.meta.get("config")
+        self.config = checked(resolved(base), "the generator's config")
+        self.scalp = Scalp(decoder.scalp_center, decoder.scalp_radius, head)
+        self._material = None
+
+    @classmethod
+    def from_file(cls, path, config=None, head=None, threads=1):
+        """The generator of a decoder file (export.py's ``decoder.onnx``), onnxruntime only."""
+        from .decoder import Runtime
+
+        return cls(Runtime(path, threads), config, head)
+
+    @property
+    def material(self):
+        """The hair material of the config's ``cards`` table (:class:`artcg.geometry.material.HairMaterial`)."""
+        if self._material is None:
+            from ..geometry.material import hair_material
+
+            self._material = hair_material(self.config["cards"])
+        return self._material
+
+    def decode(self, latent):
+        """The decoder's raw output, as every host gets it: strands (B, S, P, 3) mesh units (before
+        scalp repair), variance (B,), likelihood (B,), all float64, for latent (B, q) or (q,)."""
+        z = np.atleast_2d(np.asarray(latent, np.float64))
+        if z.shape[-1] != self.decoder.latent_dim:
+            raise ValueError(f"the model has a {self.decoder.latent_dim}-D latent space; got {z.shape[-1]} "
+                             "coordinates")
+        return tuple(np.asarray(a, np.float64) for a in self.decoder.decode(z))
+
+    def repair(self, strands):
+        """Scalp repair of strands (S, P, 3) or (B, S, P, 3) with the config's ``generate`` margin and
+        smoothing: (repaired, report)."""
+        g = self.config["generate"]
+        return push_outside(strands, self.scalp, g["margin"], g["smooth"])
+
+    def card_mesh(self, strands):
+        """Hair cards (:class:`artcg.geometry.cards.Cards`) for repaired strands (S, P, 3), by the config's ``cards``."""
+        return cards_from_config(strands, self.scalp.center, self.scalp.radius, self.config)
+
+    def strands(self, latent, min_likelihood=None):
+        """One latent point (q,) -> :class:`Hair` with repaired strands and no cards.
+
+        ``min_likelihood`` (default: the config's ``generate.min_likelihood``): a latent whose
+        normalised likelihood is below it raises :class:`LikelihoodError`.
+        """
+        z = np.asarray(latent, np.float64).reshape(-1)
+        t0 = time.perf_counter()
+        strands, variance, likelihood = self.decode(z)
+        t1 = time.perf_counter()
+        threshold = self.config["generate"]["min_likelihood"] if min_likelihood is None else min_likelihood
+        if likelihood[0] < threshold:
+            raise LikelihoodError(f"latent {z.tolist()} has likelihood {likelihood[0]:.3f} < {threshold:g}: "
+                                  "outside what the model learned; pick a brighter point of the manifold image")
+        repaired, report = self.repair(strands[0])
+        t2 = time.perf_counter()
+        return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, None,
+                    {"decode": t1 - t0, "repair": t2 - t1, "cards": 0.0})
+
+    def cards(self, latent, min_likelihood=None):
+        """One latent point (q,) -> :class:`Hair` with repaired strands and their cards."""
+        hair = self.strands(latent, min_likelihood)
+        t = time.perf_counter()
+        hair.cards = self.card_mesh(hair.strands)
+        hair.seconds["cards"] = time.perf_counter() - t
+        return hair
+
+    def write(self, hair, path):
+        """Write a :class:`Hair` in the format its suffix names (:data:`artcg.runtime.writers.FORMATS`), with the
+        material; cards are built first if the hair has none."""
+        fmt, path = format_of(path), os.fspath(path)
+        if fmt.product == "strands":
+            fmt.write(hair, path)
+            return fmt
+        if hair.cards is None:
+            hair.cards = self.card_mesh(hair.strands)
+        fmt.write(hair.cards, path, self.material)
+        return fmt

@@ -1,0 +1,102 @@
+"""A model to generate from, whatever its file: :class:`Source` opens a run directory (the torch
+model; exact gradients for projection) or a ``decoder.onnx`` (onnxruntime only) behind one interface
+(``decode``, ``project``, the manifold and the metadata hosts need), so the ``artcg`` command and
+hosts work with either. Hair itself is made by :class:`artcg.runtime.generator.Generator`.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..config import checked, resolved
+from ..files import InputError
+
+
+class Source:
+    """A trained model to decode from: ``decode``, ``project`` and the metadata hosts need."""
+
+    def __init__(self, path):
+        path = os.fspath(path)
+        self.path = path
+        if os.path.isdir(path) and path.lower().endswith(".onnx"):
+            raise InputError(f"{path}: is a folder, not a decoder file (export.py writes one)")
+        if os.path.isdir(path):
+            from ..model.hair_model import load_model
+            self.model = load_model(path)
+            self.runtime = None
+            m = self.model
+            self.latent_dim, self.names, self.training_latent = m.latent_dim, list(m.names), m.X
+            self.scalp_center, self.scalp_radius, self.roots = m.scalp_center, m.scalp_radius, m.roots
+            self.config, self.manifold = checked(resolved(m.config), f"{path}: the model's config"), m.manifold
+        elif os.path.isfile(path) and path.lower().endswith(".onnx"):
+            from .decoder import Runtime
+            self.model = None
+            self.runtime = rt = Runtime(path)
+            self.latent_dim, self.names, self.training_latent = rt.latent_dim, rt.names, rt.training_latent
+            self.scalp_center, self.scalp_radius, self.roots = rt.scalp_center, rt.scalp_radius, rt.roots
+            self.config, self.manifold = checked(resolved(rt.meta.get("config")), f"{path}: the decoder's config"), rt.window
+        elif not os.path.exists(path):
+            raise InputError(f"{path}: no such run directory or decoder file")
+        else:
+            raise InputError(f"{path}: not a run directory (train.py) or a .onnx decoder (export.py)")
+
+    def decode(self, latent):
+        """strands (B, S, P, 3), variance (B,), likelihood (B,) for latent (B, q)."""
+        if self.model is not None:
+            return self.model.predict(np.atleast_2d(np.asarray(latent, np.float64)))
+        return tuple(np.asarray(a, np.float64) for a in self.runtime.decode(latent))
+
+    def manifold_image(self):
+        """The manifold image (PIL) of the window ``self.manifold`` (:class:`artcg.model.manifold.Window`)."""
+        from PIL import Image
+        if self.model is not None:
+            from ..model.plots import manifold_image
+            return manifold_image(self.model)
+        png = self.runtime.manifold_image_path()
+        if not png or not os.path.isfile(png):
+            raise InputError(f"{self.path}: its manifold image {png!r} is missing; re-run export.py")
+        return Image.open(png).convert("RGB")
+
+    def likelihood_grid(self, n=128):
+        """Normalised likelihood (n, n) at the pixel centres of an n x n grid over the manifold window.
+
+        Row 0 is the top, like the manifold image (whose own pixels carry markers and labels).
+        """
+        latent = self.manifold.grid(n)
+        if self.model is not None:
+            import torch
+            post = self.model.posterior
+            with torch.no_grad():
+                z = torch.from_numpy(latent)
+                lik = post.likelihood(z, post.variance(z)).numpy()
+            return lik.reshape(n, n)
+        return self.runtime.likelihood_grid(n)
+
+    def project(self, strands):
+        """Latent points (m, q) and likelihoods (m,) of hairstyles (m, S, P, 3)."""
+        strands = np.asarray(strands, np.float64)
+        if self.model is not None:
+            return self.model.project(strands)
+        return _project_onnx(self, strands)
+
+
+def _project_onnx(source, strands, starts=3):
+    """Projection with onnxruntime alone: Nelder-Mead on the distance objective of
+    :func:`artcg.model.gp.project`, the mean square difference between y and the decoded
+    strands, from the nearest training points' latents."""
+    from scipy.optimize import minimize
+
+    train = source.decode(source.training_latent)[0].reshape(len(source.training_latent), -1)
+    out = []
+    for y in strands.reshape(len(strands), -1):
+        def nlp(z):
+            return ((y - source.decode(z[None])[0][0].ravel()) ** 2).mean()
+        order = np.argsort(((train - y) ** 2).sum(1))[:starts]
+        best = min((minimize(nlp, source.training_latent[i], method="Nelder-Mead",
+                             options={"xatol": 1e-4, "fatol": 1e-9, "maxiter": 400 * source.latent_dim})
+                    for i in order), key=lambda r: r.fun)
+        out.append(best.x)
+    latent = np.array(out)
+    return latent, source.decode(latent)[2]
