@@ -43,7 +43,7 @@ def main(argv=None):
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--tolerance", type=_tolerance, default=1e-4,
                     help="max strand error allowed, scalp radii (0-1; 0 demands exact parity)")
-    add_config_options(ap, CARD_ALIASES + ("--min-likelihood",), HOST_TABLES)
+    add_config_options(ap, CARD_ALIASES + ("--min-likelihood", "--min-plausibility"), HOST_TABLES)
     args = ap.parse_args(argv)
     out = args.out or os.path.join(args.run_dir, "decoder.onnx")
     recover_run(args.run_dir)  # the run a killed train.py moved aside comes back first

@@ -31,7 +31,7 @@ DEFAULTS = {
               "v_scale": "card", "color": "#3b2619", "tip_color": "#8c6a48", "alpha_mode": "MASK",
               "alpha_cutoff": 0.4, "roughness": 0.65},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
-    "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0},
+    "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0, "min_plausibility": 0.0},
 }
 
 # the tables that define extraction (mesh -> generative input): two datasets are comparable,
@@ -190,8 +190,9 @@ def _check_generate_and_scalp(cfg, fail):
         fail(f"generate.smooth must be an integer in [0, 100], got {g['smooth']!r}")
     if not _real(g["margin"], hi=1.0):
         fail(f"generate.margin must be a number in [0, 1] (scalp radii above the head), got {g['margin']!r}")
-    if not _real(g["min_likelihood"], hi=1.0):
-        fail(f"generate.min_likelihood must be in [0, 1], got {g['min_likelihood']!r}")
+    for key in ("min_likelihood", "min_plausibility"):
+        if not _real(g[key], hi=1.0):
+            fail(f"generate.{key} must be in [0, 1], got {g[key]!r}")
     sc = cfg["scalp"]
     if (sc["center"] is None) != (sc["radius"] is None):
         fail("scalp.center and scalp.radius go together: give both, or neither to fit the sphere to --head")
@@ -301,6 +302,8 @@ ALIASES = {
     "--crossed": ("cards", "crossed", "add a second ribbon at 90 degrees"),
     "--margin": ("generate", "margin", "scalp repair margin, scalp radii"),
     "--min-likelihood": ("generate", "min_likelihood", "refuse latents below this normalised likelihood"),
+    "--min-plausibility": ("generate", "min_plausibility",
+                           "refuse latents where a smaller share of strands stayed within the training bounds"),
 }
 # what a trained model's users may change: how hair is drawn and generated (and which way meshes point);
 # the other tables are fixed by its training

@@ -49,7 +49,7 @@ def test_graph_is_standard_onnx(exported):
     assert not ops & FORBIDDEN_OPS and all(n.domain in ("", "ai.onnx") for n in proto.graph.node)
     assert max(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx")) >= OPSET
     assert [i.name for i in proto.graph.input] == ["latent"]
-    assert [o.name for o in proto.graph.output] == ["strands", "variance", "likelihood"]
+    assert [o.name for o in proto.graph.output] == ["strands", "variance", "likelihood", "plausibility"]
 
 
 def test_metadata_is_enough_for_a_host(exported):

@@ -81,7 +81,12 @@ def cmd_generate(args):
     if args.strands:
         generator.write(hair, args.strands)
     c = hair.cards
-    print(f"latent {np.round(hair.latent, 4).tolist()}: likelihood {hair.likelihood:.3f}; "
+    if hair.plausibility < 1.0:  # NaN (an older decoder) says nothing
+        print(f"warning: {1.0 - hair.plausibility:.1%} of the strands at this latent went beyond what the training "
+              "styles do at their roots (longer, or rising higher) and the decoder held them to it; a point "
+              "nearer a training style keeps its hair as decoded", file=sys.stderr)
+    print(f"latent {np.round(hair.latent, 4).tolist()}: likelihood {hair.likelihood:.3f}, plausibility "
+          f"{hair.plausibility:.3f}; "
           f"{len(np.unique(c.strand))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; "
           f"points inside the head {hair.repair['inside_before']:.2%} -> {hair.repair['inside_after']:.2%}; "
           f"decode {hair.seconds['decode'] * 1e3:.2f} ms, repair {hair.seconds['repair'] * 1e3:.2f} ms, "
@@ -218,7 +223,7 @@ def build_parser():
     g.add_argument("--out", required=True, help="the file to write; its suffix picks the format (below)")
     g.add_argument("--head", help="reference head mesh: scalp repair tests against its surface")
     g.add_argument("--strands", help="also write the repaired strands to this .npz")
-    add_config_options(g, CARD_ALIASES + ("--min-likelihood",), HOST_TABLES)
+    add_config_options(g, CARD_ALIASES + ("--min-likelihood", "--min-plausibility"), HOST_TABLES)
     g.set_defaults(run=cmd_generate)
 
     p = sub.add_parser("preview", help="the manifold image beside rendered thumbnails across it")
@@ -248,7 +253,7 @@ def build_parser():
     w.add_argument("--experiment", type=int_in(0, 50), default=0, metavar="N",
                    help="run the latent application experiment: N target hairstyles to find (1-50)")
     w.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0, help="the experiment's choice of targets")
-    add_config_options(w, CARD_ALIASES + ("--min-likelihood",), HOST_TABLES)
+    add_config_options(w, CARD_ALIASES + ("--min-likelihood", "--min-plausibility"), HOST_TABLES)
     w.set_defaults(run=cmd_serve)
 
     a = sub.add_parser("activity", help="activity logs -> tables, path plots and an HTML report (experiments)")

@@ -57,6 +57,11 @@ def variance_definition(model):
     """The ``variance_definition`` metadata string for this model's representation."""
     return (f"variance = scale^2 * v: predictive variance of {VARIANCE_FEATURES[model.representation.kind]}, "
             "mesh units squared")
+PLAUSIBILITY_DEFINITION = (
+    "plausibility = the share of real strands (length > 0) that, before the decoder held them to "
+    "their root's bounds, were no longer than the longest training strand of the root and its 8 "
+    "nearest roots, and rose above their first point no higher than the highest of those, by more "
+    "than 0.1 scalp radii (../shared/fidelity.md's overshoot); 1: the decoder changed nothing")
 FORBIDDEN_OPS = {"Cholesky", "Inverse", "Solve", "CDist", "Det"}
 
 
@@ -130,11 +135,12 @@ class Decoder(nn.Module):
         w = Ks @ self.factor                                               # (B, r)
         c = (w if self.whitened else Ks) @ self.blend                      # (B, n) weights on the styles
         c = convex_weights(c) if self.convex else c
-        strands = self.to_strands.finish_parts(*(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}")
-                                                 for i in range(self.parts)))      # (B, S, P, 3)
+        strands, plausibility = self.to_strands.finish_parts(
+            *(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}") for i in range(self.parts)),
+            plausibility=True)                                                     # (B, S, P, 3), (B,)
         prior = self.kernel.diag(latent)
         v = (prior - (w * w).sum(-1)).clamp_min(0.0)
-        return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0)
+        return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0), plausibility
 
 
 def metadata(model, dtype_name, manifold_image=None):
@@ -162,7 +168,9 @@ def metadata(model, dtype_name, manifold_image=None):
                                    "size x size manifold image (pixel (i, j) covers [i, i+1) x [j, j+1)) <-> "
                                    "latent[dims[0]] = bounds[0] + u * step, latent[dims[1]] = bounds[3] - v * step, "
                                    "other dimensions = fixed; brightness = likelihood at the pixel centre"),
-        "outputs": "strands (B, S, P, 3) mesh units, Y up, root first; variance (B,); likelihood (B,)",
+        "outputs": "strands (B, S, P, 3) mesh units, Y up, root first; variance (B,); likelihood (B,); "
+                   "plausibility (B,)",
+        "plausibility_definition": PLAUSIBILITY_DEFINITION,
         "likelihood_definition": likelihood_definition(model),
         "variance_definition": variance_definition(model),
         # the resolved config: lets a host extract new meshes onto the same roots (artcg project)
@@ -199,7 +207,7 @@ def to_onnx(model, dtype="float32"):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         program = torch.onnx.export(dec, (example,), input_names=["latent"],
-                                    output_names=["strands", "variance", "likelihood"],
+                                    output_names=["strands", "variance", "likelihood", "plausibility"],
                                     dynamic_shapes=({0: torch.export.Dim("batch")},),
                                     opset_version=OPSET, dynamo=True, verbose=False)
     return onnx.load_from_string(program.model_proto.SerializeToString())
@@ -275,11 +283,11 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     data = proto.SerializeToString()
 
     latent = parity_latents(model)
-    ref_strands, ref_var, ref_lik = model.predict(latent)
+    ref_strands, ref_var, ref_lik, ref_plaus = model.predict(latent, plausibility=True)
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     sess = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
-    strands, var, lik = sess.run(None, {"latent": latent.astype(dtype)})
+    strands, var, lik, plaus = sess.run(None, {"latent": latent.astype(dtype)})
     err = float(np.abs(strands - ref_strands).max())
     report = {
         "points_checked": len(latent), "dtype": dtype,
@@ -287,6 +295,8 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
         "tolerance_radii": tolerance,
         "max_variance_error": float(np.abs(var - ref_var).max()),
         "max_likelihood_error": float(np.abs(lik - ref_lik).max()),
+        # a share of strands: one strand at a threshold can fall either way in float32
+        "max_plausibility_error": float(np.abs(plaus - ref_plaus).max()),
         "ops": ops, "bytes": len(data),
     }
     if not err / model.scalp_radius <= tolerance:

@@ -94,7 +94,7 @@ class HairModel:
         if self.representation is None:
             self.representation = Representation("world", self.roots, self.scalp_center, self.scalp_radius)
         if self.representation.rise_max is None:  # from the training strands, decoded unbounded
-            self.representation.bound_rises(self.representation.decode(self.mean + self.scale * self.gplvm.Y.numpy()))
+            self.representation.fit_bounds(self.representation.decode(self.mean + self.scale * self.gplvm.Y.numpy()))
         self._features_to_strands = self.representation.decoder()
 
     @property
@@ -121,19 +121,23 @@ class HairModel:
             raise ValueError("strands contain NaN or infinite values")
         return (self.representation.encode(strands.reshape(-1, S, P, 3)) - self.mean) / self.scale
 
-    def predict(self, latent):
+    def predict(self, latent, plausibility=False):
         """Decode latent points.
 
         Parameters
         ----------
         latent : (B, q) array
+        plausibility : bool, also return the plausibility
 
         Returns
         -------
         strands : (B, S, P, 3) float64, mesh units
         variance : (B,) float64, predictive variance of each strand coordinate, mesh units squared
-        likelihood : (B,) float64 in (0, 1], ``sqrt(noise / (noise + v))`` with v the
-            latent variance in normalised units (see :meth:`artcg.model.gp.Posterior.likelihood`)
+        likelihood : (B,) float64 in [0, 1], ``1 - v / k(x, x)`` with v the latent variance in
+            normalised units (see :meth:`artcg.model.gp.Posterior.likelihood`)
+        plausibility : (B,) float64 in [0, 1], with ``plausibility``: the share of real strands
+            that stayed within their root's training bounds before the decoder held them there
+            (:meth:`artcg.model.representation.FeatureDecoder.plausible_share`)
         """
         z = np.asarray(latent, np.float64)
         if z.ndim != 2 or z.shape[1] != self.latent_dim:
@@ -143,8 +147,10 @@ class HairModel:
         with torch.no_grad():
             mean, var = self.posterior.predict(torch.from_numpy(z))
             lik = self.posterior.likelihood(torch.from_numpy(z), var)
-            strands = self._features_to_strands(torch.from_numpy(self.mean) + self.scale * mean).numpy()
-        return strands, var.numpy() * self.scale ** 2, lik.numpy()
+            dec = self._features_to_strands
+            strands, plaus = dec.finish(dec.lift(torch.from_numpy(self.mean) + self.scale * mean), plausibility=True)
+        out = strands.numpy(), var.numpy() * self.scale ** 2, lik.numpy()
+        return (*out, plaus.numpy()) if plausibility else out
 
     def training_strands(self):
         """(n, S, P, 3) the training hairstyles, mesh units, rebuilt from the normalised data."""

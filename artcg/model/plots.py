@@ -27,10 +27,23 @@ def manifold_likelihood(model, size=None):
     return lik.numpy().reshape(n, n)
 
 
+PLAUSIBILITY_GRID = 32  # decodes per side for the shading of implausible regions (upsampled to the image)
+HATCH = (235, 120, 25)  # orange diagonal hatching where the decoder had to hold strands to their bounds
+
+
+def manifold_plausibility(model, n=PLAUSIBILITY_GRID):
+    """Plausibility (n, n) in [0, 1] at the cell centres of an n x n grid over the manifold window, row 0
+    at the top (:meth:`artcg.model.hair_model.HairModel.predict`)."""
+    latent = model.manifold.grid(n)
+    parts = [model.predict(c, plausibility=True)[3] for c in np.array_split(latent, max(1, len(latent) // 512))]
+    return np.concatenate(parts).reshape(n, n)
+
+
 def manifold_image(model):
     """The latent manifold (dissertation fig. 3.10) as an RGB image.
 
-    Brightness is the normalised likelihood (white = 1); training hairstyles
+    Brightness is the normalised likelihood (white = 1); regions where the decoder had to hold
+    strands to what the training styles do (plausibility < 1) are hatched orange; training hairstyles
     are marked with a red dot and labelled with their names. For q > 2 the two
     most relevant ARD dimensions are shown, the others held at the training mean.
 
@@ -42,7 +55,13 @@ def manifold_image(model):
     window = model.manifold
     lik = manifold_likelihood(model)
     grey = np.clip(np.round(lik * 255), 0, 255).astype(np.uint8)
-    img = Image.fromarray(np.repeat(grey[:, :, None], 3, axis=2), "RGB")
+    rgb = np.repeat(grey[:, :, None], 3, axis=2)
+    n = len(grey)
+    cells = (np.arange(n) * PLAUSIBILITY_GRID) // n                      # image pixel -> grid cell
+    shaded = (manifold_plausibility(model) < 1.0)[cells[:, None], cells[None, :]]
+    stripes = ((np.arange(n)[:, None] + np.arange(n)[None, :]) % 8) < 3
+    rgb[shaded & stripes] = HATCH
+    img = Image.fromarray(rgb, "RGB")
     draw_training_labels(img, window.to_pixel(model.X), model.names)
     return img
 

@@ -68,11 +68,12 @@ class Representation:
         self.frames = root_frames(self.roots - self.center)            # (S, 3, 3) rows t, b, n
         self.axes = None if axes is None else np.asarray(axes, np.float64)
         self.reach = None if reach is None else np.asarray(reach, np.float64)
-        self.rise_max = None  # (S,) set by bound_rises: how high a decoded strand may rise above its root
+        self.rise_max = None    # (S,) set by fit_bounds: how high a decoded strand may rise above its root
+        self.length_max = None  # (S,) and how long it may be, by the training strands of its neighbourhood
 
-    def bound_rises(self, strands):
-        """Bound decoded strands' rise by the training strands (m, S, P, 3): see :func:`rise_bound`."""
-        self.rise_max = rise_bound(strands, self.roots)
+    def fit_bounds(self, strands):
+        """Bound decoded strands by the training strands (m, S, P, 3): see :func:`strand_bounds`."""
+        self.length_max, self.rise_max = strand_bounds(strands, self.roots)
         return self
 
     # -------------------------------------------------------------- fitting
@@ -138,13 +139,16 @@ class Representation:
 NEIGHBOURS = 9  # a root and its 8 nearest roots: the neighbourhood whose training strands bound a decoded one
 
 
-def rise_bound(strands, roots, neighbours=NEIGHBOURS):
-    """(S,) the highest rise (along +Y, mesh units) of any real training strand (length > 0) above
-    its own root, its first point, at each root's neighbourhood: the root and its
-    ``neighbours - 1`` nearest roots (the measure of ../shared/fidelity.md).
+OVERSHOOT = 0.1  # scalp radii: a strand this much longer, or higher, than its neighbourhood's overshoots
+
+
+def strand_bounds(strands, roots, neighbours=NEIGHBOURS):
+    """(length_max (S,), rise_max (S,)): the longest real training strand (length > 0) and the
+    highest rise (along +Y, mesh units) of one above its own root, its first point, at each root's
+    neighbourhood: the root and its ``neighbours - 1`` nearest roots (../shared/fidelity.md).
 
     Blends of a strand swept up (a ponytail, a crown plait) and one hanging down turn through
-    "up" on the way: without this bound the map grows antennae from the crown. Roots whose
+    "up" on the way: without the rise bound the map grows antennae from the crown. Roots whose
     neighbourhood has no real training strand get 0.
     """
     from scipy.spatial import cKDTree
@@ -153,9 +157,9 @@ def rise_bound(strands, roots, neighbours=NEIGHBOURS):
     roots = np.asarray(roots, np.float64)
     length = np.linalg.norm(np.diff(s, axis=2), axis=-1).sum(-1)              # (m, S)
     rise = np.where(length > 0, (s[..., 1] - s[..., :1, 1]).max(-1), 0.0)     # (m, S)
-    top = np.maximum(rise.max(0), 0.0)                                         # (S,)
     _, near = cKDTree(roots).query(roots, min(neighbours, len(roots)))
-    return top[near.reshape(len(roots), -1)].max(-1)
+    near = near.reshape(len(roots), -1)
+    return np.maximum(length.max(0), 0.0)[near].max(-1), np.maximum(rise.max(0), 0.0)[near].max(-1)
 
 
 def segment_axes(direction_sum, root_frames_):
@@ -202,8 +206,11 @@ class FeatureDecoder(torch.nn.Module):
         self.S = S
         self.register_buffer("roots", torch.as_tensor(rep.roots, dtype=dtype))
         self.bounded = rep.rise_max is not None
-        if self.bounded:
+        if self.bounded:  # the overshoot thresholds of a plausible strand, and the rise it is held to
+            slack = OVERSHOOT * rep.radius
             self.register_buffer("rise_max", torch.as_tensor(rep.rise_max, dtype=dtype))
+            self.register_buffer("rise_limit", torch.as_tensor(rep.rise_max + slack, dtype=dtype))
+            self.register_buffer("length_limit", torch.as_tensor(rep.length_max + slack, dtype=dtype))
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
@@ -238,15 +245,22 @@ class FeatureDecoder(torch.nn.Module):
         lead = feats.shape[:-1]
         return torch.cat([start.reshape(*lead, -1), t.reshape(*lead, -1), lengths.reshape(*lead, -1)], -1)
 
-    def finish(self, lifted):
-        """The non-linear part: lifted (B, lifted_size()) -> strands (B, S, P, 3)."""
-        return self.finish_parts(*torch.split(lifted, self.lifted_parts(lifted.shape[-1]), dim=-1))
+    def finish(self, lifted, plausibility=False):
+        """The non-linear part: lifted (B, lifted_size()) -> strands (B, S, P, 3) (and, with
+        ``plausibility``, :meth:`plausible_share` of the strands before the bound)."""
+        parts = torch.split(lifted, self.lifted_parts(lifted.shape[-1]), dim=-1)
+        return self.finish_parts(*parts, plausibility=plausibility)
 
-    def finish_parts(self, *parts):
+    def finish_parts(self, *parts, plausibility=False):
         """:meth:`finish` of a lifted vector given as its :meth:`lifted_parts`, each (B, length)."""
+        free = self._unbounded(*parts)
+        strands = self.bound(free)
+        return (strands, self.plausible_share(free)) if plausibility else strands
+
+    def _unbounded(self, *parts):
         B = parts[0].shape[0]
         if self.kind == "world":
-            return self.bound(parts[0].reshape(B, self.S, -1, 3))
+            return parts[0].reshape(B, self.S, -1, 3)
         S, P = self.S, self.P
         start, t, lengths = parts
         start = start.reshape(B, 1, 3, S)
@@ -258,7 +272,22 @@ class FeatureDecoder(torch.nn.Module):
         # exp map at the typical direction d: u = t / theta * sin theta + d cos theta
         seg = t * (torch.sin(theta) / theta * lengths) + (torch.cos(theta) * lengths) * self.typical
         points = torch.cumsum(torch.cat([start, seg], dim=1), dim=1)                       # (B, P, 3, S)
-        return self.bound(points.permute(0, 3, 1, 2))                                        # (B, S, P, 3)
+        return points.permute(0, 3, 1, 2)                                                    # (B, S, P, 3)
+
+    def plausible_share(self, strands):
+        """(B,) the share of real strands (length > 0) of strands (B, S, P, 3) that do not overshoot:
+        no longer than the longest training strand of their root's neighbourhood, and rising no
+        higher than the highest, by more than :data:`OVERSHOOT` scalp radii (the definition of
+        ../shared/fidelity.md). 1 for a model without bounds."""
+        if not self.bounded:
+            return torch.ones(strands.shape[0], dtype=strands.dtype)
+        seg = strands[..., 1:, :] - strands[..., :-1, :]
+        length = torch.sqrt((seg * seg).sum(-1)).sum(-1)                                    # (B, S)
+        y = strands[..., 1]
+        rise = (y - y[..., :1]).amax(-1)                                                     # (B, S)
+        real = (length > 0).to(strands.dtype)
+        over = ((length > self.length_limit) | (rise > self.rise_limit)).to(strands.dtype) * real
+        return 1.0 - over.sum(-1) / real.sum(-1).clamp_min(1.0)
 
     def bound(self, strands):
         """Strands (B, S, P, 3) whose rise above their root (first point) exceeds the root's

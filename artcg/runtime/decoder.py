@@ -89,19 +89,33 @@ class Runtime:
         self.window = Window.from_dict(self.meta["manifold"])
         self._input = inputs[0].name
         self._largest = float(np.finfo(self.dtype).max)
-        self._outputs = [o.name for o in self.session.get_outputs()[:3]]
+        outputs = [o.name for o in self.session.get_outputs()]
+        # decoders exported before the plausibility output have three outputs
+        self.has_plausibility = len(outputs) > 3 and outputs[3] == "plausibility"
+        self._outputs = outputs[:4 if self.has_plausibility else 3]
 
-    def decode(self, latent):
+    def decode(self, latent, plausibility=False):
         """Decode latent points.
 
         Parameters
         ----------
         latent : array-like (B, q) or (q,), real numbers
 
+        plausibility : bool
+            Also return the plausibility (B,) in [0, 1] (the metadata's ``plausibility_definition``):
+            NaN from a decoder exported before it had one.
+
         Returns
         -------
         strands (B, S, P, 3) mesh units; variance (B,) mesh units squared; likelihood (B,) in (0, 1]
+        (and plausibility (B,))
         """
+        out = self._decode(latent)
+        if not plausibility:
+            return out[:3]
+        return out if self.has_plausibility else (*out, np.full(len(out[0]), np.nan))
+
+    def _decode(self, latent):
         z = np.asarray(latent)
         if z.dtype.kind not in "fiu":
             raise TypeError(f"latent must be real numbers, got dtype {z.dtype}")
@@ -137,12 +151,13 @@ class Runtime:
         """One session.run, its outputs checked against the metadata's S and P."""
         out = self.session.run(None, {self._input: z})
         B, (S, P) = len(z), self.shape
-        got = [getattr(o, "shape", None) for o in out[:3]]
-        if len(out) < 3 or got != [(B, S, P, 3), (B,), (B,)]:
+        got = [getattr(o, "shape", None) for o in out[:len(self._outputs)]]
+        want = [(B, S, P, 3), (B,), (B,)] + [(B,)] * (len(self._outputs) - 3)
+        if len(out) < len(self._outputs) or got != want:
             raise InputError(f"{self.path}: the graph returned outputs of shapes {got}, but its metadata "
                              f"says strands (B, {S}, {P}, 3), variance (B,), likelihood (B,); the file is "
                              "damaged or not from this export, re-export it with python export.py RUN_DIR")
-        return out[0], out[1], out[2]
+        return tuple(out[:len(self._outputs)])
 
     def pixel_to_latent(self, u, v):
         """Latent point (q,) at image coordinates (u, v) of the manifold image.

@@ -28,7 +28,7 @@ from .writers import format_of
 
 
 class LikelihoodError(ValueError):
-    """A latent point is outside what the model learned (likelihood below the threshold)."""
+    """A latent point is outside what the model learned (likelihood or plausibility below the threshold)."""
 
 
 @dataclass
@@ -42,6 +42,7 @@ class Hair:
     repair: dict                # inside_before / inside_after fractions
     cards: Optional[Cards]      # None from Generator.strands
     seconds: dict               # decode / repair / cards, seconds
+    plausibility: float = float("nan")  # share of strands the decoder did not have to hold to their bounds
 
 
 class Generator:
@@ -84,14 +85,15 @@ class Generator:
             self._material = hair_material(self.config["cards"])
         return self._material
 
-    def decode(self, latent):
+    def decode(self, latent, plausibility=False):
         """The decoder's raw output, as every host gets it: strands (B, S, P, 3) mesh units (before
-        scalp repair), variance (B,), likelihood (B,), all float64, for latent (B, q) or (q,)."""
+        scalp repair), variance (B,), likelihood (B,) (and plausibility (B,)), all float64, for latent
+        (B, q) or (q,)."""
         z = np.atleast_2d(np.asarray(latent, np.float64))
         if z.shape[-1] != self.decoder.latent_dim:
             raise ValueError(f"the model has a {self.decoder.latent_dim}-D latent space; got {z.shape[-1]} "
                              "coordinates")
-        return tuple(np.asarray(a, np.float64) for a in self.decoder.decode(z))
+        return tuple(np.asarray(a, np.float64) for a in self.decoder.decode(z, plausibility))
 
     def repair(self, strands):
         """Scalp repair of strands (S, P, 3) or (B, S, P, 3) with the config's ``generate`` margin and
@@ -111,16 +113,21 @@ class Generator:
         """
         z = np.asarray(latent, np.float64).reshape(-1)
         t0 = time.perf_counter()
-        strands, variance, likelihood = self.decode(z)
+        strands, variance, likelihood, plausibility = self.decode(z, plausibility=True)
         t1 = time.perf_counter()
-        threshold = self.config["generate"]["min_likelihood"] if min_likelihood is None else min_likelihood
+        g = self.config["generate"]
+        threshold = g["min_likelihood"] if min_likelihood is None else min_likelihood
         if likelihood[0] < threshold:
             raise LikelihoodError(f"latent {z.tolist()} has likelihood {likelihood[0]:.3f} < {threshold:g}: "
                                   "outside what the model learned; pick a brighter point of the manifold image")
+        if min_likelihood is None and plausibility[0] < g["min_plausibility"]:  # NaN: an older decoder, never
+            raise LikelihoodError(f"latent {z.tolist()} has plausibility {plausibility[0]:.3f} < "
+                                  f"{g['min_plausibility']:g}: the decoder had to hold strands here to what "
+                                  "the training styles do; pick a point away from the shaded regions")
         repaired, report = self.repair(strands[0])
         t2 = time.perf_counter()
         return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, None,
-                    {"decode": t1 - t0, "repair": t2 - t1, "cards": 0.0})
+                    {"decode": t1 - t0, "repair": t2 - t1, "cards": 0.0}, float(plausibility[0]))
 
     def cards(self, latent, min_likelihood=None):
         """One latent point (q,) -> :class:`Hair` with repaired strands and their cards."""

@@ -42,11 +42,11 @@ class Source:
         else:
             raise InputError(f"{path}: not a run directory (train.py) or a .onnx decoder (export.py)")
 
-    def decode(self, latent):
-        """strands (B, S, P, 3), variance (B,), likelihood (B,) for latent (B, q)."""
+    def decode(self, latent, plausibility=False):
+        """strands (B, S, P, 3), variance (B,), likelihood (B,) (and plausibility (B,)) for latent (B, q)."""
         if self.model is not None:
-            return self.model.predict(np.atleast_2d(np.asarray(latent, np.float64)))
-        return tuple(np.asarray(a, np.float64) for a in self.runtime.decode(latent))
+            return self.model.predict(np.atleast_2d(np.asarray(latent, np.float64)), plausibility)
+        return tuple(np.asarray(a, np.float64) for a in self.runtime.decode(latent, plausibility))
 
     def manifold_image(self):
         """The manifold image (PIL) of the window ``self.manifold`` (:class:`artcg.model.manifold.Window`)."""

@@ -34,7 +34,9 @@ async function decode(latent) {
   const type = meta.dtype === "float64" ? "float64" : "float32";
   const data = type === "float64" ? Float64Array.from(latent) : Float32Array.from(latent);
   const out = await session.run({ latent: new ort.Tensor(type, data, [1, q]) });
-  return { strands: out.strands.data, variance: out.variance.data[0], likelihood: out.likelihood.data[0] };
+  // decoders exported before the plausibility output have none: NaN says nothing
+  const plausibility = out.plausibility ? out.plausibility.data[0] : NaN;
+  return { strands: out.strands.data, variance: out.variance.data[0], likelihood: out.likelihood.data[0], plausibility };
 }
 
 // ---- three.js scene
@@ -123,8 +125,11 @@ async function update(u, v) {
   Object.assign(state, { latent, strands: d.strands, repaired, likelihood: d.likelihood, variance: d.variance });
   state.stats.decode_ms.push(t1 - t0); state.stats.draw_ms.push(t2 - t1); state.stats.total_ms.push(t2 - t0);
   const thr = parseFloat($("threshold").value) || 0;
-  $("readout").textContent = `latent [${latent.map((z) => z.toFixed(3)).join(", ")}]  likelihood ${d.likelihood.toFixed(3)}`;
-  $("warning").textContent = d.likelihood < thr ? `below the threshold ${thr}: outside what the model learned` : "";
+  $("readout").textContent = `latent [${latent.map((z) => z.toFixed(3)).join(", ")}]  likelihood ${d.likelihood.toFixed(3)}` +
+    (Number.isNaN(d.plausibility) ? "" : `  plausibility ${d.plausibility.toFixed(3)}`);
+  $("warning").textContent = d.likelihood < thr ? `below the threshold ${thr}: outside what the model learned`
+    : d.plausibility < 1 ? `${(100 * (1 - d.plausibility)).toFixed(1)} % of the strands ` +
+      "held to what the training styles do at their roots (the hatched regions of the map)" : "";
   const n = state.stats.total_ms.length, med = (a) => [...a].sort((x, y) => x - y)[a.length >> 1];
   $("stats").textContent = `${n} updates; median decode ${med(state.stats.decode_ms).toFixed(2)} ms, ` +
     `draw ${med(state.stats.draw_ms).toFixed(2)} ms, total ${med(state.stats.total_ms).toFixed(2)} ms`;

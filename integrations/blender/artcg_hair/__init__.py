@@ -106,6 +106,8 @@ class ARTCG_OT_select_latent(bpy.types.Operator):
             u, v = _core().image_coords(context, event, s.image)
             lik = s.move(u, v)
             mark = "  BELOW THRESHOLD" if lik < s.threshold and self.experiment is None else ""
+            held = s.last["plausibility"] < 1.0  # NaN (an older decoder) says nothing
+            mark += f"  {1.0 - s.last['plausibility']:.0%} OF STRANDS HELD TO THE TRAINING BOUNDS" if held else ""
             e = self.experiment
             trial = f"target {e.trial + 1} of {len(e.targets)}  |  " if e is not None else ""
             if context.area:

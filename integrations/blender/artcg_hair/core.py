@@ -333,7 +333,7 @@ class Session:
                 card_obj.data.materials.append(self.material)
         self.path.append([float(u), float(v)])
         self.last = {"latent": latent, "likelihood": hair.likelihood, "variance": hair.variance,
-                     "strands": repaired, "repair": hair.repair, "cards": cards}
+                     "plausibility": hair.plausibility, "strands": repaired, "repair": hair.repair, "cards": cards}
         self.updates += 1
         self.update_seconds += time.perf_counter() - t
         return self.last["likelihood"]
