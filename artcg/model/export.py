@@ -6,8 +6,9 @@ The graph maps ``latent`` (B, q) to
 * ``variance`` (B,): predictive variance of each strand coordinate, mesh units squared;
 * ``likelihood`` (B,): the normalised likelihood ``1 - v / k(x, x)`` in [0, 1]
 
-exactly as :meth:`artcg.model.hair_model.HairModel.predict` defines them. Everything that
-needs a factorisation is done once at export: ``alpha' = scale K^-1 Y`` and
+exactly as :meth:`artcg.model.hair_model.HairModel.predict` defines them (and ``plausibility``
+(B,)). Everything that needs a factorisation is done once at export: the mean's weights on the
+training styles, ``k(x, X) K^-1`` as ``(k(x, X) L^-T) L^-1`` (made convex in the graph), and
 a variance factor F (``L^-T`` for the GP-LVM, K = L L^T), so
 ``v = k(x, x) - |k(x, X) F|^2``, a sum of squares that stays accurate in float32
 where ``k K^-1 k`` would cancel badly). The graph is then kernel arithmetic, two matrix products and a few
