@@ -90,6 +90,39 @@ def test_the_check_sees_a_geometry_module_importing_a_host(tmp_path):
     assert len(bad) == 1 and "(geometry) imports artcg.hosts (hosts)" in bad[0], bad
 
 
+# The only artcg imports that stay inside functions, each because its target needs a dependency that
+# the importer's users may lack: torch (a decoder-only host, the Blender add-on), or trimesh / Pillow
+# (Blender bundles the importer, not the target).
+DEFERRED = {
+    ("artcg.runtime.source", "artcg.model.hair_model"): "torch, for a run directory only",
+    ("artcg.runtime.source", "artcg.model.plots"): "torch, for a run directory's manifold image",
+    ("artcg.hosts.preview", "artcg.model.plots"): "torch, for a run directory's manifold image",
+    ("artcg.geometry.scalp", "artcg.geometry.mesh"): "trimesh, for a head mesh file; Blender bundles scalp",
+    ("artcg.hosts.experiment", "artcg.hosts.preview"): "Pillow, for target renders; Blender bundles experiment",
+    ("artcg.hosts.experiment", "artcg.geometry.render"): "Pillow, for target renders; Blender bundles experiment",
+}
+
+
+def deferred_imports():
+    """(module, target) of every artcg import made inside a function body."""
+    out = set()
+    for module, path, is_package in artcg_modules():
+        with open(path, encoding="utf-8") as f:
+            tree = ast.parse(f.read())
+        inner = {id(n) for fn in ast.walk(tree) if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef))
+                 for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom))}
+        lines = {n.lineno for n in ast.walk(tree) if id(n) in inner}
+        out |= {(module, target) for line, target in imported(module, path, is_package) if line in lines}
+    return out
+
+
+def test_deferred_imports_are_only_for_optional_dependencies():
+    extra = deferred_imports() - set(DEFERRED)
+    assert not extra, f"artcg imports inside functions without an optional dependency to wait for: {sorted(extra)}"
+    stale = set(DEFERRED) - deferred_imports()
+    assert not stale, f"listed as deferred but imported at the top (or not at all): {sorted(stale)}"
+
+
 @pytest.mark.parametrize("stage_name", TORCH_FREE)
 def test_the_runtime_loads_neither_torch_nor_trimesh(stage_name):
     import subprocess

@@ -41,6 +41,7 @@ from ..geometry.scalp import make_scalp, root_grid
 from .selection import (continue_lines, hair_over, interpolate_guides, pass_over, select_strands,
                         streamlines_over)
 from ..geometry.strands import RepairReport, repair, resample
+from .synth import KINDS, VERSION, write_set
 
 MESH_EXTENSIONS = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
 
@@ -500,7 +501,6 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
     """
     import hashlib
 
-    from .synth import KINDS, VERSION, write_set
 
     cfg = config if isinstance(config, dict) else load_config(config)
     key = hashlib.sha1(json.dumps({k: cfg[k] for k in (*EXTRACTION_TABLES, "augment")},

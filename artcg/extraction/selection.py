@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..geometry.augment import mirror_strands
 from ..geometry.loops import rising_part
+from ..geometry.scalp import root_frames
 
 OPERATORS = ("nearest", "average", "unique")
 REPEAT = 0.005     # scalp radii: a streamline whose far half lies this close to a line taken already repeats it
@@ -360,7 +361,6 @@ def interpolate_guides(strands, real, roots, scalp, want, radius, k=4):
     -------
     strands (S, P, 3), real (S,), and the (m,) indices of the interpolated roots
     """
-    from ..geometry.scalp import root_frames
 
     strands, real = np.array(strands, np.float64), np.array(real, bool)
     guides = np.flatnonzero(real)

@@ -10,6 +10,7 @@ surface itself, since real hair cards hover above the skin, not a sphere.
 from __future__ import annotations
 
 import numpy as np
+from ..files import InputError
 
 # trimesh and scipy are imported where a head mesh is used: with a sphere only this
 # module needs numpy alone, so hosts such as the Blender add-on can use scalp repair
@@ -275,7 +276,6 @@ def make_scalp(cfg, head=None):
     if sc["center"] is not None:
         return Scalp(sc["center"], sc["radius"], head_mesh)
     if head_mesh is None:
-        from ..files import InputError
         raise InputError("no scalp sphere: pass a reference head mesh (--head HEAD.obj) "
                          "or set scalp.center and scalp.radius in the config")
     center, radius = fit_head_sphere(head_mesh, sc["fit_top_fraction"])

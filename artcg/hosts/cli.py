@@ -20,6 +20,21 @@ import numpy as np
 
 from ..config import CARD_ALIASES, HOST_TABLES, add_config_options, overrides, with_overrides
 from ..files import InputError, check_output
+from ..runtime.source import Source
+from ..runtime.generator import Generator
+from ..geometry.scalp import reference_head
+from ..runtime.writers import FORMATS
+from ..files import save_png
+from .preview import preview_points, preview_sheet
+from ..config import generative_part, load_config
+from ..extraction.dataset import TIME_LIMIT, extract
+from .serve import make_server
+from . import activity
+from .experiment import read_logs, write_report
+from ..runtime.writers import formats_table
+from .serve import ServeError
+from ..runtime.generator import LikelihoodError
+from ..files import recover_run
 
 
 def _port(text):
@@ -65,10 +80,6 @@ def _config(source, args):
 
 
 def cmd_generate(args):
-    from ..runtime.source import Source
-    from ..runtime.generator import Generator
-    from ..geometry.scalp import reference_head
-    from ..runtime.writers import FORMATS
 
     check_output(args.out, tuple(FORMATS), "hair file")  # both outputs before any work, so none is half done
     if args.strands:
@@ -96,11 +107,6 @@ def cmd_generate(args):
 
 
 def cmd_preview(args):
-    from ..files import save_png
-    from ..runtime.source import Source
-    from ..runtime.generator import Generator
-    from .preview import preview_points, preview_sheet
-    from ..geometry.scalp import reference_head
 
     check_output(args.out, (".png",), "preview sheet")
     source = Source(args.model)
@@ -122,9 +128,6 @@ def cmd_preview(args):
 
 
 def cmd_project(args):
-    from ..config import generative_part, load_config
-    from ..extraction.dataset import TIME_LIMIT, extract
-    from ..runtime.source import Source
 
     source = Source(args.model)
     cfg = with_overrides(load_config(overrides=generative_part(source.config)), overrides(args))
@@ -145,7 +148,6 @@ def cmd_project(args):
 
 
 def cmd_serve(args):
-    from .serve import make_server
 
     server = make_server(args.model, args.host, args.port, args.head, args.experiment, args.seed, overrides(args))
     host, port = server.server_address[:2]
@@ -171,9 +173,6 @@ SHOWN_PROBLEMS = 20  # skipped log lines printed; the report lists them all
 def cmd_activity(args):
     import os
 
-    from . import activity
-    from .experiment import read_logs, write_report
-    from ..runtime.source import Source
 
     if not os.path.isdir(args.run_dir):
         raise InputError(f"{args.run_dir}: give the run directory (its activity.jsonl is read)")
@@ -213,7 +212,6 @@ def build_parser():
     ap = argparse.ArgumentParser(prog="artcg", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
-    from ..runtime.writers import formats_table
 
     g = sub.add_parser("generate", help="latent point -> hair cards (OBJ keeps quads; GLB, glTF, PLY)",
                        epilog="output formats (--out, by suffix):\n" + formats_table(),
@@ -266,9 +264,6 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
-    from .serve import ServeError
-    from ..runtime.generator import LikelihoodError
-    from ..files import recover_run
     recover_run(getattr(args, "model", None) or getattr(args, "run_dir", None))  # what a killed train.py left
     try:
         return args.run(args)

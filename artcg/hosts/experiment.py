@@ -24,6 +24,8 @@ import os
 import statistics
 
 import numpy as np
+from .activity import load_log
+from ..files import atomic_write, save_png, write_json
 
 TARGET_MIN_LIKELIHOOD = 0.8  # targets are hairstyles the model is sure of
 FOUND = 10.0                 # a choice within this percentage of the image size of its target counts as found
@@ -142,7 +144,6 @@ def read_logs(paths):
     Returns (records, problems), each record with ``_source`` (its file); a missing path, a file that is
     not a log, a truncated last line or a bad record is a problem, reported and skipped.
     """
-    from .activity import load_log
 
     files, problems = [], []
     for p in paths:
@@ -171,7 +172,6 @@ def write_report(source, records, out, problems=()):
     Writes ``index.html`` (self-contained: tables, plots and summary), ``report.json`` (the same
     figures) and ``trial-<n>.png`` per record. Returns the JSON dict.
     """
-    from ..files import atomic_write, save_png, write_json
 
     os.makedirs(out, exist_ok=True)
     manifold = source.manifold_image()

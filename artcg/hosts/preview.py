@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 from PIL import Image, ImageDraw
+from ..geometry.render import VIEWS, framing_window, head_layer, render
 
 PEAK_SEPARATION = 0.25  # peaks at least this many thumbnail cells apart (cell = grid / k pixels)
 MIN_HEAD = 0.3         # the head fills at least this fraction of a thumbnail's height (long hair is cropped)
@@ -83,7 +84,6 @@ def preview_sheet(source, manifold, uv, likelihood, cards, head, thumb, k, views
     height in pixels) and ``radius_px`` (one scalp radius in pixels).
     """
     from ..model.plots import _font, label_layout, marker_radius, training_label_font
-    from ..geometry.render import VIEWS, framing_window, head_layer, render
 
     c, r = source.scalp_center, source.scalp_radius
     side = manifold.size[0]

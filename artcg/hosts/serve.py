@@ -32,6 +32,12 @@ import numpy as np
 
 from . import activity
 from ..files import InputError, recover_run
+from .experiment import choose_targets, target_image
+from ..runtime.source import Source
+from ..runtime.generator import Generator
+from ..config import resolved, with_overrides
+from ..runtime.decoder import Runtime
+from ..geometry.scalp import reference_head
 
 WEB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "web")
 VENDOR = os.path.join(WEB, "static", "vendor")
@@ -181,9 +187,6 @@ def _experiment(onnx, head, n, seed, config):
     generator with the page's ``config`` and the head)."""
     import io
 
-    from .experiment import choose_targets, target_image
-    from ..runtime.source import Source
-    from ..runtime.generator import Generator
 
     source = Source(onnx)
     targets = choose_targets(source, n, seed)
@@ -232,9 +235,6 @@ class _Site:
     """
 
     def __init__(self, model, host, head=None, experiment=0, seed=0, overrides=None):
-        from ..config import resolved, with_overrides
-        from ..runtime.generator import Generator
-        from ..runtime.decoder import Runtime
 
         # the model first: a missing decoder is the user's error whatever the install
         self.onnx, self.run_dir = resolve_model(model)
@@ -253,7 +253,6 @@ class _Site:
     def _routes(self, head, experiment, seed):
         """Path -> (file on disk or bytes, content type): the page, the model's files, its metadata and
         head as JSON, the experiment's target renders and the vendored front-end."""
-        from ..geometry.scalp import reference_head
 
         onnx, rt, cfg = self.onnx, self.rt, self.generator.config
         png = png_beside(onnx, rt.manifold_image_path(), "manifold image")

@@ -33,6 +33,9 @@ from torch import nn
 from .. import __version__
 from ..files import atomic_write
 from .gp import convex_weights
+from ..config import resolved
+from ..geometry.material import hair_material
+from .plots import manifold_image
 
 OPSET = 18  # >= 17 asked for; 18 is what the torch.export-based exporter emits natively
 # the variance each model kind writes into the graph (likelihood_definition states the one exported)
@@ -262,9 +265,6 @@ def export(model, path, dtype="float32", tolerance=1e-4, manifold_png=True):
     """
     import onnxruntime as ort
 
-    from ..config import resolved
-    from ..geometry.material import hair_material
-    from .plots import manifold_image
 
     path = os.fspath(path)
     stem = os.path.splitext(os.path.basename(path))[0]

@@ -19,6 +19,8 @@ from .gplvm import GPLVM
 from .kernels import make_kernel, scale_variances
 from .manifold import Window
 from .hair_model import HairModel, normalised_data
+from .bgplvm import BayesianGPLVM, inducing_init
+from .kernels import Linear
 
 NOISE_START_MIN = 1e-3  # a start at zero noise (n = q + 1 styles are fitted exactly) is singular
 
@@ -111,8 +113,6 @@ def build_gplvm(train, Y, X, kernel, noise=None, signal=None):
         with torch.no_grad():
             scale_variances(kernel, signal / kernel.double().diag(Xt).mean().item())
     if train["model"] == "bayesian":
-        from .bgplvm import BayesianGPLVM, inducing_init
-        from .kernels import Linear
         m = train["inducing"] if not isinstance(kernel, Linear) else min(train["inducing"], X.shape[1])  # rank <= q
         return BayesianGPLVM(Y, X, kernel, inducing_init(X, m, train["seed"]),
                              X_variance=train["x_variance"], noise=noise, noise_floor=train["noise_floor"],

@@ -25,6 +25,8 @@ from ..config import checked, resolved
 from ..geometry.scalp import Scalp
 from ..geometry.scalp_repair import push_outside
 from .writers import format_of
+from .decoder import Runtime
+from ..geometry.material import hair_material
 
 
 class LikelihoodError(ValueError):
@@ -72,7 +74,6 @@ class Generator:
     @classmethod
     def from_file(cls, path, config=None, head=None, threads=1):
         """The generator of a decoder file (export.py's ``decoder.onnx``), onnxruntime only."""
-        from .decoder import Runtime
 
         return cls(Runtime(path, threads), config, head)
 
@@ -80,7 +81,6 @@ class Generator:
     def material(self):
         """The hair material of the config's ``cards`` table (:class:`artcg.geometry.material.HairMaterial`)."""
         if self._material is None:
-            from ..geometry.material import hair_material
 
             self._material = hair_material(self.config["cards"])
         return self._material

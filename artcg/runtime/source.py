@@ -12,6 +12,7 @@ import numpy as np
 
 from ..config import checked, resolved
 from ..files import InputError
+from .decoder import Runtime
 
 
 class Source:
@@ -31,7 +32,6 @@ class Source:
             self.scalp_center, self.scalp_radius, self.roots = m.scalp_center, m.scalp_radius, m.roots
             self.config, self.manifold = checked(resolved(m.config), f"{path}: the model's config"), m.manifold
         elif os.path.isfile(path) and path.lower().endswith(".onnx"):
-            from .decoder import Runtime
             self.model = None
             self.runtime = rt = Runtime(path)
             self.latent_dim, self.names, self.training_latent = rt.latent_dim, rt.names, rt.training_latent
