@@ -94,7 +94,7 @@ def test_draped_card_is_rooted_where_it_crosses_the_scalp():
         assert polar(s[:1])[0] < 6 and polar(s[-1:])[0] > 95
 
 
-def test_closed_tube_becomes_one_strand_along_its_centre():
+def test_closed_tube_becomes_its_centre_line_and_its_inner_and_outer_side_lines():
     # a ponytail: a 6-vertex ring repeated down the back of the head
     k, n = 6, 12
     ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
@@ -104,8 +104,14 @@ def test_closed_tube_becomes_one_strand_along_its_centre():
     q = np.stack([idx[:-1], idx[1:], np.roll(idx[1:], -1, axis=1), np.roll(idx[:-1], -1, axis=1)], axis=-1).reshape(-1, 4)
     report = LoopReport()
     strands = pivotal_strands(v, q, SCALP, report)
-    assert report.tubes == 1 and len(strands) == 1
+    assert report.tubes == 1 and len(strands) == 3
     assert np.allclose(strands[0], centre, atol=1e-9)  # root (top) first
+    # the side lines: on the ring's polygon (between its apothem and its radius from the centre), straight
+    # across from the centre toward the head centre (inner) and away from it (outer), root first
+    for s, sign in ((strands[1], -1.0), (strands[2], 1.0)):
+        off = s - centre
+        assert np.allclose(off[:, :2], 0.0, atol=1e-9) and (sign * off[:, 2] < 0).all()
+        assert (np.abs(off[:, 2]) >= 0.1 * np.cos(np.pi / k) - 1e-9).all() and (np.abs(off[:, 2]) <= 0.1 + 1e-9).all()
 
 
 def test_hoops_around_the_head_are_not_tubes():

@@ -521,7 +521,7 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
 # bump when extraction changes the strands a mesh gives, so cached default data (synthetic_dataset) is
 # rebuilt: 2 = quad re-matching around broken counts and streamlines spread beside repeated ones;
 # 3 = closed edge loops count half when the flow family is chosen, strands rooted at a tip on the scalp
-EXTRACTION_VERSION = 3
+EXTRACTION_VERSION = 4
 
 
 def save_dataset(path, ds: Dataset):

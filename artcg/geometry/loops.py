@@ -21,7 +21,12 @@ head and closed tubes. So the edge-loop family is chosen by the hair itself:
 * every root under a sheet gets the sheet's *streamline* through the point over
   it (:meth:`HairFlow.streamline`), an iso-parameter line between edge loops;
 * a *closed tube* (a ring cross-section repeated along a length, as in braids
-  and ponytails) becomes one strand along its centre line.
+  and ponytails) becomes three strands: its centre line, and the lines along its
+  surface on its inner and outer sides, toward and away from the head centre
+  (:func:`tube_lines`). A strand's ribbon lies across the hair, tangent to the
+  sphere round the head centre, so a round tube's depth away from the head
+  (what a side view sees of a plait hanging down the back) shows only through
+  lines spread over that depth.
 """
 
 from __future__ import annotations
@@ -58,7 +63,7 @@ class LoopReport:
     strands: int = 0
     flow_lines: int = 0  # maximal edge loops of flow edges
     split_at_root: int = 0  # flow lines cut where they turn (a parting, the crown, a draped card, a folded hem)
-    tubes: int = 0  # closed tubes collapsed to their centre line
+    tubes: int = 0  # closed tubes, each given as its centre line and its inner and outer side lines
     closed_lines: int = 0  # closed flow loops with no root (skipped)
     poles_hit: int = 0  # flow lines stopped at an interior pole
 
@@ -313,6 +318,40 @@ def _tubes(vertices, grid, rings_family_lines, center, along_edge):
     return tubes
 
 
+def tube_lines(vertices, rings, centre, center):
+    """(3, k, 3): a tube's centre line, then the lines along its surface on its inner and outer sides.
+
+    At each ring the *depth* direction is the ring's direction from the head ``center`` with its
+    component along the tube taken out; the side lines pass where the ray from the ring's centroid
+    along minus and plus that direction crosses the ring's polygon, so they lie on the tube's own
+    surface, between its lengthwise edge loops, and follow it through every bend and crossing.
+    """
+    centre = np.asarray(centre, np.float64)
+    k = len(centre)
+    tangent = np.gradient(centre, axis=0) if k > 1 else np.zeros_like(centre)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
+    out = np.repeat(centre[None], 3, axis=0)
+    for j, ring in enumerate(rings):
+        p = vertices[ring] - centre[j]
+        t = tangent[j]
+        depth = (centre[j] - center) - ((centre[j] - center) @ t) * t
+        if np.linalg.norm(depth) <= 1e-12 * max(np.linalg.norm(centre[j] - center), 1e-300):
+            continue  # the tube points at the head centre here: no depth across it
+        depth /= np.linalg.norm(depth)
+        across = np.cross(t, depth)
+        x, y = p @ depth, p @ across  # the ring in the plane across the tube
+        x2, y2 = np.roll(x, -1), np.roll(y, -1)
+        for row, sign in ((1, -1.0), (2, 1.0)):
+            # ring edges the ray (sign * depth, from the centroid) crosses: y changes sign along them
+            crosses = (y * y2 <= 0) & (y != y2)
+            f = np.where(crosses, y / np.where(crosses, y - y2, 1.0), 0.0)
+            at = x + f * (x2 - x)
+            hit = crosses & (sign * at > 0)
+            if hit.any():
+                out[row, j] = centre[j] + at[hit][np.argmax(sign * at[hit])] * depth
+    return out
+
+
 def turning_points(h, tolerance):
     """Indices where a sequence turns: its ends plus every extremum that the sequence reached
     by moving more than ``tolerance`` and left by moving more than ``tolerance`` back (a
@@ -468,7 +507,7 @@ class HairFlow:
         self._over_index = None  # (height, quads near the scalp, their largest size, KD-tree) for over()
         n_v = len(self.vertices)
         self.potential = np.zeros(n_v)
-        self.tubes, self.tube_of = [], np.zeros((0, 2), np.int64)
+        self.tubes, self.tube_of, self.tube_lines = [], np.zeros((0, 2), np.int64), []
         if len(self.quads) == 0:
             return
         self.grid = QuadGrid(self.quads, n_v)
@@ -491,6 +530,8 @@ class HairFlow:
             self.tubes += _tubes(self.vertices, self.grid, rings, scalp.center, along)
         self.tube_of = np.full((len(self.quads), 2), -1)  # (tube, ring) of each quad
         ring_at = {}
+        # each tube's centre line and side lines (inner, outer: :func:`tube_lines`)
+        self.tube_lines = [tube_lines(self.vertices, rings, centre, scalp.center) for rings, centre in self.tubes]
         for k, (rings, _) in enumerate(self.tubes):
             for j, ring in enumerate(rings):
                 for v in ring:
@@ -501,7 +542,7 @@ class HairFlow:
                 self.tube_of[qi] = min(hits)
 
     def pivotal_strands(self, report=None):
-        """Flow lines rooted at their lowest potential, tubes as centre lines; root first.
+        """Flow lines rooted at their lowest potential, tubes as their centre and side lines; root first.
 
         Returns
         -------
@@ -517,7 +558,7 @@ class HairFlow:
         strands = []
         for verts, closed, _ in self.flow_lines:
             if tube_verts and tube_verts.intersection(verts):
-                continue  # replaced by the tube's centre line
+                continue  # replaced by the tube's centre and side lines
             if closed:
                 report.closed_lines += 1
                 continue
@@ -529,8 +570,9 @@ class HairFlow:
             pieces = root_and_split(line, h[line], self.turn)
             report.split_at_root += len(pieces) > 1
             strands.extend(vertices[part] for part in pieces)
-        for _, centre in self.tubes:
-            strands.extend(root_and_split(centre, self.scalp.flow_potential(centre), self.turn))
+        for lines in self.tube_lines:
+            for line in lines:
+                strands.extend(root_and_split(line, self.scalp.flow_potential(line), self.turn))
         report.strands += len(strands)
         return strands
 
@@ -576,11 +618,14 @@ class HairFlow:
         """
         q, v, grid, h = self.quads, self.vertices, self.grid, self.potential
         max_steps = max_steps or len(q) + 1
-        if self.tube_of[quad, 0] >= 0:  # a tube's flow is its centre line, from this ring on
+        if self.tube_of[quad, 0] >= 0:  # a tube's flow: of its lines, the one nearest the point, from this ring on
             k, j = self.tube_of[quad]
-            centre = self.tubes[k][1]
-            hc = self.scalp.flow_potential(centre)
-            rest = centre[j:] if hc[-1] >= hc[0] else centre[:j + 1][::-1]
+            lines = self.tube_lines[k]
+            c = v[q[quad]]
+            at = ((1 - s) * (1 - t)) * c[0] + (s * (1 - t)) * c[1] + (s * t) * c[2] + ((1 - s) * t) * c[3]
+            line = lines[int(np.argmin(np.linalg.norm(lines[:, j] - at, axis=1)))]
+            hc = self.scalp.flow_potential(line)
+            rest = line[j:] if hc[-1] >= hc[0] else line[:j + 1][::-1]
             return rising_part(rest, self.scalp.flow_potential(rest), self.turn)
 
         def point(qi, s_, t_):

@@ -117,7 +117,8 @@ def _grown_back(strands, d_tip, d_start, continues, root_vicinity):
 def _attach_floating(rooted, floating, attach_vicinity, report):
     """Append floating strands to the rooted strand whose tip their nearer end lies within
     ``attach_vicinity`` of (one per tip per pass), pass after pass until nothing more attaches, so
-    chains of segments grow tip by tip. Returns (rooted, the floating strands left); counts
+    chains of segments grow tip by tip. A segment joined by its far end (so turned) that would then run
+    back against the strand's last step is not attached: hair goes on from a tip, it does not double back. Returns (rooted, the floating strands left); counts
     ``report.attached``."""
     while floating and rooted:
         tips = cKDTree(np.array([s[-1] for s in rooted]))
@@ -133,6 +134,9 @@ def _attach_floating(rooted, floating, attach_vicinity, report):
                 continue
             seg = floating[i][::-1] if use_end[i] else floating[i]
             base = rooted[tip[i]]
+            if use_end[i] and (seg[-1] - seg[0]) @ (base[-1] - base[-2]) < 0:
+                keep.append(floating[i])  # turned, it would run back along the hair it joins (a tube's
+                continue                  # side line by its centre line's tip), not on from its tip
             # a cut card shares its cut vertices: don't repeat the join point
             if np.linalg.norm(seg[0] - base[-1]) <= 1e-9 * max(1.0, np.abs(base).max()):
                 seg = seg[1:]
