@@ -312,23 +312,63 @@ def convex_weights(a):
 
 
 OBJECTIVES = ("distance", "density")
+LIKELIHOOD_WEIGHT = 0.1  # lambda of the likelihood prior, lambda * (1 - likelihood); chosen by leave-one-out
+NEAREST_STARTS = 4       # candidate starts: the training styles nearest by the masked distance,
+GRID_STARTS = 5          # midpoints of every pair of them, and a GRID_STARTS^q grid over the training latents
+STARTS = 4               # of those candidates, the best this many are optimised
 
 
-def project(posterior, Y_new, X_train, Y_train, prior=False, starts=3, iters=200, objective="distance",
-            output=None):
+def start_candidates(X_train, train_distance, nearest=NEAREST_STARTS, grid=GRID_STARTS):
+    """(k, q) candidate starts of a projection, deterministic: the ``nearest`` training latents by
+    ``train_distance`` (n,) (nearest first), the midpoints of every pair of them, and a ``grid``^q grid
+    (q <= 3; none above) over the bounding box of the training latents, 10 % wider each side.
+
+    numpy in and out; :func:`artcg.runtime.source._project_onnx` builds the same starts."""
+    X = np.asarray(X_train, np.float64)
+    order = np.argsort(np.asarray(train_distance, np.float64), kind="stable")[:nearest]
+    cand = [X[order]]
+    pairs = [(a, b) for k, a in enumerate(order) for b in order[k + 1:]]
+    if pairs:
+        cand.append(np.array([(X[a] + X[b]) / 2 for a, b in pairs]))
+    q = X.shape[1]
+    if grid > 1 and q <= 3:
+        lo, hi = X.min(0), X.max(0)
+        pad = 0.1 * (hi - lo)
+        axes = [np.linspace(a, b, grid) for a, b in zip(lo - pad, hi + pad)]
+        cand.append(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, q))
+    return np.concatenate(cand)
+
+
+def masked_distance(decoded, target, real, unit=1.0):
+    """(B,) mean squared point distance between ``decoded`` (B, S, ..., c) and ``target`` (S, ..., c)
+    over the entries S whose ``real`` (S,) is true (the roots whose given strand is real), in ``unit``^2;
+    a point is the last axis (c coordinates). torch or numpy, the same expression."""
+    sq = ((decoded - target) ** 2).sum(-1)                      # (B, S, ...) squared point distances
+    sq = sq.reshape(*sq.shape[:2], -1).mean(-1)                 # (B, S) mean over each root's points
+    w = real * 1.0
+    return (sq * w).sum(-1) / max(float(w.sum()), 1.0) / unit ** 2
+
+
+def project(posterior, Y_new, X_train, Y_train, prior=False, starts=STARTS, iters=200, objective="distance",
+            output=None, real=None, unit=1.0, likelihood_weight=None):
     """Latent points of new normalised data.
 
-    ``objective="distance"`` (the default) minimises ``|output(y) - output(mean(x))|^2``:
-    the latent point whose decoded hairstyle is closest to ``y``. ``"density"``
-    minimises the negative log predictive density
-    ``d/2 log(var + noise) + |y - mean|^2 / (2 (var + noise))`` (GPy's
-    ``infer_newX``). With a small noise (``train.noise_max``) the density
-    prefers points where var + noise matches the residual, i.e. far from the
-    data, where the mean falls back to the average style: measured on the 8
-    MakeHuman styles, it decoded left-out styles worse than their nearest
-    training style, which the distance objective cannot do (it starts there).
-    Either adds ``|x|^2 / 2`` with the prior. L-BFGS runs from the ``starts``
-    training points whose data are nearest ``y``; the best optimum is kept.
+    ``objective="distance"`` (the default) minimises what the decoded hair looks like against ``y``:
+    :func:`masked_distance`, the mean squared point distance between ``output(mean(x))`` and
+    ``output(y)`` over the entries whose ``real`` is true (a hair model: the roots whose given strand
+    is real, so roots the mesh does not cover pull nothing), in ``unit``^2, plus the likelihood as a
+    prior, ``likelihood_weight * (1 - likelihood(x))`` (default :data:`LIKELIHOOD_WEIGHT`, chosen by
+    leave-one-out on the MakeHuman styles: benchmarks/loo_projection.py). ``"density"`` minimises
+    the negative log predictive density ``d/2 log(var + noise) + |y - mean|^2 / (2 (var + noise))``
+    (GPy's ``infer_newX``; with a small noise it prefers points far from the data, where the mean
+    falls back to the average style: measured on the 8 MakeHuman styles it decoded left-out styles
+    worse than their nearest training style). Either adds ``|x|^2 / 2`` (over d) with the prior.
+
+    Starts (deterministic, :func:`start_candidates`): the training latents nearest ``y`` by the same
+    masked distance, the midpoints of every pair of them, and a small grid over the training latents;
+    the objective is evaluated at all of them and L-BFGS runs from the best ``starts``; the best
+    optimum is kept. L-BFGS never leaves a start for a worse point, so the result's objective is at
+    most the nearest training style's.
 
     Parameters
     ----------
@@ -336,56 +376,74 @@ def project(posterior, Y_new, X_train, Y_train, prior=False, starts=3, iters=200
     X_train, Y_train : the training latent points (n, q) and normalised data (n, d)
     objective : "distance" or "density"
     output : callable, optional
-        Differentiable map of normalised data (B, d) to what the distance is
-        measured on (B, ...), e.g. world strands of a root-frame model; default: the data itself.
+        Differentiable map of normalised data (B, d) to what the distance is measured on,
+        (B, S, ..., c) with points on the last axis, e.g. world strands (B, S, P, 3); default: the
+        data itself, each value a point of one coordinate.
+    real : (m, S) bool array, optional: the entries of each new item that count (default: all)
+    unit : float, the distance's length unit in output units (e.g. the scalp radius)
 
     Returns
     -------
     (m, q) float64 array of latent points
     """
-    with one_thread_if_small(len(X_train)):
-        return _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output)
-
-
-def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output):
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown projection objective {objective!r}; use one of {', '.join(OBJECTIVES)}")
+    weight = LIKELIHOOD_WEIGHT if likelihood_weight is None else float(likelihood_weight)
+    with one_thread_if_small(len(X_train)):
+        return _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output, real, unit,
+                        weight)
+
+
+def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output, real, unit, weight):
     Y_new = torch.as_tensor(np.asarray(Y_new), dtype=torch.float64)
-    Y_train = torch.as_tensor(np.asarray(Y_train), dtype=torch.float64)
     X_train = torch.as_tensor(np.asarray(X_train), dtype=torch.float64)
     d = Y_new.shape[1]
+    if output is None:
+        def output(f):
+            return f.reshape(*f.shape, 1)
+    with torch.no_grad():
+        train_out = output(posterior.predict(X_train)[0])  # what the training latents decode to
     out = []
-    for y in Y_new:
-        dist = ((Y_train - y) ** 2).sum(1)
+    for k, y in enumerate(Y_new):
         with torch.no_grad():
-            target = y if output is None else output(y[None])[0]
+            target = output(y[None])[0]
+        mask = torch.ones(target.shape[0], dtype=torch.bool) if real is None else \
+            torch.as_tensor(np.asarray(real[k], bool))
+
+        def loss(x):  # (B, q) -> (B,)
+            mean, var = posterior.predict(x)
+            if objective == "distance":
+                value = masked_distance(output(mean), target, mask, unit)
+                if weight:
+                    value = value + weight * (1.0 - posterior.likelihood(x, var))
+            else:
+                s2 = var + posterior.noise
+                value = 0.5 * torch.log(s2) + 0.5 * ((y - mean) ** 2).sum(-1) / (d * s2)
+            if prior:
+                value = value + 0.5 * (x ** 2).sum(-1) / d
+            return value
+
+        with torch.no_grad():
+            cand = torch.from_numpy(start_candidates(X_train.numpy(), masked_distance(
+                train_out, target, mask, unit).numpy()))
+            first = loss(cand)
         best, best_x = math.inf, None
-        for i in torch.argsort(dist)[:starts]:
-            x = X_train[i].clone().reshape(1, -1).requires_grad_(True)
+        for i in torch.argsort(first, stable=True)[:starts]:
+            x = cand[i].clone().reshape(1, -1).requires_grad_(True)
             opt = torch.optim.LBFGS([x], lr=1.0, max_iter=iters, tolerance_grad=1e-9, tolerance_change=1e-12,
                                     line_search_fn="strong_wolfe")
 
-            def loss():
-                mean, var = posterior.predict(x)
-                if objective == "distance":  # a Gaussian of fixed variance (the noise): the prior keeps its weight
-                    decoded = mean[0] if output is None else output(mean)[0]
-                    value = 0.5 * ((target - decoded) ** 2).sum() * (d / target.numel()) / posterior.noise
-                else:
-                    s2 = var[0] + posterior.noise
-                    value = 0.5 * d * torch.log(s2) + 0.5 * ((y - mean[0]) ** 2).sum() / s2
-                if prior:
-                    value = value + 0.5 * (x ** 2).sum()
-                return value / d
-
             def closure():
                 opt.zero_grad()
-                value = loss()
+                value = loss(x).sum()
                 value.backward()
                 return value
 
             opt.step(closure)
             with torch.no_grad():
-                value = loss().item()
+                value = loss(x).item()
+            if not value < first[i].item():  # no better than where it started (or non-finite)
+                value, x = first[i].item(), cand[i].reshape(1, -1)
             if value < best:
                 best, best_x = value, x.detach().clone()
         out.append(best_x[0])

@@ -37,7 +37,7 @@ import torch
 from .. import __version__
 from ..config import checked, config_json, resolved
 from ..files import InputError, atomic_savez, read_npz, recover_run, write_json
-from .gp import GPLVMError, LatentGP, Posterior, project
+from .gp import STARTS, GPLVMError, LatentGP, Posterior, project
 from .gplvm import GPLVM
 from .kernels import Sum, make_kernel
 from .manifold import Window
@@ -66,6 +66,12 @@ def prior_mean(strands, rep, kind="data", scalp_lift=0.05):
         lifted = rep.roots + scalp_lift * rep.radius * normal
         return rep.encode(np.repeat(lifted[:, None, :], P, axis=1)[None])[0]
     raise ValueError(f"unknown prior mean {kind!r}; use 'data' or 'scalp'")
+
+
+def real_roots(strands, radius):
+    """(m, S) bool: the roots whose strand (m, S, P, 3) is real, of length > 0 (what projection matches);
+    below 1e-9 scalp radii counts as 0, as in artcg.extraction.fidelity.real_mask (float rounding)."""
+    return np.linalg.norm(np.diff(np.asarray(strands, np.float64), axis=-2), axis=-1).sum(-1) > 1e-9 * radius
 
 
 @dataclass
@@ -157,16 +163,24 @@ class HairModel:
         """(n, S, P, 3) the training hairstyles, mesh units, rebuilt from the normalised data."""
         return self.representation.decode(self.mean + self.scale * self.gplvm.Y.numpy())
 
-    def project(self, strands, starts=3):
-        """Latent points (m, q) and normalised likelihoods (m,) of new hairstyles (m, S, P, 3)."""
+    def project(self, strands, starts=None, likelihood_weight=None):
+        """Latent points (m, q) and normalised likelihoods (m,) of new hairstyles (m, S, P, 3).
+
+        :func:`artcg.model.gp.project`'s distance objective on world strands: the mean squared point
+        distance (scalp radii) between the decoded and the given strands over the roots whose given
+        strand is real (length > 0; a collapsed root is one the mesh does not cover, or one its
+        extraction missed), plus ``likelihood_weight * (1 - likelihood)``.
+        """
         Y = self.normalise(strands)
         mean = torch.from_numpy(self.mean)
+        real = real_roots(np.asarray(strands, np.float64).reshape(len(Y), *self.shape, 3), self.scalp_radius)
 
-        def world(f):  # distances in mesh units / scale, whatever the representation
+        def world(f):  # world strands in mesh units / scale, whatever the representation
             return self._features_to_strands(mean + self.scale * f) / self.scale
 
-        latent = project(self.posterior, Y, self.X, self.gplvm.Y.numpy(), prior=self.gplvm.prior, starts=starts,
-                         output=world)
+        latent = project(self.posterior, Y, self.X, self.gplvm.Y.numpy(), prior=self.gplvm.prior,
+                         starts=STARTS if starts is None else starts, output=world, real=real,
+                         unit=self.scalp_radius / self.scale, likelihood_weight=likelihood_weight)
         return latent, self.predict(latent)[2]
 
     def hyperparameters(self):

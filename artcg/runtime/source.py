@@ -82,21 +82,62 @@ class Source:
         return _project_onnx(self, strands)
 
 
-def _project_onnx(source, strands, starts=3):
-    """Projection with onnxruntime alone: Nelder-Mead on the distance objective of
-    :func:`artcg.model.gp.project`, the mean square difference between y and the decoded
-    strands, from the nearest training points' latents."""
+# the projection's constants, the same as artcg.model.gp's (tests/test_projection.py holds them equal)
+LIKELIHOOD_WEIGHT, NEAREST_STARTS, GRID_STARTS, STARTS = 0.1, 4, 5, 4
+
+
+def _project_onnx(source, strands, starts=None, likelihood_weight=None):
+    """Projection with onnxruntime alone, on the objective of :func:`artcg.model.gp.project`: the mean
+    squared point distance (scalp radii) between the decoded and the given strands over the roots whose
+    given strand is real, plus ``likelihood_weight * (1 - likelihood)``; the same deterministic starts
+    (the training latents nearest by that distance, midpoints of their pairs, a small grid over the
+    training latents), evaluated at once, then Nelder-Mead from the best ``starts``."""
     from scipy.optimize import minimize
 
-    train = source.decode(source.training_latent)[0].reshape(len(source.training_latent), -1)
+    starts = STARTS if starts is None else starts
+    weight = LIKELIHOOD_WEIGHT if likelihood_weight is None else float(likelihood_weight)
+    X = np.asarray(source.training_latent, np.float64)
+    train = source.decode(X)[0]
+    r = float(source.scalp_radius)
     out = []
-    for y in strands.reshape(len(strands), -1):
-        def nlp(z):
-            return ((y - source.decode(z[None])[0][0].ravel()) ** 2).mean()
-        order = np.argsort(((train - y) ** 2).sum(1))[:starts]
-        best = min((minimize(nlp, source.training_latent[i], method="Nelder-Mead",
-                             options={"xatol": 1e-4, "fatol": 1e-9, "maxiter": 400 * source.latent_dim})
-                    for i in order), key=lambda r: r.fun)
-        out.append(best.x)
+    for y in np.asarray(strands, np.float64):
+        real = np.linalg.norm(np.diff(y, axis=-2), axis=-1).sum(-1) > 1e-9 * r
+
+        def dist(decoded):  # (B, S, P, 3) -> (B,), as artcg.model.gp.masked_distance
+            sq = ((decoded - y) ** 2).sum(-1).mean(-1)
+            return (sq * real).sum(-1) / max(int(real.sum()), 1) / r ** 2
+
+        def objective(z):  # (B, q) -> (B,)
+            decoded, _, lik = source.decode(np.atleast_2d(z))[:3]
+            return dist(decoded) + weight * (1.0 - lik)
+
+        cand = _start_candidates(X, dist(train))
+        first = objective(cand)
+        best_x, best = None, np.inf
+        for i in np.argsort(first, kind="stable")[:starts]:
+            res = minimize(lambda z: float(objective(z)[0]), cand[i], method="Nelder-Mead",
+                           options={"xatol": 1e-4, "fatol": 1e-9, "maxiter": 400 * source.latent_dim})
+            x, value = (res.x, float(res.fun)) if res.fun < first[i] else (cand[i], float(first[i]))
+            if value < best:
+                best_x, best = x, value
+        out.append(best_x)
     latent = np.array(out)
     return latent, source.decode(latent)[2]
+
+
+def _start_candidates(X, train_distance, nearest=NEAREST_STARTS, grid=GRID_STARTS):
+    """artcg.model.gp.start_candidates, numpy only: the ``nearest`` training latents by ``train_distance``,
+    the midpoints of every pair of them, a ``grid``^q grid (q <= 3) over the training latents' box, 10 %
+    wider each side."""
+    order = np.argsort(np.asarray(train_distance, np.float64), kind="stable")[:nearest]
+    cand = [X[order]]
+    pairs = [(a, b) for k, a in enumerate(order) for b in order[k + 1:]]
+    if pairs:
+        cand.append(np.array([(X[a] + X[b]) / 2 for a, b in pairs]))
+    q = X.shape[1]
+    if grid > 1 and q <= 3:
+        lo, hi = X.min(0), X.max(0)
+        pad = 0.1 * (hi - lo)
+        axes = [np.linspace(a, b, grid) for a, b in zip(lo - pad, hi + pad)]
+        cand.append(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, q))
+    return np.concatenate(cand)
