@@ -624,13 +624,18 @@ def _tubes(mesh, style, cuts, center, radius, braid=False):
         if not braid:
             _tube(mesh, c, r, M, cuts, hint)
             continue
-        t, u, v = _frames(c, hint)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
-        for strand in range(3):
-            q = 2 * np.pi * (arc / (style["braid_wavelength"] * r0) + strand / 3)
-            cs = c + across * np.sin(q)[:, None] * u + deep * np.sin(2 * q)[:, None] * v
-            _tube(mesh, cs, r, M, cuts, hint)
+        _three_strands(mesh, c, hint, r, M, cuts, across, deep, style["braid_wavelength"] * r0)
     return {"tube_rings": n}
+
+
+def _three_strands(mesh, axis, hint, r, M, cuts, across, deep, wavelength):
+    """Three tubes of radius r woven round ``axis`` (k, 3): a plait. Each strand swings ``across`` the
+    axis and ``deep`` along it, a third of a ``wavelength`` (arc length) apart, so they cross in turn."""
+    _, u, v = _frames(axis, hint)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(axis, axis=0), axis=1))])
+    for strand in range(3):
+        q = 2 * np.pi * (arc / wavelength + strand / 3)
+        _tube(mesh, axis + across * np.sin(q)[:, None] * u + deep * np.sin(2 * q)[:, None] * v, r, M, cuts, hint)
 
 
 # ---------------------------------------------------------------- plaits
@@ -747,12 +752,7 @@ def _plait(mesh, style, cuts, center, radius):
     mesh.add_truth((grid[:, j] for j in range(grid.shape[1])), "plait_cap")
     # the three strands
     hint = np.cross(up, g)  # across the back of the head
-    _, uu, vv = _frames(axis, hint)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(axis, axis=0), axis=1))])
-    for strand in range(3):
-        ph = 2 * np.pi * (arc / (style["braid_wavelength"] * r0) + strand / 3)
-        cs = axis + across * np.sin(ph)[:, None] * uu + deep * np.sin(2 * ph)[:, None] * vv
-        _tube(mesh, cs, r, M, cuts, hint)
+    _three_strands(mesh, axis, hint, r, M, cuts, across, deep, style["braid_wavelength"] * r0)
     return {"tube_rings": n, "tie": g.tolist(), "tie_angle": float(np.degrees(alpha_tie))}
 
 
