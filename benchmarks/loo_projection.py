@@ -146,6 +146,8 @@ def main(argv=None):
             return silhouette_iou(it["mesh"], reference_ribbons(x, scalp.center, r, DECODED_REAL),
                                   it["windows"])["mean"]
         inn = iou(sn[0])
+        # the oracle: the best reconstruction of any training style, picked by looking at the answer
+        oracle = max(iou(decode_repaired(generator, x)[0][0]) for x in source.training_latent)
         group = groups[style]
         for variant, w in variants:
             def project(x):
@@ -162,19 +164,19 @@ def main(argv=None):
             loo = [point_distance(dec[k], strands[i], r) for k, i in enumerate(group)]
             near = [min(point_distance(strands[i], t, r) for t in train) for i in group]
             results[variant].append((style, source.names[j], ip, inn, float(lik[0]),
-                                     point_distance(s[0], it["strands"], r), dist[j], loo, near))
+                                     point_distance(s[0], it["strands"], r), dist[j], loo, near, oracle))
             print(f"  {style} {variant}: {ip:.3f} vs {inn:.3f} ({time.perf_counter() - t_start:.0f} s)", flush=True)
     for variant, rows in results.items():
         print(f"\n{variant}{' (onnx)' if args.onnx else ''}")
         print(f"{'style':12s} {'nearest':>16s} {'IoU proj':>8s} {'IoU near':>8s} {'lik':>5s} "
-              f"{'dist proj':>9s} {'dist near':>9s}  result")
-        for style, near, ip, inn, lik, dp, dn, _, _ in rows:
-            print(f"{style:12s} {near:>16s} {ip:8.3f} {inn:8.3f} {lik:5.2f} {dp:9.3f} {dn:9.3f}  "
+              f"{'dist proj':>9s} {'dist near':>9s} {'oracle':>6s}  result")
+        for style, near, ip, inn, lik, dp, dn, _, _, orc in rows:
+            print(f"{style:12s} {near:>16s} {ip:8.3f} {inn:8.3f} {lik:5.2f} {dp:9.3f} {dn:9.3f} {orc:6.3f}  "
                   f"{'win' if ip > inn else 'lose'}")
         wins = sum(ip > inn for _, _, ip, inn, *_ in rows)
         print(f"loo_projection: {variant.replace(' ', '_')} wins={wins}/{len(rows)} "
               f"iou_projection_mean={np.mean([x[2] for x in rows]):.3f} "
-              f"iou_nearest_mean={np.mean([x[3] for x in rows]):.3f} "
+              f"iou_nearest_mean={np.mean([x[3] for x in rows]):.3f} iou_oracle_mean={np.mean([x[9] for x in rows]):.3f} "
               f"loo_radii={np.mean([e for x in rows for e in x[7]]):.4f} "
               f"nearest_radii={np.mean([e for x in rows for e in x[8]]):.4f} "
               f"seconds={time.perf_counter() - t_start:.0f}", flush=True)

@@ -312,7 +312,7 @@ def convex_weights(a):
 
 
 OBJECTIVES = ("distance", "density")
-LIKELIHOOD_WEIGHT = 0.1  # lambda of the likelihood prior, lambda * (1 - likelihood); chosen by leave-one-out
+LIKELIHOOD_WEIGHT = 1.0  # lambda of the likelihood prior, lambda * (1 - likelihood); chosen by leave-one-out (0-3)
 NEAREST_STARTS = 4       # candidate starts: the training styles nearest by the masked distance,
 GRID_STARTS = 5          # midpoints of every pair of them, and a GRID_STARTS^q grid over the training latents
 STARTS = 4               # of those candidates, the best this many are optimised

@@ -83,7 +83,7 @@ class Source:
 
 
 # the projection's constants, the same as artcg.model.gp's (tests/test_projection.py holds them equal)
-LIKELIHOOD_WEIGHT, NEAREST_STARTS, GRID_STARTS, STARTS = 0.1, 4, 5, 4
+LIKELIHOOD_WEIGHT, NEAREST_STARTS, GRID_STARTS, STARTS = 1.0, 4, 5, 4
 
 
 def _project_onnx(source, strands, starts=None, likelihood_weight=None):
