@@ -2,6 +2,7 @@
 run's own files, and what an interrupted train.py left behind is cleaned up or restored."""
 
 import os
+import shutil
 
 import pytest
 
@@ -20,10 +21,19 @@ def data(tmp_path_factory):
     return synthetic_set(tmp_path_factory, 6, 2, load_config(SMALL))[1]  # small_decoder(.., 6, 2)'s data
 
 
-@pytest.fixture()
-def run(data, tmp_path):
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def trained(data, tmp_path_factory):
+    """One train.py run for the module."""
+    out = tmp_path_factory.mktemp("trained") / "run"
     assert train.main(["--data", data, "--out", str(out), *FAST]) == 0
+    return out
+
+
+@pytest.fixture()
+def run(trained, tmp_path):
+    """A run directory as train.py leaves it: each test's own copy of the module's run, at tmp_path / "run"."""
+    out = tmp_path / "run"
+    shutil.copytree(trained, out)
     return out
 
 

@@ -73,7 +73,7 @@ def _tube_strands_along(strands, truth):
     return float(np.mean(ok)) if ok else 1.0
 
 
-@pytest.mark.parametrize("kind", ["plain", pytest.param("tri", marks=pytest.mark.slow), "split"])
+@pytest.mark.parametrize("kind", ["plain", *(pytest.param(k, marks=pytest.mark.slow) for k in ("tri", "split"))])
 def test_every_construction_follows_its_ground_truth(construction_sets, kind):
     """Strands lie within 0.01 r of the truth flow (a tube's: its centre line, or its wall where its side
     lines run) and >= 99 % of their segments run the truth's way, root -> tip, for every construction.

@@ -23,6 +23,8 @@ from artcg.model.hair_model import load_model
 from artcg.runtime.decoder import Runtime
 
 SEEDS = (1, 2, 3, 4, 5)
+# the fit retrained under each seed's perturbation: the first seed in the default run, the rest heavy (slow)
+FIT_SEEDS = [SEEDS[0], *(pytest.param(s, marks=pytest.mark.slow) for s in SEEDS[1:])]
 
 
 @pytest.fixture(scope="module", params=MODELS)
@@ -134,7 +136,7 @@ def test_retrained_fit_matches_golden(retrained, golden, kind):
     assert ok, f"the retrained {kind} fit drifted from the golden: {err}"
 
 
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", FIT_SEEDS)
 def test_goldens_pass_under_another_machines_rounding(cache, golden, kind, seed):
     model = golden_model(cache, kind, perturb=seed)
     err, ok = compare_fit(model, golden, kind)
