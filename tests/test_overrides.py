@@ -92,7 +92,13 @@ def test_artcg_generate_takes_set_and_its_alias_is_the_same(run, tmp_path):
 
 
 def test_artcg_serve_takes_set(run):
-    from artcg.hosts.serve import make_server
+    import os
+
+    from artcg.hosts.serve import VENDOR, make_server
+
+    if not os.path.isfile(os.path.join(VENDOR, "ort-wasm-simd-threaded.wasm")):
+        pytest.skip(f"front-end files not vendored in {VENDOR}: bash .ci/extras "
+                    "(or npm ci --prefix web && npm run --prefix web vendor)")
 
     ap_args = cli.build_parser().parse_args(["serve", str(run), "--port", "0", "--set", "cards.width=0.1"])
     server = make_server(ap_args.model, "127.0.0.1", 0, overrides=cli.overrides(ap_args))
