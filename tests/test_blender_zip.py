@@ -218,7 +218,11 @@ def check(result, out, decoder):
     cfg = resolved(rt.meta["config"])
     load = result["load_decoder"]
     assert load["op"] == ["FINISHED"] and f"{len(rt.names)} styles" in load["status"]
-    assert load["deps"] and all(v == f"{PKG}._artcg.{k}" for k, v in load["deps"].items()), load["deps"]
+    # _deps' names, each the bundled copy of the checkout's module of that name (sub-packages kept)
+    bundled = {"config": "config", "files": "files", "cards": "geometry.cards", "activity": "hosts.activity",
+               "experiment": "hosts.experiment", "runtime": "runtime.decoder", "generator": "runtime.generator",
+               "generate": "runtime.source"}
+    assert load["deps"] == {k: f"{PKG}._artcg.{m}" for k, m in bundled.items()}, load["deps"]
     width, tip, profile, margin = load["settings_on_load"]
     assert width == pytest.approx(cfg["cards"]["width"]) and tip == pytest.approx(cfg["cards"]["tip"])
     assert profile == cfg["cards"]["profile"] and margin == pytest.approx(cfg["generate"]["margin"])
@@ -300,8 +304,7 @@ def without(zpath, module, target):
 @pytest.mark.parametrize("module, step", [
     ("config", "load_decoder"),   # named in _deps: the add-on's first use fails
     ("manifold", "load_decoder"),  # imported by runtime at top level, not named in _deps
-    ("material", "select"),       # imported by config inside a function: reached when Select latent's
-                                  # generator checks its config
+    ("material", "load_decoder"),  # imported by the generator, which _deps loads
 ])
 def test_a_zip_missing_a_module_fails_the_checks_naming_it(zip_setup, tmp_path, module, step):
     exe, zpath, decoder = zip_setup
@@ -311,5 +314,7 @@ def test_a_zip_missing_a_module_fails_the_checks_naming_it(zip_setup, tmp_path, 
         check(result, out, decoder)
     msg = str(err.value)
     # the add-on's own report to the user, naming the module the zip lacks
-    assert f"artcg: No module named '{PKG}._artcg.{dotted}'" in msg, msg[-2000:]
+    named = (f"artcg: No module named '{PKG}._artcg.{dotted}'" in msg  # a sub-package's module, or a top one:
+             or f"artcg: cannot import name '{dotted}' from '{PKG}._artcg'" in msg)
+    assert named, msg[-2000:]
     assert result["failed"] == step and result["steps"][0] == "install"
