@@ -21,6 +21,15 @@ hyperparameters (pip install -e ".[bench]").
 
 Last line: ``decode: single_us=<a> batch_per_s=<b> speedup_vs_gpy=<c>`` with c =
 GPy's single-latent predict time / ours.
+
+    python benchmarks/decode.py --compare A.onnx B.onnx [...] [--processes 9]
+
+Side by side instead: the given decoders (e.g. one model exported by two versions of the code)
+timed in turn, A B A B ..., each time in a fresh host process, so they share the machine's
+drift; the same latents (uniform over the first decoder's training latents) for all. Prints
+each decoder's medians over processes, its fastest process (least disturbed by other work),
+and both ratios to A; last line ``decode-compare: A_us=<a> B_us=<b> ... B_ratio=<b/a>
+B_ratio_fastest=<...> ...`` (single-latent Runtime.decode).
 """
 
 import argparse
@@ -104,6 +113,37 @@ def gpy_model(model):
     return m
 
 
+def compare(args):
+    """--compare: each decoder in turn in fresh host processes, ``args.processes`` rounds."""
+    paths = [os.path.abspath(p) for p in args.compare]
+    for p in paths:
+        if not os.path.isfile(p):
+            sys.exit(f"error: no decoder at {p}")
+    X = Runtime(paths[0]).training_latent
+    lo, hi = json.dumps(X.min(0).tolist()), json.dumps(X.max(0).tolist())
+    runs = {p: [] for p in paths}
+    for _ in range(args.processes):
+        for p in paths:  # alternating, so every decoder sees the same drift of this shared machine
+            child = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--batch", str(args.batch),
+                                    "--host", p, lo, hi], capture_output=True, text=True, check=True)
+            runs[p].append(json.loads(child.stdout.strip().splitlines()[-1]))
+    med = {p: {k: statistics.median(x[k] for x in runs[p]) for k in runs[p][0]} for p in paths}
+    # the fastest process: the figure least disturbed by other work on a shared machine
+    best = {p: min(x["single_rt"] for x in runs[p]) for p in paths}
+    first, a = med[paths[0]], paths[0]
+    print(f"{'decoder':<44} {'single, us':>11} {'fastest':>8} {'bare run, us':>13} {'batch, latents/s':>17} "
+          f"{'ratio':>6} {'fastest':>8}")
+    for p in paths:
+        m = med[p]
+        print(f"{p[-44:]:<44} {m['single_rt'] * 1e6:>11.1f} {best[p] * 1e6:>8.1f} {m['single_run'] * 1e6:>13.1f} "
+              f"{m['batch_rt']:>17,.0f} {m['single_rt'] / first['single_rt']:>6.3f} {best[p] / best[a]:>8.3f}")
+        print(f"{'':<44} per process: " + ", ".join(f"{x['single_rt'] * 1e6:.1f}" for x in runs[p]))
+    names = [chr(ord("A") + i) for i in range(len(paths))]
+    print("decode-compare: " + " ".join(f"{n}_us={med[p]['single_rt'] * 1e6:.1f}" for n, p in zip(names, paths)) + " "
+          + " ".join(f"{n}_ratio={med[p]['single_rt'] / first['single_rt']:.3f} "
+                     f"{n}_ratio_fastest={best[p] / best[a]:.3f}" for n, p in zip(names[1:], paths[1:])))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--calls", type=int, default=2000)
@@ -111,7 +151,10 @@ def main():
     ap.add_argument("--processes", type=int, default=5, help="fresh host processes; the median is reported")
     ap.add_argument("--host", nargs=3, metavar=("ONNX", "LO", "HI"), help=argparse.SUPPRESS)
     ap.add_argument("--prepare", nargs=2, metavar=("DIR", "REPRESENTATION"), help=argparse.SUPPRESS)
+    ap.add_argument("--compare", nargs="+", metavar="ONNX", help="time these decoders side by side instead")
     args = ap.parse_args()
+    if args.compare:
+        return compare(args)
     if args.host:  # child process 2: the host's view, no torch imported
         path, lo, hi = args.host[0], json.loads(args.host[1]), json.loads(args.host[2])
         print(json.dumps(host_timings(path, args.calls, args.batch, np.array(lo), np.array(hi))))
