@@ -151,7 +151,9 @@ def test_projection_places_training_styles_near_their_latent_points(small_set):
     at_x = model.predict(model.X[:3])[0]
     err_proj = np.linalg.norm(decoded - ds.strands[:3], axis=-1).mean()
     err_x = np.linalg.norm(at_x - ds.strands[:3], axis=-1).mean()
-    assert err_proj <= err_x * 1.1
+    # at most 0.001 scalp radii (far below what shows) beyond the style's own reconstruction error: the
+    # objective weighs the likelihood and skips collapsed roots, so it may settle a hair's breadth away
+    assert err_proj <= err_x + 1e-3 * ds.scalp_radius, (err_proj, err_x)
     assert ((lik > 0) & (lik <= 1)).all()
 
 
