@@ -211,6 +211,7 @@ class FeatureDecoder(torch.nn.Module):
             self.register_buffer("rise_max", torch.as_tensor(rep.rise_max, dtype=dtype))
             self.register_buffer("rise_limit", torch.as_tensor(rep.rise_max + slack, dtype=dtype))
             self.register_buffer("length_limit", torch.as_tensor(rep.length_max + slack, dtype=dtype))
+            self.register_buffer("up", torch.tensor([0.0, 1.0, 0.0], dtype=dtype).reshape(1, 1, 3, 1))
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
@@ -253,16 +254,19 @@ class FeatureDecoder(torch.nn.Module):
 
     def finish_parts(self, *parts, plausibility=False):
         """:meth:`finish` of a lifted vector given as its :meth:`lifted_parts`, each (B, length)."""
-        free = self._unbounded(*parts)
-        strands = self.bound(free)
-        return (strands, self.plausible_share(free)) if plausibility else strands
-
-    def _unbounded(self, *parts):
         B = parts[0].shape[0]
         if self.kind == "world":
-            return parts[0].reshape(B, self.S, -1, 3)
-        S, P = self.S, self.P
-        start, t, lengths = parts
+            points = parts[0].reshape(B, self.S, -1, 3).permute(0, 2, 3, 1)                # (B, P, 3, S)
+            lengths = None
+        else:
+            points, lengths = self._points(*parts)
+        points, share = self._held(points, lengths, plausibility)
+        strands = points.permute(0, 3, 1, 2)                                                 # (B, S, P, 3)
+        return (strands, share) if plausibility else strands
+
+    def _points(self, start, t, lengths):
+        """Root-frame parts -> points (B, P, 3, S) and segment lengths (B, P-1, 1, S), point-major."""
+        B, S, P = start.shape[0], self.S, self.P
         start = start.reshape(B, 1, 3, S)
         t = t.reshape(B, P - 1, 3, S)                                        # log map, world components
         lengths = torch.relu(lengths).reshape(B, P - 1, 1, S)
@@ -271,36 +275,43 @@ class FeatureDecoder(torch.nn.Module):
         theta = torch.sqrt((t * t).sum(2, keepdim=True).clamp_min(1e-12))
         # exp map at the typical direction d: u = t / theta * sin theta + d cos theta
         seg = t * (torch.sin(theta) / theta * lengths) + (torch.cos(theta) * lengths) * self.typical
-        points = torch.cumsum(torch.cat([start, seg], dim=1), dim=1)                       # (B, P, 3, S)
-        return points.permute(0, 3, 1, 2)                                                    # (B, S, P, 3)
+        return torch.cumsum(torch.cat([start, seg], dim=1), dim=1), lengths
+
+    def _held(self, points, lengths=None, plausibility=False):
+        """Points (B, P, 3, S) held to the roots' bounds, and the share of real strands that were within
+        them (``plausibility``; else None). A strand rising above its root (its first point) higher than
+        the root's ``rise_max`` is squeezed vertically: every height above the root scaled by
+        rise_max / rise, so it keeps its shape and reaches exactly as high as the training strands around
+        it (continuous in the input; strands within the bound are unchanged). Plausible: no longer than
+        the longest training strand of the root's neighbourhood and rising no higher than the highest,
+        by more than :data:`OVERSHOOT` scalp radii (../shared/fidelity.md). Point-major, so the graph
+        works on whole (P, S) planes: no slicing or concatenating along the last axis of 3."""
+        if not self.bounded:
+            return points, torch.ones(points.shape[0], dtype=points.dtype) if plausibility else None
+        y = points[:, :, 1]                                                                  # (B, P, S)
+        above = torch.relu(y - y[:, :1])
+        rise = above.amax(1)                                                                 # (B, S)
+        share = None
+        if plausibility:
+            if lengths is None:
+                seg = points[:, 1:] - points[:, :-1]
+                length = torch.sqrt((seg * seg).sum(2)).sum(1)                              # (B, S)
+            else:
+                length = lengths.sum((1, 2))
+            real = (length > 0).to(points.dtype)
+            over = ((length > self.length_limit) | (rise > self.rise_limit)).to(points.dtype) * real
+            share = 1.0 - over.sum(-1) / real.sum(-1).clamp_min(1.0)
+        keep = torch.clamp(self.rise_max / rise.clamp_min(1e-30), max=1.0)                 # (B, S)
+        return points - self.up * ((1.0 - keep)[:, None] * above)[:, :, None], share
 
     def plausible_share(self, strands):
-        """(B,) the share of real strands (length > 0) of strands (B, S, P, 3) that do not overshoot:
-        no longer than the longest training strand of their root's neighbourhood, and rising no
-        higher than the highest, by more than :data:`OVERSHOOT` scalp radii (the definition of
-        ../shared/fidelity.md). 1 for a model without bounds."""
-        if not self.bounded:
-            return torch.ones(strands.shape[0], dtype=strands.dtype)
-        seg = strands[..., 1:, :] - strands[..., :-1, :]
-        length = torch.sqrt((seg * seg).sum(-1)).sum(-1)                                    # (B, S)
-        y = strands[..., 1]
-        rise = (y - y[..., :1]).amax(-1)                                                     # (B, S)
-        real = (length > 0).to(strands.dtype)
-        over = ((length > self.length_limit) | (rise > self.rise_limit)).to(strands.dtype) * real
-        return 1.0 - over.sum(-1) / real.sum(-1).clamp_min(1.0)
+        """(B,) the share of real strands (length > 0) of strands (B, S, P, 3) within their roots'
+        bounds (:meth:`_held`); 1 for a model without bounds."""
+        return self._held(strands.permute(0, 2, 3, 1), plausibility=True)[1]
 
     def bound(self, strands):
-        """Strands (B, S, P, 3) whose rise above their root (first point) exceeds the root's
-        ``rise_max`` squeezed vertically: every height above the root scaled by rise_max / rise, so
-        the strand keeps its shape and reaches exactly as high as the training strands around it
-        (continuous in the input; strands within the bound are unchanged)."""
-        if not self.bounded:
-            return strands
-        y = strands[..., 1]                                                                   # (B, S, P)
-        above = torch.relu(y - y[..., :1])
-        rise = above.amax(-1, keepdim=True)                                                   # (B, S, 1)
-        keep = torch.clamp(self.rise_max[:, None] / rise.clamp_min(1e-30), max=1.0)
-        return torch.cat([strands[..., :1], (y - (1.0 - keep) * above)[..., None], strands[..., 2:]], -1)
+        """Strands (B, S, P, 3) held to their roots' rise bounds (:meth:`_held`)."""
+        return self._held(strands.permute(0, 2, 3, 1))[0].permute(0, 3, 1, 2)
 
     def forward(self, feats):
         return self.finish(self.lift(feats))
