@@ -28,15 +28,16 @@ def masked(model, decoded, given):
 
 
 def test_runtime_uses_the_same_constants_and_starts():
-    from artcg.model import gp
+    from artcg.model import gp, projection
     from artcg.runtime import source
 
-    assert (source.LIKELIHOOD_WEIGHT, source.NEAREST_STARTS, source.GRID_STARTS, source.STARTS) == \
-        (gp.LIKELIHOOD_WEIGHT, gp.NEAREST_STARTS, gp.GRID_STARTS, gp.STARTS)
+    # one implementation (numpy only, so the runtime needs no torch), used by both projections
+    assert source.start_candidates is gp.start_candidates is projection.start_candidates
+    assert source.masked_distance is gp.masked_distance and source.STARTS == gp.STARTS
     X = np.random.default_rng(0).standard_normal((7, 2))
     dist = np.random.default_rng(1).random(7)
-    a, b = gp.start_candidates(X, dist), source._start_candidates(X, dist)
-    assert a.shape == (4 + 6 + 25, 2) and np.array_equal(a, b)
+    a = projection.start_candidates(X, dist)
+    assert a.shape == (4 + 6 + 25, 2)
     assert np.array_equal(a[:4], X[np.argsort(dist)[:4]])  # the nearest first
 
 

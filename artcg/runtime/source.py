@@ -12,6 +12,7 @@ import numpy as np
 
 from ..config import checked, resolved
 from ..files import InputError
+from ..model.projection import LIKELIHOOD_WEIGHT, STARTS, masked_distance, start_candidates
 from .decoder import Runtime
 
 
@@ -82,10 +83,6 @@ class Source:
         return _project_onnx(self, strands)
 
 
-# the projection's constants, the same as artcg.model.gp's (tests/test_projection.py holds them equal)
-LIKELIHOOD_WEIGHT, NEAREST_STARTS, GRID_STARTS, STARTS = 1.0, 4, 5, 4
-
-
 def _project_onnx(source, strands, starts=None, likelihood_weight=None):
     """Projection with onnxruntime alone, on the objective of :func:`artcg.model.gp.project`: the mean
     squared point distance (scalp radii) between the decoded and the given strands over the roots whose
@@ -103,15 +100,14 @@ def _project_onnx(source, strands, starts=None, likelihood_weight=None):
     for y in np.asarray(strands, np.float64):
         real = np.linalg.norm(np.diff(y, axis=-2), axis=-1).sum(-1) > 1e-9 * r
 
-        def dist(decoded):  # (B, S, P, 3) -> (B,), as artcg.model.gp.masked_distance
-            sq = ((decoded - y) ** 2).sum(-1).mean(-1)
-            return (sq * real).sum(-1) / max(int(real.sum()), 1) / r ** 2
+        def dist(decoded):  # (B, S, P, 3) -> (B,)
+            return masked_distance(decoded, y, real, r)
 
         def objective(z):  # (B, q) -> (B,)
             decoded, _, lik = source.decode(np.atleast_2d(z))[:3]
             return dist(decoded) + weight * (1.0 - lik)
 
-        cand = _start_candidates(X, dist(train))
+        cand = start_candidates(X, dist(train))
         first = objective(cand)
         best_x, best = None, np.inf
         for i in np.argsort(first, kind="stable")[:starts]:
@@ -123,21 +119,3 @@ def _project_onnx(source, strands, starts=None, likelihood_weight=None):
         out.append(best_x)
     latent = np.array(out)
     return latent, source.decode(latent)[2]
-
-
-def _start_candidates(X, train_distance, nearest=NEAREST_STARTS, grid=GRID_STARTS):
-    """artcg.model.gp.start_candidates, numpy only: the ``nearest`` training latents by ``train_distance``,
-    the midpoints of every pair of them, a ``grid``^q grid (q <= 3) over the training latents' box, 10 %
-    wider each side."""
-    order = np.argsort(np.asarray(train_distance, np.float64), kind="stable")[:nearest]
-    cand = [X[order]]
-    pairs = [(a, b) for k, a in enumerate(order) for b in order[k + 1:]]
-    if pairs:
-        cand.append(np.array([(X[a] + X[b]) / 2 for a, b in pairs]))
-    q = X.shape[1]
-    if grid > 1 and q <= 3:
-        lo, hi = X.min(0), X.max(0)
-        pad = 0.1 * (hi - lo)
-        axes = [np.linspace(a, b, grid) for a, b in zip(lo - pad, hi + pad)]
-        cand.append(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, q))
-    return np.concatenate(cand)
