@@ -101,7 +101,6 @@ FORMATS = {f.suffix: f for f in (
     Format(".npz", "strands", "the repaired strands (S, P, 3) float32, the latent point and its likelihood",
            "numpy; training data and regression checks", _write_strands),
 )}
-CARD_FORMATS = tuple(s for s, f in FORMATS.items() if f.product == "cards")
 
 
 def format_of(path, products=("cards", "strands")):
