@@ -1,0 +1,191 @@
+"""Child strands: more hair interpolated between neighbouring guide strands on the scalp.
+
+The one implementation of child interpolation, shared by every product that needs more strands than
+the model's S guides: strand grooms (USD, Alembic, Blender curves) and child hair cards. numpy only,
+so the runtime layer and the Blender add-on's vendored copy run it.
+
+How a child is made:
+
+1. The guide roots (each strand's first point) are triangulated on the scalp (Delaunay on the sphere,
+   among each root's ``NEIGHBOURS`` nearest: :func:`scalp_triangles`). A triangle is kept only when its three guides have hair (total
+   length at least ``min_length`` scalp radii, the rule of :func:`artcg.geometry.cards.hair_cards`),
+   so no child grows across a bald patch, and a bald root gets no child.
+2. Each child picks a triangle (probability proportional to its area) and a uniform point in it
+   (barycentric weights ``w``, three non-negative numbers that sum to 1). Its root is that point
+   pushed onto the sphere through the guide roots' mean distance from the centre.
+3. Its shape is the weighted blend of the three guides' shapes relative to their roots (point minus
+   root, in mesh units), added to its root.
+4. ``clump`` in [0, 1] pulls each point toward the child's guide (the triangle corner of largest
+   weight) by ``clump * t``, t the root-to-tip parameter (0 at the root, 1 at the tip, by arc length of
+   the blended strand): with ``clump = 1`` every tip lands on its guide's tip and the root stays put.
+
+Seeded by ``seed`` (numpy's default generator): the same guides, count and seed give the same children.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+NEIGHBOURS = 10     # nearest roots a root may share a triangle with (a grid root's 8 around it, and some slack)
+MIN_LENGTH = 0.08   # scalp radii: a shorter guide is "no hair" (config repair.min_length; cards use the same rule)
+
+
+@dataclass
+class Children:
+    """Child strands and where they come from.
+
+    Attributes
+    ----------
+    strands : (N, P, 3) float64, mesh units, root first
+    guide : (N,) int, index (into the S guides) of the guide each child belongs to: the triangle corner
+        of largest weight, the one ``clump`` pulls it toward
+    neighbours : (N, 3) int, the three guides each child is blended from
+    weights : (N, 3) float64, their barycentric weights (non-negative, summing to 1)
+    t : (N, P) float64, root-to-tip parameter of each point (arc-length fraction of the child as returned,
+        0 at the root, 1 at the tip)
+    """
+
+    strands: np.ndarray
+    guide: np.ndarray
+    neighbours: np.ndarray
+    weights: np.ndarray
+    t: np.ndarray
+
+    def __len__(self):
+        return len(self.strands)
+
+
+def has_hair(strands, radius, min_length=MIN_LENGTH):
+    """(S,) bool: the strands (S, P, 3) at least ``min_length`` scalp radii long (``radius`` mesh units)."""
+    s = np.asarray(strands, np.float64)
+    return np.linalg.norm(np.diff(s, axis=1), axis=-1).sum(1) >= min_length * float(radius)
+
+
+def arc_parameter(strands):
+    """(N, P) root-to-tip parameter of strands (N, P, 3): arc-length fraction, 0 at the root, 1 at the tip
+    (a strand with no length: evenly spaced)."""
+    s = np.asarray(strands, np.float64)
+    n, p = s.shape[:2]
+    seg = np.linalg.norm(np.diff(s, axis=1), axis=-1)
+    cum = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+    total = cum[:, -1:]
+    even = np.broadcast_to(np.linspace(0.0, 1.0, p), (n, p))
+    return np.where(total > 0, cum / np.where(total > 0, total, 1.0), even)
+
+
+def scalp_triangles(roots, center, neighbours=NEIGHBOURS):
+    """Delaunay triangles over root points on a sphere, found among each root's nearest roots.
+
+    A candidate is a root with any two of its ``neighbours`` nearest roots. It is kept when no nearby root
+    lies beyond its plane, away from the centre (on a sphere, the empty-circumcircle rule of a Delaunay
+    triangle; the facets of the roots' convex hull), and when no angle exceeds 150 degrees (a sliver along
+    a row of roots at the grid's edge), and when at most one other root lies on its circle. Four roots on
+    one circle, as every cell of the polar x azimuth grid is, keep both diagonals: each cell is covered
+    twice, evenly. Five or more on one circle bound a hole in the grid (the crown inside the first row
+    of roots, the face below the last), which is not filled.
+
+    Parameters
+    ----------
+    roots : (S, 3) float, mesh units, points on (or near) the scalp sphere
+    center : (3,) float, the sphere's centre, mesh units
+    neighbours : int, nearest roots each root may share a triangle with
+
+    Returns
+    -------
+    (T, 3) int, each triangle's root indices, ascending; rows sorted
+    """
+    r = np.asarray(roots, np.float64) - np.asarray(center, np.float64).reshape(3)
+    s = len(r)
+    if s < 3:
+        return np.zeros((0, 3), np.int64)
+    d = r / np.maximum(np.linalg.norm(r, axis=1, keepdims=True), 1e-300)
+    k = min(int(neighbours), s - 1)
+    # nearest by angle between directions; a stable sort, so ties break the same way every time
+    near = np.argsort(-(d @ d.T), axis=1, kind="stable")[:, 1:k + 1]                       # (S, k)
+    j, l = np.triu_indices(k, 1)
+    i = np.repeat(np.arange(s), len(j))
+    tri = np.unique(np.sort(np.stack([i, near[:, j].ravel(), near[:, l].ravel()], 1), axis=1), axis=0)
+    pa, pb, pc = d[tri[:, 0]], d[tri[:, 1]], d[tri[:, 2]]
+    n = np.cross(pb - pa, pc - pa)
+    n *= np.sign(np.einsum("tc,tc->t", n, pa + pb + pc))[:, None]                          # outward
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-12
+    tri, pa, n = tri[ok], pa[ok], n[ok] / norm[ok, None]
+    # nearby roots beyond the plane, and on it (the three corners sit on it, up to rounding)
+    others = np.sort(near[tri].reshape(len(tri), -1), axis=1)                              # (T, 3k)
+    height = np.einsum("tmc,tc->tm", d[others] - pa[:, None], n)
+    beyond = height > 1e-9
+    first = np.concatenate([np.ones((len(tri), 1), bool), others[:, 1:] != others[:, :-1]], axis=1)
+    corner = (others[..., None] == tri[:, None]).any(-1)
+    on = ((np.abs(height) <= 1e-9) & first & ~corner).sum(1)
+    edges = np.linalg.norm(d[tri] - d[np.roll(tri, 1, axis=1)], axis=2)                    # (T, 3)
+    area = 0.5 * norm[ok]
+    circumradius = edges.prod(1) / (4 * area)
+    return tri[~beyond.any(1) & (on <= 1) & (circumradius <= edges.max(1) * (1 + 1e-9))]
+
+
+def child_strands(strands, center, radius, count, seed=0, clump=0.0, min_length=MIN_LENGTH, triangles=None):
+    """``count`` child strands between the guide strands.
+
+    Parameters
+    ----------
+    strands : (S, P, 3) float, the guides, mesh units, root first (as the generator gives them)
+    center : (3,) float, scalp centre, mesh units
+    radius : float, scalp radius, mesh units
+    count : int >= 0, children to make
+    seed : int, seeds where the children grow
+    clump : float in [0, 1], how far each child's points move toward its guide's, ``clump * t`` of the way
+        at root-to-tip parameter t (1: every tip on its guide's tip)
+    min_length : float, scalp radii: shorter guides are bald and neither get nor lend children
+    triangles : (T, 3) int, optional, the triangulation of the guide roots; default
+        :func:`scalp_triangles` of the strands' first points (pass it to reuse it over many calls)
+
+    Returns
+    -------
+    Children; empty (N = 0) when no three neighbouring guides have hair
+    """
+    g = np.asarray(strands, np.float64)
+    if g.ndim != 3 or g.shape[-1] != 3 or g.shape[1] < 2:
+        raise ValueError(f"guide strands must be (S, P >= 2, 3), got {g.shape}")
+    if not np.isfinite(g).all():
+        raise ValueError("guide strands contain NaN or infinite values")
+    count = int(count)
+    if count < 0:
+        raise ValueError(f"child count must be >= 0, got {count}")
+    clump = float(clump)
+    if not 0.0 <= clump <= 1.0:
+        raise ValueError(f"clump must be in [0, 1], got {clump}")
+    c = np.asarray(center, np.float64).reshape(3)
+    p = g.shape[1]
+    tri = scalp_triangles(g[:, 0], c) if triangles is None else np.asarray(triangles, np.int64).reshape(-1, 3)
+    tri = tri[has_hair(g, radius, min_length)[tri].all(1)]
+    roots = g[:, 0]
+    area = 0.5 * np.linalg.norm(np.cross(roots[tri[:, 1]] - roots[tri[:, 0]], roots[tri[:, 2]] - roots[tri[:, 0]]),
+                                axis=1)
+    if count == 0 or len(tri) == 0 or not area.sum() > 0:
+        return Children(np.zeros((0, p, 3)), np.zeros(0, np.int64), np.zeros((0, 3), np.int64),
+                        np.zeros((0, 3)), np.zeros((0, p)))
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tri), size=count, p=area / area.sum())
+    # uniform in a triangle: fold the unit square's upper half back onto the lower one
+    a, b = rng.random(count), rng.random(count)
+    flip = a + b > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    w = np.stack([1 - a - b, a, b], axis=1)                                                # (N, 3)
+    nb = tri[pick]                                                                          # (N, 3)
+    # the root: the weighted point pushed out to the guide roots' weighted distance from the centre
+    rel = roots[nb] - c                                                                     # (N, 3, 3)
+    mix = np.einsum("nk,nkc->nc", w, rel)
+    dist = np.einsum("nk,nk->n", w, np.linalg.norm(rel, axis=2))
+    root = c + mix * (dist / np.maximum(np.linalg.norm(mix, axis=1), 1e-300))[:, None]
+    # the shape: the guides' offsets from their roots, blended
+    shape = g - roots[:, None]                                                              # (S, P, 3)
+    child = root[:, None] + np.einsum("nk,nkpc->npc", w, shape[nb])
+    guide = nb[np.arange(count), np.argmax(w, axis=1)]
+    t = arc_parameter(child)
+    if clump > 0:
+        child += (clump * t)[..., None] * (g[guide] - child)
+        t = arc_parameter(child)
+    return Children(child, guide, nb, w, t)
