@@ -32,6 +32,9 @@ DEFAULTS = {
               "alpha_cutoff": 0.4, "roughness": 0.65},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
     "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0, "min_plausibility": 0.0},
+    # strand grooms: child strands, widths (scalp radii), curve basis, units (artcg/geometry/groom.py)
+    "groom": {"strands": 20000, "width": 0.002, "tip": 0.25, "basis": "catmull_rom", "seed": 0, "clump": 0.0,
+              "meters_per_unit": 1.0, "head": True},
 }
 
 # the tables that define extraction (mesh -> generative input): two datasets are comparable,
@@ -79,7 +82,7 @@ def _check(cfg, source):
     def fail(msg):
         raise ConfigError(f"{source}: {msg}")
 
-    for check in (_check_extraction, _check_train, _check_cards, _check_generate_and_scalp):
+    for check in (_check_extraction, _check_train, _check_cards, _check_generate_and_scalp, _check_groom):
         check(cfg, fail)
 
 
@@ -206,6 +209,29 @@ def _check_generate_and_scalp(cfg, fail):
              f"got {sc['fit_top_fraction']!r}")
 
 
+MAX_CHILD_STRANDS = 2_000_000
+
+
+def _check_groom(cfg, fail):
+    g = cfg["groom"]
+    if not _int(g["strands"], 0, MAX_CHILD_STRANDS):
+        fail(f"groom.strands must be an integer in [0, {MAX_CHILD_STRANDS:,}] (child strands), got {g['strands']!r}")
+    if not _int(g["seed"], 0, 2**63 - 1):
+        fail(f"groom.seed must be a non-negative integer, got {g['seed']!r}")
+    if not _real(g["width"], hi=1.0) or not g["width"] > 0:
+        fail(f"groom.width must be a number in (0, 1] (strand diameter, scalp radii), got {g['width']!r}")
+    for key in ("tip", "clump"):
+        if not _real(g[key], hi=1.0):
+            fail(f"groom.{key} must be a number in [0, 1], got {g[key]!r}")
+    if g["basis"] not in ("catmull_rom", "linear"):
+        fail(f"groom.basis must be 'catmull_rom' (cubic through the points) or 'linear', got {g['basis']!r}")
+    if not _real(g["meters_per_unit"]) or not g["meters_per_unit"] > 0:
+        fail(f"groom.meters_per_unit must be a positive number (metres in one mesh unit), "
+             f"got {g['meters_per_unit']!r}")
+    if not isinstance(g["head"], bool):
+        fail(f"groom.head must be true or false, got {g['head']!r}")
+
+
 def resolved(config):
     """A model's stored config completed with today's defaults (older runs lack newer tables and keys)."""
     cfg = copy.deepcopy(DEFAULTS)
@@ -307,7 +333,7 @@ ALIASES = {
 }
 # what a trained model's users may change: how hair is drawn and generated (and which way meshes point);
 # the other tables are fixed by its training
-HOST_TABLES = ("cards", "generate", "mesh")
+HOST_TABLES = ("cards", "generate", "mesh", "groom")
 CARD_ALIASES = ("--width", "--tip", "--profile", "--segments", "--crossed", "--margin")  # every verb that draws hair
 
 

@@ -85,13 +85,22 @@ def atomic_write(path, write, suffix=""):
 
     ``suffix`` keeps the temporary name's extension (some writers look at it).
     """
+    def to(tmp):
+        with open(tmp, "wb") as f:
+            write(f)
+    atomic_path(path, to, suffix)
+
+
+def atomic_path(path, write, suffix=""):
+    """Call ``write(tmp)`` with a temporary file name beside ``path``, then rename it to ``path``: for
+    libraries that write by name (USD, Alembic). ``suffix`` ends the temporary name (their format)."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -114,7 +114,7 @@ def scalp_triangles(roots, center, neighbours=NEIGHBOURS):
     ok = norm > 1e-12
     tri, pa, n = tri[ok], pa[ok], n[ok] / norm[ok, None]
     # nearby roots beyond the plane, and on it (the three corners sit on it, up to rounding)
-    others = np.sort(near[tri].reshape(len(tri), -1), axis=1)                              # (T, 3k)
+    others = np.sort(near[tri].reshape(len(tri), 3 * k), axis=1)                           # (T, 3k)
     height = np.einsum("tmc,tc->tm", d[others] - pa[:, None], n)
     beyond = height > 1e-9
     first = np.concatenate([np.ones((len(tri), 1), bool), others[:, 1:] != others[:, :-1]], axis=1)

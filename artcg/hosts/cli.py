@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -24,6 +25,7 @@ from ..runtime.source import Source
 from ..runtime.generator import Generator
 from ..geometry.scalp import reference_head
 from ..runtime.writers import FORMATS
+from ..geometry.children import has_hair
 from ..files import save_png
 from .preview import preview_points, preview_sheet
 from ..config import generative_part, load_config
@@ -87,8 +89,11 @@ def cmd_generate(args):
     source = Source(args.model)
     cfg = _config(source, args)
     generator = Generator(source, cfg, reference_head(args.head, cfg))
-    hair = generator.cards(args.latent)
+    groom = FORMATS[os.path.splitext(args.out)[1].lower()].product == "groom"
+    hair = generator.strands(args.latent) if groom else generator.cards(args.latent)
+    t = time.perf_counter()
     generator.write(hair, args.out)
+    written = time.perf_counter() - t
     if args.strands:
         generator.write(hair, args.strands)
     c = hair.cards
@@ -98,10 +103,12 @@ def cmd_generate(args):
               "nearer a training style keeps its hair as decoded", file=sys.stderr)
     print(f"latent {np.round(hair.latent, 4).tolist()}: likelihood {hair.likelihood:.3f}, plausibility "
           f"{hair.plausibility:.3f}; "
-          f"{len(np.unique(c.strand))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; "
+          + (f"{int(has_hair(hair.strands, generator.scalp.radius, cfg['repair']['min_length']).sum())} guides and "
+             f"{cfg['groom']['strands']} child strands; " if groom else
+             f"{len(np.unique(c.strand))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; ") +
           f"points inside the head {hair.repair['inside_before']:.2%} -> {hair.repair['inside_after']:.2%}; "
           f"decode {hair.seconds['decode'] * 1e3:.2f} ms, repair {hair.seconds['repair'] * 1e3:.2f} ms, "
-          f"cards {hair.seconds['cards'] * 1e3:.2f} ms")
+          + (f"groom and file {written * 1e3:.2f} ms" if groom else f"cards {hair.seconds['cards'] * 1e3:.2f} ms"))
     print(f"wrote {args.out}")
     return 0
 

@@ -24,6 +24,8 @@ from ..geometry.cards import Cards, cards_from_config
 from ..config import checked, resolved
 from ..geometry.scalp import Scalp
 from ..geometry.scalp_repair import push_outside
+from ..geometry.children import scalp_triangles
+from ..geometry.groom import make_groom
 from .writers import format_of
 from .decoder import Runtime
 from ..geometry.material import hair_material
@@ -137,12 +139,29 @@ class Generator:
         hair.seconds["cards"] = time.perf_counter() - t
         return hair
 
+    def groom(self, hair):
+        """The strand groom (:class:`artcg.geometry.groom.Groom`) of a :class:`Hair`: its guides with hair and
+        ``groom.strands`` children between them, by the config's ``groom`` table; with the reference head
+        when the generator has one and ``groom.head`` is set."""
+        head = self.scalp.head
+        if head is not None and self.config["groom"]["head"]:
+            head = (np.asarray(head.vertices), np.asarray(head.faces))
+        else:
+            head = None
+        if getattr(self, "_triangles", None) is None:  # the root grid is the decoder's: triangulated once
+            self._triangles = scalp_triangles(hair.strands[:, 0], self.scalp.center)
+        return make_groom(hair.strands, self.scalp.center, self.scalp.radius, self.config["groom"],
+                          self.config["repair"]["min_length"], head, self._triangles)
+
     def write(self, hair, path):
         """Write a :class:`Hair` in the format its suffix names (:data:`artcg.runtime.writers.FORMATS`), with the
         material; cards are built first if the hair has none."""
         fmt, path = format_of(path), os.fspath(path)
         if fmt.product == "strands":
             fmt.write(hair, path)
+            return fmt
+        if fmt.product == "groom":
+            fmt.write(self.groom(hair), path)
             return fmt
         if hair.cards is None:
             hair.cards = self.card_mesh(hair.strands)

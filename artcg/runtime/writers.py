@@ -14,13 +14,15 @@ from typing import Callable
 import numpy as np
 
 from ..files import atomic_savez, atomic_write
+from ..geometry.groom import write_abc, write_usd
 
 
 @dataclass(frozen=True)
 class Format:
-    """One output format: its suffix, the product it holds (``cards`` or ``strands``), what it
+    """One output format: its suffix, the product it holds (``cards``, ``strands`` or ``groom``), what it
     carries, which hosts it is meant for, and its writer: ``write(cards, path, material)`` for cards,
-    ``write(hair, path)`` for strands (:class:`artcg.runtime.generator.Hair`)."""
+    ``write(hair, path)`` for strands (:class:`artcg.runtime.generator.Hair`), ``write(groom, path)`` for
+    strand grooms (:class:`artcg.geometry.groom.Groom`)."""
 
     suffix: str
     product: str
@@ -84,6 +86,16 @@ def _write_bytes(path, data):
                  os.path.splitext(path)[1])
 
 
+def _write_usd(groom, path):
+    """USD BasisCurves (:func:`artcg.geometry.groom.write_usd`); usd-core is imported there, not at load."""
+    write_usd(groom, path)
+
+
+def _write_abc(groom, path):
+    """An Alembic groom for Unreal (:func:`artcg.geometry.groom.write_abc`); alembic3d is imported there."""
+    write_abc(groom, path)
+
+
 def _write_strands(hair, path):
     atomic_savez(path, strands=np.asarray(hair.strands, np.float32), latent=np.asarray(hair.latent, np.float64),
                  likelihood=np.float64(hair.likelihood))
@@ -100,10 +112,18 @@ FORMATS = {f.suffix: f for f in (
            "mesh tools such as MeshLab", _write_ply),
     Format(".npz", "strands", "the repaired strands (S, P, 3) float32, the latent point and its likelihood",
            "numpy; training data and regression checks", _write_strands),
+    Format(".usda", "groom", "UsdGeom.BasisCurves (catmull-rom or linear): guides and child strands, widths per "
+           "vertex, root UV and root-to-tip primvars, extent; the head mesh; Y up, metersPerUnit",
+           "Houdini, Maya/XGen, Omniverse, Blender's USD importer (text)", _write_usd),
+    Format(".usdc", "groom", "as .usda, binary (crate)", "the same, smaller and faster", _write_usd),
+    Format(".usd", "groom", "as .usdc", "the same", _write_usd),
+    Format(".abc", "groom", "Alembic curves with widths and Unreal's groom_version, groom_width, groom_root_uv, "
+           "groom_guide, groom_group_id; mesh units, Y up", "Unreal Engine's groom importer, Blender's Alembic "
+           "importer", _write_abc),
 )}
 
 
-def format_of(path, products=("cards", "strands")):
+def format_of(path, products=("cards", "strands", "groom")):
     """The :class:`Format` a path's suffix names; ValueError naming the path and the choices otherwise."""
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
