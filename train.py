@@ -26,7 +26,7 @@ sys.path.insert(0, ROOT)
 
 from artcg.config import (ConfigError, add_config_options, generative_part, load_config, overrides,  # noqa: E402
                           with_overrides)
-from artcg.extraction.dataset import (MESH_EXTENSIONS, TIME_LIMIT, describe, extract, load_dataset,  # noqa: E402
+from artcg.extraction.dataset import (INPUT_EXTENSIONS, TIME_LIMIT, describe, extract, load_dataset,  # noqa: E402
                            synthetic_dataset)
 from artcg.model.evaluate import leave_one_out, reconstruction  # noqa: E402
 from artcg.model.gp import GPLVMError  # noqa: E402
@@ -130,9 +130,9 @@ def training_data(args, cfg):
     data = args.data
     if data is not None and not os.path.exists(data):
         raise Refused(f"{data}: no such dataset .npz, mesh file or folder of meshes")
-    if os.path.isfile(data or "") and not data.lower().endswith((".npz",) + MESH_EXTENSIONS):
+    if os.path.isfile(data or "") and not data.lower().endswith((".npz",) + INPUT_EXTENSIONS):
         raise Refused(f"{data}: neither a dataset .npz (data_tools/extract.py) nor a mesh file "
-                      f"({', '.join(MESH_EXTENSIONS)})")
+                      f"({', '.join(INPUT_EXTENSIONS)})")
     if data is None:
         ds, source = synthetic_dataset(DEFAULT_DATA, DEFAULT_COUNT, DEFAULT_SEED, cfg, progress=True)
     elif os.path.isfile(data) and data.lower().endswith(".npz"):

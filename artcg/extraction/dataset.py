@@ -40,10 +40,12 @@ from ..geometry.mesh import HairMesh, MeshError, load_mesh
 from ..geometry.scalp import make_scalp, root_grid
 from .selection import (continue_lines, hair_over, interpolate_guides, pass_over, select_strands,
                         streamlines_over)
-from ..geometry.strands import RepairReport, repair, resample
+from ..geometry.strands import RepairReport, polyline_length, repair, resample
+from ..geometry.groom import GROOM_EXTENSIONS, read_curves
 from .synth import KINDS, VERSION, write_set
 
 MESH_EXTENSIONS = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
+INPUT_EXTENSIONS = MESH_EXTENSIONS + GROOM_EXTENSIONS  # hair-card meshes and strand grooms (curves)
 
 
 @dataclass
@@ -76,7 +78,7 @@ def mesh_inputs(inputs, head=None):
         item = os.fspath(item)
         if os.path.isdir(item):
             found = sorted(os.path.join(item, f) for f in os.listdir(item)
-                           if f.lower().endswith(MESH_EXTENSIONS))
+                           if f.lower().endswith(INPUT_EXTENSIONS))
             files.extend(f for f in found if os.path.realpath(f) != head_real)
         else:
             files.append(item)  # a missing file is reported by extract, not here
@@ -198,6 +200,90 @@ def describe(report):
     return "\n".join([line] + [f"warning: {report['name']}: {w}" for w in report.get("warnings", [])])
 
 
+def extract_curves(path, cfg, scalp, roots, mirror=False, name=None):
+    """Extract one strand groom (``.abc``, ``.usd*``, ``.blend`` hair curves) into generative inputs.
+
+    Curves are strands already: no mesh extraction and no joining of pieces. The rooted ones
+    (:func:`_rooted_curves`: within ``repair.root_vicinity``, at least ``repair.min_length``) go straight
+    to root selection and resampling onto the scalp grid (:func:`_generative_input`, without a sheet's
+    flow; the curve points are the hair surface that interpolation fills gaps under).
+
+    Returns
+    -------
+    list of (name, strands (S, P, 3) float32, real (S,) bool, report dict), as :func:`extract_mesh`
+
+    Raises
+    ------
+    MeshError naming the file: unreadable, no curves, empty curves, NaN points, a one-point curve, an up
+    axis that is neither Y nor Z, or no curve rooted at the scalp (saying when the curves would be
+    rooted with the other up axis)
+    """
+    t0 = time.perf_counter()
+    r = scalp.radius
+    rp = cfg["repair"]
+    try:
+        lines = read_curves(path, cfg["mesh"]["up"], cfg["groom"]["meters_per_unit"])
+    except InputError as exc:
+        raise MeshError(str(exc)) from None
+    fix = RepairReport()
+    strands = _rooted_curves(lines, scalp, rp["root_vicinity"] * r, rp["min_length"] * r, fix)
+    if not strands:
+        raise MeshError(f"{path}: none of its {len(lines)} curves is rooted within repair.root_vicinity "
+                        f"({rp['root_vicinity']} scalp radii) of the scalp; check --head, the scalp sphere "
+                        f"and the up axis{_other_up_axis(lines, scalp, rp['root_vicinity'] * r)}.")
+    root_dist = scalp.distance(np.array([s[0] for s in strands])) / r
+    surface = np.concatenate(lines)
+    name = name or mesh_name(path)
+    versions = [(name, strands, False, surface)]
+    if mirror:
+        versions.append((name + "_mirror", mirror_strands(strands, scalp.center), True,
+                         mirror_strands([surface], scalp.center)[0]))
+    out = []
+    for name, ss, mirrored, surf in versions:
+        gen, real, counts = _generative_input(ss, cfg, scalp, roots, None, mirrored, surf)
+        report = {
+            "name": name, "path": os.fspath(path), "kind": "curves", "curves": len(lines),
+            "quads": 0, "quads_recovered": 0, "degenerate_quads": 0, "warnings": [],
+            "triangles_skipped": 0, "ngons_skipped": 0, **asdict(LoopReport()), **asdict(fix),
+            "strands": len(ss), **counts, "coverage": float(real.mean()),
+            "root_distance_radii": {"median": float(np.median(root_dist)),
+                                    "p90": float(np.quantile(root_dist, 0.9)),
+                                    "max": float(root_dist.max())},
+        }
+        out.append((name, gen.astype(np.float32), real, report))
+    for item in out:
+        item[3]["seconds"] = (time.perf_counter() - t0) / len(out)
+    return out
+
+
+def _rooted_curves(lines, scalp, vicinity, min_length, report):
+    """The curves rooted at the scalp, root first: a curve whose first point is within ``vicinity`` (mesh
+    units), or, reversed, one whose last point only is; at least ``min_length`` long. A curve is a whole
+    strand: unlike a mesh's flow lines nothing is attached to it (a groom's strands end near each other's
+    tips all over, and joining them would make strands no artist drew)."""
+    d0 = scalp.distance(np.array([c[0] for c in lines]))
+    d1 = scalp.distance(np.array([c[-1] for c in lines]))
+    flip = (d0 > vicinity) & (d1 <= vicinity)
+    rooted = [c[::-1] if f else c for c, f, a in zip(lines, flip, (d0 <= vicinity) | flip) if a]
+    report.reversed, report.rooted = int(flip.sum()), len(rooted)
+    report.discarded_floating = len(lines) - len(rooted)
+    out = [c for c in rooted if polyline_length(c) >= min_length]
+    report.dropped_short = len(rooted) - len(out)
+    return out
+
+
+def _other_up_axis(lines, scalp, vicinity):
+    """A hint when most curve roots would sit on the scalp had the file the other up axis (Y <-> Z, as
+    mesh.up turns meshes, either way round), else ''."""
+    d = np.array([s[0] for s in lines])
+    turned = [np.stack([d[:, 0], -d[:, 2], d[:, 1]], 1), np.stack([d[:, 0], d[:, 2], -d[:, 1]], 1)]
+    share = max(float((scalp.distance(t) <= vicinity).mean()) for t in turned)
+    if share <= 0.5:
+        return ""
+    return (f"; {share:.0%} of its roots would be on the scalp with the other up axis: the file's up axis is "
+            "wrong (USD: the stage's upAxis; Alembic: the config's mesh.up)")
+
+
 def extract_mesh(path, cfg, scalp, roots, mirror=False, name=None):
     """Extract one mesh (and its mirror image) into generative inputs.
 
@@ -289,7 +375,8 @@ def _worker_init(cfg, head, mirror):
 def _worker_run(path, name=None):
     w = _WORKER
     try:
-        return path, extract_mesh(path, w["cfg"], w["scalp"], w["roots"], w["mirror"], name), None
+        extract_one = extract_curves if os.fspath(path).lower().endswith(GROOM_EXTENSIONS) else extract_mesh
+        return path, extract_one(path, w["cfg"], w["scalp"], w["roots"], w["mirror"], name), None
     except Exception as exc:  # one bad file must not stop the batch
         msg = str(exc) if isinstance(exc, MeshError) else f"{path}: {type(exc).__name__}: {exc}"
         return path, None, msg
@@ -418,7 +505,7 @@ def _checked_inputs(inputs, head, time_limit):
     files = mesh_inputs(inputs, head)
     if not files:
         raise InputError(f"no mesh files found in {list(map(os.fspath, inputs))} "
-                         f"(looked for {', '.join(MESH_EXTENSIONS)})")
+                         f"(looked for {', '.join(INPUT_EXTENSIONS)})")
     missing = [f for f in files if not os.path.isfile(f)]
     if len(missing) == len(files):  # say so before asking for a head or a scalp sphere
         raise InputError(f"no such mesh file or folder: {', '.join(map(os.fspath, missing))}")

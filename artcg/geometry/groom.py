@@ -279,8 +279,8 @@ def read_curves(path, up="y", meters_per_unit=None):
         short = np.flatnonzero(counts < 2)
         if len(short):
             raise GroomError(f"{path}: {name}: curve {short[0]} has {counts[short[0]]} point"
-                             f"{'s' * (counts[short[0]] != 1)}; a strand needs at least 2 "
-                             f"({len(short)} such curve{'s' * (len(short) != 1)}).")
+                             f"{'s' * int(counts[short[0]] != 1)}; a strand needs at least 2 "
+                             f"({len(short)} such curve{'s' * int(len(short) != 1)}).")
         pts = _y_up(pts, frame)
         lines.extend(np.split(pts, np.cumsum(counts)[:-1]))
     return lines
