@@ -219,7 +219,8 @@ def check(result, out, decoder):
     load = result["load_decoder"]
     assert load["op"] == ["FINISHED"] and f"{len(rt.names)} styles" in load["status"]
     # _deps' names, each the bundled copy of the checkout's module of that name (sub-packages kept)
-    bundled = {"config": "config", "files": "files", "cards": "geometry.cards", "activity": "hosts.activity",
+    bundled = {"config": "config", "files": "files", "cards": "geometry.cards", "children": "geometry.children",
+               "groom": "geometry.groom", "activity": "hosts.activity",
                "experiment": "hosts.experiment", "runtime": "runtime.decoder", "generator": "runtime.generator",
                "generate": "runtime.source"}
     assert load["deps"] == {k: f"{PKG}._artcg.{m}" for k, m in bundled.items()}, load["deps"]

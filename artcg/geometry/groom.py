@@ -89,6 +89,13 @@ def scalp_uv(points, center):
     return np.stack([u, v], axis=1)
 
 
+def strand_widths(t, radius, groom):
+    """(..., P) strand diameters, mesh units, at root-to-tip parameters t (..., P): ``groom.width`` scalp radii
+    at the root, tapering linearly to ``groom.tip`` of that at the tip (every groom product's taper: the USD and
+    Alembic writers, the Blender add-on's hair curves)."""
+    return float(groom["width"]) * float(radius) * (1.0 - (1.0 - float(groom["tip"])) * np.asarray(t, np.float64))
+
+
 def make_groom(strands, center, radius, groom, min_length, head=None, triangles=None):
     """The groom of repaired strands: the guides with hair plus ``groom.strands`` children.
 
@@ -112,8 +119,7 @@ def make_groom(strands, center, radius, groom, min_length, head=None, triangles=
     guides = s[real]
     all_ = np.concatenate([guides, ch.strands]) if len(ch) else guides
     t = np.concatenate([arc_parameter(guides), ch.t]) if len(ch) else arc_parameter(guides)
-    width = float(groom["width"]) * float(radius)
-    widths = width * (1.0 - (1.0 - float(groom["tip"])) * t)
+    widths = strand_widths(t, radius, groom)
     n_g = len(guides)
     return Groom(all_, widths, t, scalp_uv(all_[:, 0], center),
                  np.concatenate([np.ones(n_g, bool), np.zeros(len(ch), bool)]),

@@ -33,6 +33,9 @@ class ArtcgSettings(bpy.types.PropertyGroup):
     build: EnumProperty(name="Build", items=[("CURVES", "Curves", "Guide strands as a Curves object"),
                                              ("CARDS", "Cards", "Hair-card mesh"), ("BOTH", "Both", "")],
                         default="BOTH")
+    head: PointerProperty(name="Head", type=bpy.types.Object, poll=lambda self, obj: obj.type == "MESH",
+                          description="The reference head mesh (as the hair's frame puts it): the guides are also "
+                                      "built as a hair Curves object on it, with Interpolate Hair Curves")
     margin: FloatProperty(name="Scalp margin", min=0.0, default=0.02, description="Scalp repair margin, radii")
     log_dir: StringProperty(name="Log folder", subtype="DIR_PATH", default="//artcg_logs",
                             description="One JSON activity log per kept selection")
@@ -168,7 +171,7 @@ class ARTCG_PT_panel(bpy.types.Panel):
             box.label(text=f"kernel {rt.meta['kernel']}, latent {rt.latent_dim}-D")
             box.label(text=f"{len(rt.names)} training styles, {rt.shape[0]} roots x {rt.shape[1]} points")
             box.label(text=f"scalp radius {rt.scalp_radius:.4g}, artcg {rt.meta['artcg_version']}")
-        for prop in ("threshold", "width", "tip", "profile", "build", "margin", "log_dir", "experiment",
+        for prop in ("threshold", "width", "tip", "profile", "build", "head", "margin", "log_dir", "experiment",
                      "experiment_seed"):
             col.prop(s, prop)
         col.operator(ARTCG_OT_select_latent.bl_idname, icon="MOUSE_MOVE")

@@ -22,6 +22,7 @@ from ._deps import files
 from ._deps import generate
 from ._deps import generator as genlib
 from ._deps import runtime as rtlib
+from . import head_hair as headlib
 
 COLLECTION = "artcg"
 MATERIAL = "artcg hair"
@@ -275,8 +276,8 @@ class Session:
     """
 
     def __init__(self, scene, rt, image, threshold=0.0, width=None, tip=None, profile=None, build="BOTH",
-                 margin=None, log_dir=""):
-        self.scene, self.rt, self.image = scene, rt, image
+                 margin=None, log_dir="", head=None):
+        self.scene, self.rt, self.image, self.head = scene, rt, image, head
         self.threshold, self.build, self.log_dir = threshold, build, log_dir
         # the decoder's config, with the panel's card and margin settings over it (None: the config's)
         self.cfg = decoder_config(rt)
@@ -295,7 +296,7 @@ class Session:
         s = context.scene.artcg
         rt = load_decoder(s.decoder_path)
         return cls(context.scene, rt, manifold_image(rt), s.threshold, s.width, s.tip, s.profile, s.build,
-                   s.margin, s.log_dir)
+                   s.margin, s.log_dir, head=s.head)
 
     def start(self):
         self.t0 = time.perf_counter()
@@ -304,6 +305,10 @@ class Session:
         self.updates = 0
         self.update_seconds = 0.0
         self.previous = snapshot(self.scene)
+        # with a head: the guides also as a hair Curves object on it, for Blender's hair tools (head_hair.py)
+        self.head_hair = None if self.head is None else headlib.HeadHair(
+            _collection(self.scene), self.head, self.cfg["groom"], self.rt.scalp_radius,
+            self.cfg["repair"]["min_length"])
         return self
 
     def rate(self):
@@ -331,6 +336,8 @@ class Session:
             if card_obj.data.materials[:] != [self.material]:
                 card_obj.data.materials.clear()
                 card_obj.data.materials.append(self.material)
+        if self.head_hair is not None:
+            self.head_hair.update(repaired, to_blender)
         self.path.append([float(u), float(v)])
         self.last = {"latent": latent, "likelihood": hair.likelihood, "variance": hair.variance,
                      "plausibility": hair.plausibility, "strands": repaired, "repair": hair.repair, "cards": cards}
@@ -338,8 +345,13 @@ class Session:
         self.update_seconds += time.perf_counter() - t
         return self.last["likelihood"]
 
-    def cancel(self):
+    def _restore(self):
         restore(self.scene, self.previous)
+        if self.head_hair is not None:
+            self.head_hair.restore()
+
+    def cancel(self):
+        self._restore()
         return {"state": "cancelled"}
 
     def confirm(self):
@@ -348,7 +360,7 @@ class Session:
             return self.cancel()
         lik = self.last["likelihood"]
         if lik < self.threshold and self.target is None:  # a trial keeps whatever the participant chose
-            restore(self.scene, self.previous)
+            self._restore()
             self.scene.artcg.status = f"not kept: likelihood {lik:.3f} below the threshold {self.threshold:.3f}"
             return {"state": "rejected", "likelihood": lik}
         record = activity.record(
