@@ -29,7 +29,8 @@ DEFAULTS = {
     # hair cards from predicted strands (artcg generate / preview)
     "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False,
               "v_scale": "card", "color": "#3b2619", "tip_color": "#8c6a48", "alpha_mode": "MASK",
-              "alpha_cutoff": 0.4, "roughness": 0.65},
+              "alpha_cutoff": 0.4, "roughness": 0.65, "cap": True, "cap_offset": 0.01, "root_shade": 0.55,
+              "anisotropy": 0.6},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
     "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0, "min_plausibility": 0.0},
     # strand grooms: child strands, widths (scalp radii), curve basis, units (artcg/geometry/groom.py)
@@ -181,7 +182,10 @@ def _check_cards(cfg, fail):
             fail(str(exc))
     if c["alpha_mode"] not in ALPHA_MODES:
         fail(f"cards.alpha_mode must be 'MASK' (alpha test) or 'BLEND', got {c['alpha_mode']!r}")
-    for key, lo, hi in (("alpha_cutoff", 0.0, 1.0), ("roughness", 0.0, 1.0)):
+    if not isinstance(c["cap"], bool):
+        fail(f"cards.cap must be true (a base cap under the cards) or false, got {c['cap']!r}")
+    for key, lo, hi in (("alpha_cutoff", 0.0, 1.0), ("roughness", 0.0, 1.0), ("cap_offset", 0.0, 0.2),
+                        ("root_shade", 0.0, 1.0), ("anisotropy", 0.0, 1.0)):
         v = c[key]
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not lo <= v <= hi:  # NaN fails too
             fail(f"cards.{key} must be a number in [{lo:g}, {hi:g}], got {v!r}")

@@ -113,7 +113,10 @@ def main():
                            "alpha_from": upstream(bsdf.inputs["Alpha"]),
                            "render_method": getattr(mat, "surface_render_method", None),
                            "backface_culling": mat.use_backface_culling,
-                           "roughness": bsdf.inputs["Roughness"].default_value}
+                           "roughness": bsdf.inputs["Roughness"].default_value,
+                           "anisotropic": bsdf.inputs["Anisotropic"].default_value,
+                           "tangent_from": upstream(bsdf.inputs["Tangent"]),
+                           "color_attributes": [a.name for a in card_obj.data.color_attributes]}
     np.savez(os.path.join(out_dir, "geometry.npz"), latent=last_latent, strands=strands, radius=radius,
              vertices=verts, quads=quads, uv_loops=uv_loops, path=path)
 

@@ -40,6 +40,10 @@ def main():
         roughness=bsdf.inputs["Roughness"].default_value,
         uv_layers=len(meshes[0].data.uv_layers),
         faces=len(meshes[0].data.polygons),
+        color_attributes=[a.name for a in meshes[0].data.color_attributes],
+        anisotropic=bsdf.inputs["Anisotropic"].default_value if "Anisotropic" in bsdf.inputs else None,
+        anisotropic_from=upstream(bsdf.inputs["Anisotropic"]) if "Anisotropic" in bsdf.inputs else [],
+        tangent_from=upstream(bsdf.inputs["Tangent"]) if "Tangent" in bsdf.inputs else [],
     )
     with open(out, "w") as f:
         json.dump(result, f)

@@ -14,7 +14,7 @@ import pytest
 
 from conftest import small_decoder
 from artcg.hosts import activity
-from artcg.geometry.cards import cards_from_config
+from artcg.runtime.generator import Generator
 from artcg.config import resolved
 from artcg.runtime.decoder import Runtime
 from artcg.geometry.scalp import Scalp
@@ -67,7 +67,8 @@ def test_curves_and_mesh_match_the_decoder(blender_run):
     repaired, _ = push_outside(strands[0], Scalp(rt.scalp_center, rt.scalp_radius), cfg["generate"]["margin"],
                                cfg["generate"]["smooth"])
     cfg["cards"].update(width=0.12, tip=0.3)  # the driver's panel settings over the decoder's config
-    cards = cards_from_config(repaired, rt.scalp_center, rt.scalp_radius, cfg)
+    cards = Generator(rt, cfg).card_mesh(repaired)  # the cards and the base cap, as every host builds them
+    assert (cards.strand < 0).any()
     tol = 1e-5 * rt.scalp_radius + 1e-6  # Blender stores float32 positions
     assert geo["strands"].shape == repaired.shape
     assert np.abs(geo["strands"] - repaired).max() < tol
@@ -127,8 +128,10 @@ def test_generated_glb_opens_in_blender_with_the_hair_material(blender_run, tmp_
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.loads((tmp_path / "glb.json").read_text())
     assert r["import"] == ["FINISHED"] and r["meshes"] == 1 and r["material"] == "artcg_hair"
-    assert r["images"] == [[256, 1024]]
+    assert r["images"] == [[1024, 1024]]  # the atlas
     assert "TEX_IMAGE" in r["base_color_from"] and "TEX_IMAGE" in r["alpha_from"]  # alpha from the texture
+    assert r["color_attributes"], r  # COLOR_0: darker roots, the base cap's soft edge
+    assert r["anisotropic"] and r["anisotropic"] > 0 or r["anisotropic_from"], r  # KHR_materials_anisotropy
     assert r["render_method"] in ("DITHERED", "BLENDED") and r["backface_culling"] is False  # double-sided
     assert r["roughness"] == pytest.approx(0.65, abs=1e-3) and r["uv_layers"] == 1 and r["faces"] > 0
 
@@ -143,8 +146,11 @@ def test_the_panel_and_the_material_come_from_the_decoder(blender_run):
     assert profile == cfg["cards"]["profile"] and margin == pytest.approx(cfg["generate"]["margin"])
     m = result["material"]
     texture = f"TEX_IMAGE:{os.path.basename(rt.hair_texture_path())}"
-    assert m["base_color_from"] == [texture]
-    assert m["alpha_from"] == ["MATH", texture]  # alpha clipped at the cutoff (MASK)
+    # the atlas times the vertex colours (COLOR_0: darker roots, the base cap's soft edge in alpha)
+    assert sorted(m["base_color_from"]) == sorted(["VECT_MATH", texture, "VERTEX_COLOR"])
+    assert sorted(m["alpha_from"]) == sorted(["MATH", "MATH", texture, "VERTEX_COLOR"])  # clipped at the cutoff (MASK)
+    assert m["color_attributes"] == ["COLOR_0"]
+    assert m["anisotropic"] == pytest.approx(cfg["cards"]["anisotropy"]) and m["tangent_from"] == ["TANGENT"]
     assert m["render_method"] == "DITHERED" and m["backface_culling"] is False
     assert m["roughness"] == pytest.approx(cfg["cards"]["roughness"], abs=1e-6)
 

@@ -189,7 +189,7 @@ def install_and_drive(exe, zpath, decoder, tmp):
 def check(result, out, decoder):
     """What a user gets from the installed zip: every entry point works on the bundled modules alone."""
     from artcg.hosts import activity
-    from artcg.geometry.cards import cards_from_config
+    from artcg.runtime.generator import Generator
     from artcg.config import resolved
     from artcg.hosts.experiment import choose_targets
     from artcg.runtime.source import Source
@@ -244,7 +244,8 @@ def check(result, out, decoder):
     strands, _, _ = rt.decode(geo["latent"][None].astype(rt.dtype))
     repaired, _ = push_outside(strands[0], Scalp(rt.scalp_center, rt.scalp_radius), cfg["generate"]["margin"],
                                cfg["generate"]["smooth"])
-    cards = cards_from_config(repaired, rt.scalp_center, rt.scalp_radius, cfg)
+    cards = Generator(rt, cfg).card_mesh(repaired)  # the cards and the base cap
+    assert (cards.strand < 0).any()
     tol = 1e-5 * rt.scalp_radius + 1e-6  # Blender stores float32
     assert geo["strands"].shape == repaired.shape and np.abs(geo["strands"] - repaired).max() < tol
     assert len(geo["vertices"]) == vertices == len(cards.vertices)

@@ -153,6 +153,9 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     assert np.abs(np.asarray(got["positions"]).reshape(-1, 3) - cards.vertices).max() <= 1e-4 * r
     assert np.abs(np.asarray(got["normals"]).reshape(-1, 3) - cards.normals).max() <= 1e-3
     assert np.abs(np.asarray(got["uv"]).reshape(-1, 2) - cards.uv).max() <= 1e-5
+    assert (cards.strand < 0).any()  # the base cap is in both
+    assert np.abs(np.asarray(got["colors"]).reshape(-1, 4) - cards.colors).max() <= 1e-5
+    assert np.abs(np.asarray(got["tangents"]).reshape(-1, 4) - cards.tangents).max() <= 1e-3
     # and the comparison catches a port that drifts: a margin 0.01 r off is seen
     drifted, _ = push_outside(page.astype(np.float64)[0], scalp, cfg["generate"]["margin"] + 0.01,
                               cfg["generate"]["smooth"])
@@ -199,7 +202,7 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
         httpd.server_close()
     assert not out["errors"], out["errors"]
     m = out["view"]["material"]
-    assert m["map"] and m["mapSize"] == [256, 1024] and m["doubleSided"] and m["uv"] and m["normals"]
+    assert m["map"] and m["mapSize"] == [1024, 1024] and m["doubleSided"] and m["uv"] and m["normals"]
     assert m["alphaTest"] == pytest.approx(0.4) and not m["transparent"] and m["metalness"] == 0
     os.makedirs(ARTIFACTS, exist_ok=True)
     shutil.copy(tmp_path / "glb.png", os.path.join(ARTIFACTS, "glb.png"))
@@ -214,6 +217,15 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
     ys, xs = np.nonzero(~background)
     inner = background[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
     assert 0.05 < inner.mean() < 0.95
+
+
+class _Sphere:
+    """A stand-in decoder for a Generator on the scalp sphere alone (only card_mesh is used)."""
+
+    latent_dim = 2
+
+    def __init__(self, center, radius):
+        self.scalp_center, self.scalp_radius, self.config = np.asarray(center, float), float(radius), None
 
 
 @pytest.mark.browser
@@ -265,6 +277,11 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
         {"margin": 0.02, "smooth": 3, "min_length": 0.08,
          "cards": {"width": 0.004, "tip": 0.1, "profile": "linear", "segments": 0, "crossed": False,
                    "v_scale": "card"}},
+        # the whole card mesh, as Generator.card_mesh builds it on the sphere: atlas island, root shade and
+        # tangents, the base cap
+        {"margin": 0.02, "smooth": 3, "min_length": 0.08,
+         "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False,
+                   "v_scale": "longest", "cap": True, "cap_offset": 0.01, "root_shade": 0.55}},
     ]
     (tmp_path / "in.json").write_text(json.dumps({"S": S, "P": P, "C": C.tolist(), "R": R,
                                                    "strands": hang.ravel().tolist(), "cases": cases}))
@@ -279,8 +296,15 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
             assert got["report"][key] == pytest.approx(report[key]), key
         c = case["cards"]
         halvings.append([])
-        cards = hair_cards(ours, C, R, c["width"], c["tip"], c["profile"], c["segments"] or None, c["crossed"],
-                           case["min_length"], c["v_scale"])
+        if "cap" in c:
+            cfg = resolved({"cards": c, "repair": {"min_length": case["min_length"]}})
+            cards = Generator(_Sphere(C, R), cfg).card_mesh(ours)
+            assert (cards.strand < 0).any() and cards.colors is not None
+            np.testing.assert_allclose(np.asarray(got["colors"]).reshape(-1, 4), cards.colors, atol=1e-5)
+            np.testing.assert_allclose(np.asarray(got["tangents"]).reshape(-1, 4), cards.tangents, atol=1e-3)
+        else:
+            cards = hair_cards(ours, C, R, c["width"], c["tip"], c["profile"], c["segments"] or None, c["crossed"],
+                               case["min_length"], c["v_scale"])
         assert np.array_equal(np.asarray(got["quads"]), cards.quads)
         if c["width"] < 0.01:  # the case that reaches the floor
             assert (cards.width == 0).any() and (cards.width[cards.width > 0] >= MIN_WIDTH * R).all()

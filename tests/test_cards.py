@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import struct
 
 import numpy as np
@@ -162,8 +163,22 @@ def test_obj_gets_an_mtl_and_the_texture_beside_it(tmp_path):
     assert np.asarray(loaded.visual.material.image).shape[:2] == MATERIAL.texture.size[::-1]
 
 
-def test_the_strand_texture_has_strands_with_alpha_and_the_root_to_tip_colours():
-    tex = np.asarray(MATERIAL.texture, float) / 255
+def test_the_atlas_cap_island_is_dense_hair_in_the_root_colour():
+    from artcg.geometry.material import ISLAND_PIXELS
+
+    x0, x1 = ISLAND_PIXELS["cap"]
+    cap = np.asarray(MATERIAL.texture, float)[:, x0:x1] / 255
+    assert cap[..., 3].min() >= 0.54 and cap[..., 3].max() == 1.0  # opaque past the cutoff, streaked
+    assert np.abs(cap[..., :3].mean((0, 1)) / np.asarray(MATERIAL.color) - 1).max() < 0.35
+    assert cap[..., :3].std() > 0.005  # streaks, not a flat fill
+
+
+@pytest.mark.parametrize("island", ["clump", "clump2"])
+def test_the_strand_texture_has_strands_with_alpha_and_the_root_to_tip_colours(island):
+    from artcg.geometry.material import ISLAND_PIXELS
+
+    x0, x1 = ISLAND_PIXELS[island]
+    tex = np.asarray(MATERIAL.texture, float)[:, x0:x1] / 255
     h, w, _ = tex.shape
     alpha = tex[..., 3]
     assert 0.15 < (alpha > 0.5).mean() < 0.85  # strands with gaps between them
@@ -177,7 +192,7 @@ def test_the_strand_texture_has_strands_with_alpha_and_the_root_to_tip_colours()
     clear = tex[-1][tex[-1, :, 3] == 0][:, :3]
     assert np.abs(clear - MATERIAL.color).max() < 0.02
     assert np.array_equal(np.asarray(hair_texture(MATERIAL.color, MATERIAL.tip_color)), np.asarray(MATERIAL.texture))
-    other = np.asarray(hair_texture((0.9, 0.9, 0.1), (1.0, 1.0, 1.0)), float)[..., :3]
+    other = np.asarray(hair_texture((0.9, 0.9, 0.1), (1.0, 1.0, 1.0)), float)[:, x0:x1, :3] / 255
     assert np.abs(other - tex[..., :3]).max() > 0.5  # the colour comes from the arguments
 
 
@@ -316,3 +331,76 @@ def test_scalp_repair_against_a_head_mesh():
     # inverted winding (inward normals) is handled too
     flipped = trimesh.Trimesh(head.vertices, head.faces[:, ::-1], process=False)
     assert not Scalp(C, R, flipped).inside(fixed.reshape(-1, 3)).any()
+
+
+class _Sphere:
+    """A stand-in decoder: a Generator on the scalp sphere alone (only card_mesh is used)."""
+
+    latent_dim, config = 2, None
+
+    def __init__(self, center, radius):
+        self.scalp_center, self.scalp_radius = np.asarray(center, float), float(radius)
+
+
+def test_the_card_mesh_has_a_base_cap_under_the_hair_with_a_soft_edge():
+    from artcg.config import resolved
+    from artcg.geometry.cap import MIN_ALPHA
+    from artcg.runtime.generator import Generator
+
+    strands = hanging_strands()
+    cfg = resolved(None)
+    cards = Generator(_Sphere(C, R), cfg).card_mesh(strands)
+    cap = np.unique(cards.quads[cards.strand < 0])
+    assert len(cap) > 100 and (cards.strand >= 0).any()
+    d = np.linalg.norm(cards.vertices[cap] - C, axis=1) / R
+    np.testing.assert_allclose(d, 1 + cfg["cards"]["cap_offset"], atol=1e-5)  # just above the scalp
+    alpha = cards.colors[cap, 3]
+    assert (alpha == 1).mean() > 0.15 and ((alpha > MIN_ALPHA) & (alpha < 1)).mean() > 0.1  # a core and a soft edge
+    # under every real strand's root the cap is opaque; far from all hair it is left out
+    roots = strands[:, 0] - C
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    near = np.argmax((cards.vertices[cap] - C) @ roots.T / np.linalg.norm(cards.vertices[cap] - C, axis=1)[:, None],
+                     axis=0)
+    assert (alpha[near] == 1).all()
+    off = Generator(_Sphere(C, R), {**cfg, "cards": {**cfg["cards"], "cap": False}}).card_mesh(strands)
+    assert (off.strand >= 0).all() and len(off.quads) == (cards.strand >= 0).sum()
+    # darker roots in COLOR_0, tangents along the strand
+    k = cards.strand >= 0
+    first = cards.quads[k][:, 0]
+    assert cards.colors[first[::9], 0].max() == pytest.approx(cfg["cards"]["root_shade"], abs=1e-6)
+    assert np.abs(np.linalg.norm(cards.tangents[:, :3], axis=1) - 1).max() < 1e-5
+    assert np.abs(np.einsum("ij,ij->i", cards.tangents[:, :3], cards.normals)).max() < 1e-4
+
+
+@pytest.mark.browser
+def test_khronos_validator_finds_no_error_or_warning_in_glb_and_gltf(tmp_path):
+    """The GLB and .gltf artcg writes (cards, base cap, COLOR_0, TANGENT, KHR_materials_anisotropy) through the
+    Khronos glTF Validator (npm gltf-validator, web/package.json): 0 errors, 0 warnings."""
+    import shutil
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if shutil.which("node") is None or not os.path.isdir(os.path.join(root, "web", "node_modules", "gltf-validator")):
+        pytest.skip("needs node and web/node_modules/gltf-validator (npm ci --prefix web); bash .ci/extras installs them")
+    from artcg.config import resolved
+    from artcg.geometry.material import hair_material
+    from artcg.runtime.generator import Generator
+
+    cfg = resolved(None)
+    cards = Generator(_Sphere(C, R), cfg).card_mesh(hanging_strands())
+    files = []
+    for ext in (".glb", ".gltf"):
+        write_cards(cards, tmp_path / f"hair{ext}", hair_material(cfg["cards"]))
+        files.append(str(tmp_path / f"hair{ext}"))
+    res = subprocess.run(["node", os.path.join(root, "tests", "gltf_validate.mjs"), *files], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    for path, report in json.loads(res.stdout).items():
+        issues = report["issues"]
+        bad = [m for m in issues["messages"] if m["severity"] <= 1]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, (path, bad)
+        doc = _gltf_json(type(tmp_path)(path))
+        attributes = doc["meshes"][0]["primitives"][0]["attributes"]
+        assert {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0"} <= set(attributes)
+        assert doc["materials"][0]["extensions"]["KHR_materials_anisotropy"]["anisotropyStrength"] > 0
+        assert doc["extensionsUsed"] == ["KHR_materials_anisotropy"]

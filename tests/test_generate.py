@@ -118,7 +118,8 @@ def test_round_trip_generate_then_extract(trained, tmp_path):
 
     source = Source(trained["run"])
     r, cfg = source.scalp_radius, source.config
-    gen = Generator(source)
+    # the cards alone: the base cap under them is a sheet of hair too, and would be extracted as one
+    gen = Generator(source, {**cfg, "cards": {**cfg["cards"], "cap": False}})
     hair = gen.cards(trained["model"].X[1])
     path = tmp_path / "hair.obj"
     gen.write(hair, path)

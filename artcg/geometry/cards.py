@@ -15,8 +15,11 @@ bow-ties, and vertex normals come from the quads' winding. The material
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
+
+from .material import ISLANDS
 
 PROFILES = ("linear", "quadratic", "constant")
 V_SCALES = ("card", "longest")
@@ -40,8 +43,10 @@ class Cards:
 
     vertices (V, 3) mesh units; quads (F, 4) vertex indices, counter-clockwise seen
     from the side the ``normals`` (V, 3) point to; uv (V, 2); strand (F,) index of
-    the strand each quad belongs to; width (S_real, K) card width at each sample.
-    Vertices, normals, uv and width are float32 (:data:`FLOAT`).
+    the strand each quad belongs to (-1: the base cap); width (S_real, K) card width at each sample;
+    colors (V, 4) RGBA vertex colours (COLOR_0: darker roots, the cap's soft edge in alpha) and
+    tangents (V, 4) unit directions along the strand, w = 1 (TANGENT), or None.
+    Vertices, normals, uv, width, colors and tangents are float32 (:data:`FLOAT`).
     """
 
     vertices: np.ndarray
@@ -50,6 +55,8 @@ class Cards:
     normals: np.ndarray
     strand: np.ndarray
     width: np.ndarray
+    colors: Optional[np.ndarray] = None
+    tangents: Optional[np.ndarray] = None
 
     @property
     def triangles(self):
@@ -302,7 +309,7 @@ def taper(v, profile="linear", tip=0.25):
 
 
 def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profile="linear",
-               segments=None, crossed=False, min_length=0.08, v_scale="card"):
+               segments=None, crossed=False, min_length=0.08, v_scale="card", island=None, root_shade=None):
     """Hair-card geometry for one hairstyle.
 
     Parameters
@@ -325,6 +332,12 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         v along a card follows arc length: 0 .. 1 on every card ("card"), or arc
         length over the longest card's, so texel density is the same on every
         card ("longest").
+    island : (u0, v0, u1, v1), optional
+        The texture island the UVs map into (an atlas's, :data:`artcg.geometry.material.ISLANDS`);
+        default the whole texture.
+    root_shade : float in [0, 1], optional
+        With it, vertex colours (grey root_shade at the root to 1 at 0.4 of the card, alpha 1) and
+        tangents along the strand are filled in.
 
     Widths are limited so cards never fold (:func:`card_widths`); where a quad
     still folds, its width is halved as often as that quad needs, in up to ``FOLD_PASSES`` rounds. A width under
@@ -339,24 +352,74 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     k, n = s.shape[1], s.shape[2]
     if n == 0:
         return _no_cards(k)
-    _, side, normal = _frames(s)
+    tangent, side, normal = _frames(s)
     v, tex_v = _arc_v(seg, v_scale)
     asked = float(width) * float(scalp_radius) * taper(v, profile, float(tip))                         # (k, n)
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
-    uv, quad = _ribbon_uv(tex_v), _ribbon_quads(n, k)
+    uv, quad = _ribbon_uv(tex_v, island), _ribbon_quads(n, k)
     owner = np.repeat(np.flatnonzero(real), k - 1)
     e = s[:, 1:] - s[:, :-1]
     ee = _dot3(e, e)
     world = s + np.asarray(scalp_center, FLOAT)[:, None, None]  # (the vertices' points: back from the centre)
     floor = MIN_WIDTH * float(scalp_radius)
     parts = [_ribbon(world, e, ee, across, facing, asked, seg, floor) for across, facing in ribbons]
+    colors = tangents = None
+    if root_shade is not None:
+        colors, tangents = _shade_and_tangents(v, tangent, float(root_shade), parts)
     if len(parts) == 1:
         (verts, normals, w), = parts
-        return Cards(verts, quad, uv, normals, owner, w)
+        return Cards(verts, quad, uv, normals, owner, w, colors, tangents)
     # crossed: the second ribbons after all the first ones, their vertices numbered after the first's
     return Cards(np.concatenate([p[0] for p in parts]), np.concatenate([quad, quad + n * k * 2]),
                  np.concatenate([uv, uv]), np.concatenate([p[1] for p in parts]), np.concatenate([owner, owner]),
-                 parts[0][2])
+                 parts[0][2], colors, tangents)
+
+
+ROOT_FADE = 0.4  # the share of a card over which the root shade brightens to 1
+
+
+def _shade_and_tangents(v, tangent, root_shade, parts):
+    """Vertex colours (V, 4) and tangents (V, 4) of the ribbons ``parts`` (each (verts, normals, w)):
+    grey from ``root_shade`` at the root (v = 0) to 1 at v = ROOT_FADE (smoothstep), alpha 1; the strand
+    tangent (3, k, n) made orthogonal to each vertex normal, w = 1."""
+    x = np.clip(v / ROOT_FADE, 0.0, 1.0)
+    grey = (root_shade + (1.0 - root_shade) * x * x * (3.0 - 2.0 * x)).T                     # (n, k)
+    one = np.empty(grey.shape + (2, 4), FLOAT)
+    one[..., :3] = grey[:, :, None, None]
+    one[..., 3] = 1.0
+    colors = np.concatenate([one.reshape(-1, 4)] * len(parts))
+    t = np.repeat(tangent.transpose(2, 1, 0)[:, :, None], 2, axis=2).reshape(-1, 3)         # (n k 2, 3)
+    out = []
+    for _, normals, _ in parts:
+        d = t - np.einsum("ij,ij->i", t, normals)[:, None] * normals
+        length = np.linalg.norm(d, axis=1, keepdims=True)
+        d = np.where(length > 1e-6, d / np.maximum(length, 1e-12), _any_perpendicular(normals))
+        tan = np.ones((len(d), 4), FLOAT)
+        tan[:, :3] = d
+        out.append(tan)
+    return colors, np.concatenate(out)
+
+
+def _any_perpendicular(n):
+    """(N, 3) unit vectors perpendicular to unit vectors n (N, 3)."""
+    a = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    p = np.cross(n, a)
+    return p / np.maximum(np.linalg.norm(p, axis=1, keepdims=True), 1e-12)
+
+
+def concatenate(parts):
+    """One :class:`Cards` of several (cards, cap, layers), vertices renumbered; colours and tangents kept
+    when every part has them. ``width`` is the first part's (the guide cards')."""
+    parts = [p for p in parts if p is not None]
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    both = all(p.colors is not None and p.tangents is not None for p in parts)
+    return Cards(np.concatenate([p.vertices for p in parts]).astype(FLOAT, copy=False),
+                 np.concatenate([p.quads + o for p, o in zip(parts, offsets)]),
+                 np.concatenate([p.uv for p in parts]).astype(FLOAT, copy=False),
+                 np.concatenate([p.normals for p in parts]).astype(FLOAT, copy=False),
+                 np.concatenate([p.strand for p in parts]), parts[0].width,
+                 np.concatenate([p.colors for p in parts]).astype(FLOAT, copy=False) if both else None,
+                 np.concatenate([p.tangents for p in parts]).astype(FLOAT, copy=False) if both else None)
 
 
 def _checked(strands):
@@ -412,15 +475,20 @@ def _arc_v(seg, v_scale):
     return v, tex_v
 
 
-def _ribbon_uv(tex_v):
-    """(n k 2, 2) uv of a ribbon's vertices from the texture's v (k, n).
+def _ribbon_uv(tex_v, island=None):
+    """(n k 2, 2) uv of a ribbon's vertices from the texture's v (k, n), in ``island`` (u0, v0, u1, v1).
 
     Every ribbon has the same layout: per strand k rows of (left, right) vertices, u 0 | 1 across, v along.
     """
     k, n = tex_v.shape
     uv = np.empty((n, k, 2, 2), FLOAT)
-    uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
-    uv[:, :, 0, 1] = uv[:, :, 1, 1] = tex_v.T
+    if island is None:
+        uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
+        uv[:, :, 0, 1] = uv[:, :, 1, 1] = tex_v.T
+    else:
+        u0, v0, u1, v1 = (float(x) for x in island)
+        uv[:, :, 0, 0], uv[:, :, 1, 0] = u0, u1
+        uv[:, :, 0, 1] = uv[:, :, 1, 1] = v0 + (v1 - v0) * tex_v.T
     return uv.reshape(-1, 2)
 
 
@@ -598,4 +666,4 @@ def cards_from_config(strands, scalp_center, scalp_radius, cfg):
     what ``artcg generate``, the Blender add-on and (ported) the browser page build."""
     c = cfg["cards"]
     return hair_cards(strands, scalp_center, scalp_radius, c["width"], c["tip"], c["profile"], c["segments"] or None,
-                      c["crossed"], cfg["repair"]["min_length"], c["v_scale"])
+                      c["crossed"], cfg["repair"]["min_length"], c["v_scale"], ISLANDS["clump"], c["root_shade"])

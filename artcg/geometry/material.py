@@ -46,6 +46,7 @@ class HairMaterial:
     alpha_mode: str = "MASK"
     alpha_cutoff: float = 0.4
     roughness: float = 0.65
+    anisotropy: float = 0.6     # KHR_materials_anisotropy strength, along the strand (the TANGENT)
 
     @property
     def texture(self):
@@ -55,7 +56,8 @@ class HairMaterial:
     def settings(self):
         """The material as plain JSON values (what the page and Blender read from the decoder's metadata)."""
         return {"color": list(self.color), "tip_color": list(self.tip_color), "alpha_mode": self.alpha_mode,
-                "alpha_cutoff": self.alpha_cutoff, "roughness": self.roughness, "double_sided": True}
+                "alpha_cutoff": self.alpha_cutoff, "roughness": self.roughness, "double_sided": True,
+                "anisotropy": self.anisotropy}
 
     def pbr(self):
         """A ``trimesh.visual.material.PBRMaterial``: base colour texture with alpha, double-sided."""
@@ -71,26 +73,80 @@ def hair_material(cards_cfg):
     """The :class:`HairMaterial` of a resolved config's ``cards`` table."""
     c = cards_cfg
     return HairMaterial(parse_color(c["color"], "cards.color"), parse_color(c["tip_color"], "cards.tip_color"),
-                        c["alpha_mode"], float(c["alpha_cutoff"]), float(c["roughness"]))
+                        c["alpha_mode"], float(c["alpha_cutoff"]), float(c["roughness"]), float(c["anisotropy"]))
+
+
+# The atlas: islands side by side, each the full height (v along a card, root at the bottom), as
+# (u0, v0, u1, v1) in uv. A gutter of GUTTER pixels each side keeps filtering inside an island.
+ATLAS_WIDTH, ATLAS_HEIGHT, GUTTER = 1024, 1024, 4
+ISLAND_PIXELS = {"cap": (0, 256), "clump": (256, 512), "clump2": (512, 768), "sparse": (768, 896),
+                 "flyaway": (896, 1024)}
+ISLANDS = {name: ((x0 + GUTTER) / ATLAS_WIDTH, 0.0, (x1 - GUTTER) / ATLAS_WIDTH, 1.0)
+           for name, (x0, x1) in ISLAND_PIXELS.items()}
+TEXTURE_WIDTH, TEXTURE_HEIGHT = ATLAS_WIDTH, ATLAS_HEIGHT
 
 
 @functools.lru_cache(maxsize=8)
-def hair_texture(color, tip_color, width=TEXTURE_WIDTH, height=TEXTURE_HEIGHT, strands=STRANDS, seed=0):
-    """A procedural strand texture (width x height RGBA Pillow image), the same for the same arguments.
+def hair_texture(color, tip_color, seed=0):
+    """The card atlas (ATLAS_WIDTH x ATLAS_HEIGHT RGBA Pillow image), the same for the same arguments.
+
+    Islands (:data:`ISLANDS`): ``cap``, dense streaks over an opaque base (alpha 0.55 .. 1: opaque on the
+    cap's core, ragged where the cap's vertex alpha fades); ``clump`` and ``clump2``, two draws of a dense
+    lock of strands; ``sparse``, a few strands; ``flyaway``, one or two single hairs.
 
     Parameters
     ----------
     color, tip_color : (3,) tuples in [0, 1]: the colour at the root (bottom row) and at the tip (top row)
-    strands : int, number of strands drawn
     seed : int, the strands' random layout
     """
-    from PIL import Image, ImageDraw
+    from PIL import Image
 
+    atlas = Image.new("RGBA", (ATLAS_WIDTH, ATLAS_HEIGHT))
     rng = np.random.default_rng(seed)
+    for name, (x0, x1) in ISLAND_PIXELS.items():
+        w = x1 - x0
+        if name == "cap":
+            island = _cap_island(color, tip_color, w, ATLAS_HEIGHT, rng)
+        else:
+            count = {"clump": 150, "clump2": 150, "sparse": 24, "flyaway": 2}[name]
+            spread = {"clump": 0.45, "clump2": 0.4, "sparse": 0.6, "flyaway": 0.2}[name]
+            island = _strands_island(color, tip_color, w, ATLAS_HEIGHT, count, spread, rng,
+                                     thick=(1, 3) if name != "flyaway" else (2, 4))
+        atlas.paste(island, (x0, 0))
+    return atlas
+
+
+def _rows(color, tip_color, height):
     root, tip = np.asarray(color, np.float64), np.asarray(tip_color, np.float64)
     v = 1.0 - (np.arange(height) + 0.5) / height                       # per row, 1 at the top (tip)
-    rows = root[None] + (tip - root)[None] * v[:, None] ** 1.5           # (H, 3) root colour held longer
-    # transparent background that keeps its row's colour (no dark fringe when filtered)
+    return root[None] + (tip - root)[None] * v[:, None] ** 1.5           # (H, 3) root colour held longer
+
+
+def _cap_island(color, tip_color, width, height, rng):
+    """Opaque-ish streaks along v in the root colour: alpha 0.55 .. 1."""
+    from PIL import Image
+
+    base = np.asarray(color, np.float64)
+    x = np.arange(width)
+    streak = np.zeros(width)
+    for _ in range(40):  # soft vertical streaks of brightness and alpha
+        c, s, a = rng.uniform(0, width), rng.uniform(1.0, 4.0), rng.uniform(0.3, 1.0)
+        streak += a * np.exp(-0.5 * ((x - c) / s) ** 2)
+    streak = streak / streak.max()
+    wave = 0.5 + 0.5 * np.sin(np.arange(height)[:, None] / rng.uniform(40, 80) + x[None] * 0.3)
+    shade = 0.8 + 0.35 * streak[None] * (0.7 + 0.3 * wave)
+    rgb = np.clip(base[None, None] * shade[..., None], 0, 1)
+    alpha = 0.55 + 0.45 * np.clip(streak[None] * (0.6 + 0.4 * wave), 0, 1)
+    img = np.concatenate([rgb, alpha[..., None]], -1)
+    return Image.fromarray((img * 255).round().astype(np.uint8), "RGBA")
+
+
+def _strands_island(color, tip_color, width, height, strands, spread, rng, thick=(1, 3)):
+    """Thin wavy strands with alpha, root colour at the bottom to tip colour at the top, ragged tips;
+    transparent pixels keep their row's colour (no dark fringe when filtered)."""
+    from PIL import Image, ImageDraw
+
+    rows = _rows(color, tip_color, height)
     base = np.concatenate([rows, np.zeros((height, 1))], 1)
     img = Image.fromarray((np.repeat(base[:, None], width, 1) * 255).round().astype(np.uint8), "RGBA")
     draw = ImageDraw.Draw(img)
@@ -98,15 +154,15 @@ def hair_texture(color, tip_color, width=TEXTURE_WIDTH, height=TEXTURE_HEIGHT, s
     ys = np.arange(height - 1, -step, -step).clip(0)
     for _ in range(int(strands)):
         # denser in the middle of the card, thin at its edges: a lock, not a flat sheet
-        x0 = width * (0.5 + 0.42 * np.clip(rng.normal(0, 0.45), -1, 1))
+        x0 = width * (0.5 + 0.42 * np.clip(rng.normal(0, spread), -1, 1))
         length = rng.uniform(0.55, 1.0) * height                          # ragged tips
         amp, period, phase = rng.uniform(0.5, 3.0), rng.uniform(150, 420), rng.uniform(0, 2 * np.pi)
         drift = rng.normal(0, 0.02) * width
         shade = rng.uniform(0.75, 1.2)
-        thick = int(rng.integers(1, 3))
+        t = int(rng.integers(*thick))
         pts = [(x0 + amp * np.sin(2 * np.pi * (height - y) / period + phase) + drift * (height - y) / height,
                 float(y)) for y in ys if height - y <= length]
         for (xa, ya), (xb, yb) in zip(pts[:-1], pts[1:]):
             c = np.clip(rows[int(min(ya, height - 1))] * shade, 0, 1)
-            draw.line([(xa, ya), (xb, yb)], fill=tuple(int(round(255 * x)) for x in c) + (255,), width=thick)
+            draw.line([(xa, ya), (xb, yb)], fill=tuple(int(round(255 * x)) for x in c) + (255,), width=t)
     return img

@@ -105,7 +105,7 @@ def cmd_generate(args):
           f"{hair.plausibility:.3f}; "
           + (f"{int(has_hair(hair.strands, generator.scalp.radius, cfg['repair']['min_length']).sum())} guides and "
              f"{cfg['groom']['strands']} child strands; " if groom else
-             f"{len(np.unique(c.strand))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; ") +
+             f"{len(np.unique(c.strand[c.strand >= 0]))} cards, {len(c.vertices)} vertices, {len(c.quads)} quads; ") +
           f"points inside the head {hair.repair['inside_before']:.2%} -> {hair.repair['inside_after']:.2%}; "
           f"decode {hair.seconds['decode'] * 1e3:.2f} ms, repair {hair.seconds['repair'] * 1e3:.2f} ms, "
           + (f"groom and file {written * 1e3:.2f} ms" if groom else f"cards {hair.seconds['cards'] * 1e3:.2f} ms"))

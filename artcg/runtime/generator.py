@@ -20,7 +20,9 @@ from typing import Optional
 
 import numpy as np
 
-from ..geometry.cards import Cards, cards_from_config
+from ..geometry.cap import cap_alpha, cap_cards, cap_grid
+from ..geometry.cards import Cards, cards_from_config, concatenate
+from ..geometry.material import ISLANDS
 from ..config import checked, resolved
 from ..geometry.scalp import Scalp
 from ..geometry.scalp_repair import push_outside
@@ -72,6 +74,7 @@ class Generator:
         self.config = checked(resolved(base), "the generator's config")
         self.scalp = Scalp(decoder.scalp_center, decoder.scalp_radius, head)
         self._material = None
+        self._cap = None
 
     @classmethod
     def from_file(cls, path, config=None, head=None, threads=1):
@@ -103,9 +106,23 @@ class Generator:
         g = self.config["generate"]
         return push_outside(strands, self.scalp, g["margin"], g["smooth"])
 
+    @property
+    def cap(self):
+        """The base cap's fixed geometry on this scalp (:class:`artcg.geometry.cap.CapGrid`), built once."""
+        if self._cap is None:
+            self._cap = cap_grid(self.scalp, self.config["cards"]["cap_offset"])
+        return self._cap
+
     def card_mesh(self, strands):
-        """Hair cards (:class:`artcg.geometry.cards.Cards`) for repaired strands (S, P, 3), by the config's ``cards``."""
-        return cards_from_config(strands, self.scalp.center, self.scalp.radius, self.config)
+        """Hair cards (:class:`artcg.geometry.cards.Cards`) for repaired strands (S, P, 3), by the config's
+        ``cards``: one ribbon per real strand, then (``cards.cap``) the base cap under the hair."""
+        cards = cards_from_config(strands, self.scalp.center, self.scalp.radius, self.config)
+        if not self.config["cards"]["cap"]:
+            return cards
+        s = np.asarray(strands, np.float64)
+        real = np.linalg.norm(np.diff(s, axis=1), axis=-1).sum(1) >= self.config["repair"]["min_length"] * self.scalp.radius
+        alpha = cap_alpha(self.cap, s, self.scalp.center, self.scalp.radius, real)
+        return concatenate([cards, cap_cards(self.cap, alpha, ISLANDS["cap"])])
 
     def strands(self, latent, min_likelihood=None):
         """One latent point (q,) -> :class:`Hair` with repaired strands and no cards.

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..files import atomic_savez, atomic_write
 from ..geometry.groom import write_abc, write_usd
+from .gltf import glb_bytes, gltf_text
 
 
 @dataclass(frozen=True)
@@ -65,16 +66,11 @@ def _mtl(material, png):
 
 def _write_gltf(cards, path, material):
     """One self-contained file (buffers and texture as data URIs): one atomic write, nothing beside it."""
-    import trimesh
-
-    mesh = cards.to_trimesh(material)
-    data = trimesh.exchange.gltf.export_gltf(trimesh.Scene(mesh), include_normals=True,
-                                             embed_buffers=True)["model.gltf"]
-    _write_bytes(path, data)
+    _write_bytes(path, gltf_text([cards], material))
 
 
 def _write_glb(cards, path, material):
-    _write_bytes(path, cards.to_trimesh(material).export(file_type="glb", include_normals=True))
+    _write_bytes(path, glb_bytes([cards], material))
 
 
 def _write_ply(cards, path, material):
@@ -102,7 +98,8 @@ def _write_strands(hair, path):
 
 
 FORMATS = {f.suffix: f for f in (
-    Format(".glb", "cards", "triangulated cards, UVs, normals, the PBR hair material with its texture embedded",
+    Format(".glb", "cards", "triangulated cards and base cap, UVs, normals, tangents, vertex colours, the PBR "
+           "hair material (KHR_materials_anisotropy) with its atlas embedded",
            "game engines, three.js, Blender's glTF importer", _write_glb),
     Format(".gltf", "cards", "as .glb, as one JSON file with its buffers and texture embedded",
            "the same, where a text file is wanted", _write_gltf),

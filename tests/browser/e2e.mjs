@@ -24,7 +24,8 @@ await drive(join(out, "e2e.json"), { viewport: { width: 1200, height: 640 } }, a
     cards: { vertices: window.artcg.cards.positions.length / 3, quads: window.artcg.cards.quads.length },
     repaired: Array.from(window.artcg.repaired),
     card_arrays: { positions: Array.from(window.artcg.cards.positions), normals: Array.from(window.artcg.cards.normals),
-                   uv: Array.from(window.artcg.cards.uv), quads: window.artcg.cards.quads },
+                   uv: Array.from(window.artcg.cards.uv), quads: window.artcg.cards.quads,
+                   colors: Array.from(window.artcg.cards.colors), tangents: Array.from(window.artcg.cards.tangents) },
     obj_lines: window.artcg.objText().split("\n").length,
     readout: document.getElementById("readout").textContent,
   }));

@@ -4,7 +4,7 @@ import * as ort from "/vendor/ort.wasm.min.mjs";
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFExporter } from "three/addons/exporters/GLTFExporter.js";
-import { hairCards, pushOutside } from "/hair.js";
+import { capGrid, cardMesh, pushOutside } from "/hair.js";
 
 ort.env.wasm.wasmPaths = "/vendor/";
 ort.env.wasm.numThreads = 1; // no cross-origin isolation needed
@@ -74,13 +74,13 @@ scene.add(hair);
 const hairTexture = await new THREE.TextureLoader().loadAsync("/model/hair.png");
 hairTexture.colorSpace = THREE.SRGBColorSpace; // v = 0 (the root) is the image's bottom row, as three.js's flipY reads it
 const blend = cardsCfg.alpha_mode === "BLEND";
-const cardMesh = new THREE.Mesh(new THREE.BufferGeometry(), new THREE.MeshStandardMaterial({
+const cardObject = new THREE.Mesh(new THREE.BufferGeometry(), new THREE.MeshStandardMaterial({
   map: hairTexture, roughness: cardsCfg.roughness ?? 0.65, metalness: 0, side: THREE.DoubleSide,
-  alphaTest: blend ? 0 : (cardsCfg.alpha_cutoff ?? 0.4), transparent: blend, depthWrite: !blend }));
-cardMesh.name = "cards";
+  alphaTest: blend ? 0 : (cardsCfg.alpha_cutoff ?? 0.4), transparent: blend, depthWrite: !blend, vertexColors: true }));
+cardObject.name = "cards";
 const strandLines = new THREE.LineSegments(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0x2b1a10 }));
 strandLines.name = "strands";
-hair.add(cardMesh, strandLines);
+hair.add(cardObject, strandLines);
 function resize() {
   const w = view.clientWidth, h = view.clientHeight;
   renderer.setSize(w, h, false); camera.aspect = w / h; camera.updateProjectionMatrix();
@@ -89,15 +89,17 @@ window.addEventListener("resize", () => { resize(); renderer.render(scene, camer
 controls.addEventListener("change", () => renderer.render(scene, camera));
 resize();
 
+const cap = capGrid(C, R, cardsCfg.cap_offset);  // the base cap's fixed grid (artcg.geometry.cap), built once
 function draw(repaired) {
-  const cards = hairCards(repaired, S, P, C, R, cardsCfg, minLength);
+  const cards = cardMesh(repaired, S, P, C, R, cardsCfg, minLength, cap);
   state.cards = cards;
   const g = new THREE.BufferGeometry();
   g.setAttribute("position", new THREE.BufferAttribute(cards.positions, 3));
   g.setAttribute("normal", new THREE.BufferAttribute(cards.normals, 3));
   g.setAttribute("uv", new THREE.BufferAttribute(cards.uv, 2));
+  if (cards.colors) g.setAttribute("color", new THREE.BufferAttribute(cards.colors, 4));
   g.setIndex(new THREE.BufferAttribute(cards.triangles, 1));
-  cardMesh.geometry.dispose(); cardMesh.geometry = g;
+  cardObject.geometry.dispose(); cardObject.geometry = g;
   const seg = new Float32Array(S * (P - 1) * 6);
   for (let s = 0, j = 0; s < S; s++) for (let k = 0; k < P - 1; k++, j += 6) {
     seg.set(repaired.subarray((s * P + k) * 3, (s * P + k) * 3 + 6), j);
@@ -207,7 +209,7 @@ function objText(cards) {
 }
 state.objText = () => objText(state.cards);
 $("obj").onclick = () => state.cards && save(new Blob([objText(state.cards)], { type: "text/plain" }), "hair.obj");
-$("glb").onclick = () => new GLTFExporter().parse(cardMesh, (glb) => save(new Blob([glb]), "hair.glb"),
+$("glb").onclick = () => new GLTFExporter().parse(cardObject, (glb) => save(new Blob([glb]), "hair.glb"),
   (err) => { $("status").textContent = `GLB export failed: ${err}`; }, { binary: true });
 $("log").onclick = () => save(new Blob([JSON.stringify(state.records)], { type: "application/json" }), "artcg-log.json");
 

@@ -392,6 +392,10 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
   if (cards.v_scale === "longest") for (const [p, po] of strands) longest = Math.max(longest, arcLength(p, po));
   const R2 = cards.crossed ? 2 : 1, V = R2 * n * K * 2, F = R2 * n * (K - 1);
   const pos = new Float32Array(3 * V), nrm = new Float32Array(3 * V), uv = new Float32Array(2 * V);
+  // the texture island (cards.island: [u0, v0, u1, v1]) and, with cards.root_shade, vertex colours and tangents
+  const [u0, v0, u1, v1] = cards.island || [0, 0, 1, 1], shade = cards.root_shade;
+  const col = shade === undefined || shade === null ? null : new Float32Array(4 * V);
+  const tan = col ? new Float32Array(4 * V) : null;
   const quads = new Array(F), triangles = new Uint32Array(6 * F);
   // the crossed ribbons come after all the first ones, as in Python
   for (let ribbon = 0; ribbon < R2; ribbon++) {
@@ -427,7 +431,21 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
             pos[3 * vtx + c] = p[po + 3 * k + c] + across[3 * k + c] * h;
             nrm[3 * vtx + c] = out[6 * k + 3 * sd + c];
           }
-          uv[2 * vtx] = sd; uv[2 * vtx + 1] = tv;
+          uv[2 * vtx] = sd ? u1 : u0; uv[2 * vtx + 1] = v0 + (v1 - v0) * tv;
+          if (col) {  // _shade_and_tangents
+            const x = Math.min(Math.max(v[k] / ROOT_FADE, 0), 1), grey = shade + (1 - shade) * x * x * (3 - 2 * x);
+            col[4 * vtx] = col[4 * vtx + 1] = col[4 * vtx + 2] = grey; col[4 * vtx + 3] = 1;
+            const t = work.t, o = 3 * k, nx = nrm[3 * vtx], ny = nrm[3 * vtx + 1], nz = nrm[3 * vtx + 2];
+            const d = t[o] * nx + t[o + 1] * ny + t[o + 2] * nz;
+            let tx = t[o] - d * nx, ty = t[o + 1] - d * ny, tz = t[o + 2] - d * nz;
+            const l = Math.sqrt(tx * tx + ty * ty + tz * tz);
+            if (l > 1e-6) { tx /= l; ty /= l; tz /= l; } else {
+              const ax = Math.abs(nx) < 0.9 ? [1, 0, 0] : [0, 1, 0];
+              tx = ny * ax[2] - nz * ax[1]; ty = nz * ax[0] - nx * ax[2]; tz = nx * ax[1] - ny * ax[0];
+              const m = Math.max(Math.sqrt(tx * tx + ty * ty + tz * tz), 1e-12); tx /= m; ty /= m; tz /= m;
+            }
+            tan[4 * vtx] = tx; tan[4 * vtx + 1] = ty; tan[4 * vtx + 2] = tz; tan[4 * vtx + 3] = 1;
+          }
         }
       }
       for (let k = 0; k < K - 1; k++) {
@@ -438,5 +456,143 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
       }
     }
   }
-  return { positions: pos, normals: nrm, uv, quads, triangles };
+  return { positions: pos, normals: nrm, uv, quads, triangles, colors: col, tangents: tan };
+}
+
+const ROOT_FADE = 0.4;  // cards.ROOT_FADE
+
+// ---- artcg.geometry.material.ISLANDS: the atlas islands (u0, v0, u1, v1)
+const ATLAS = 1024, GUTTER = 4;
+const island = (x0, x1) => [(x0 + GUTTER) / ATLAS, 0, (x1 - GUTTER) / ATLAS, 1];
+export const ISLANDS = { cap: island(0, 256), clump: island(256, 512), clump2: island(512, 768),
+                         sparse: island(768, 896), flyaway: island(896, 1024) };
+
+// ---- artcg.geometry.cap on the scalp sphere: the base cap's grid, its alpha per hairstyle, its quads
+const CAP_ROWS = 40, CAP_COLUMNS = 64, CAP_POLAR = 130.0, CAP_NEAR = 0.25, CAP_GROW = 2, CAP_SOFT = 2;
+const CAP_MIN_ALPHA = 0.02, CAP_SHADE = 0.7;
+
+export function capGrid(C, R, offset) {  // cap_grid(Scalp(C, R), offset): vertices, normals, tangents, uv, quads
+  const W = CAP_COLUMNS + 1, V = CAP_ROWS * W;
+  const vertices = new Float64Array(3 * V), normals = new Float64Array(3 * V), tangents = new Float64Array(3 * V);
+  const uv = new Float64Array(2 * V), dirs = new Float64Array(3 * V);
+  for (let i = 0; i < CAP_ROWS; i++) for (let j = 0; j < W; j++) {
+    const t = CAP_POLAR * Math.PI / 180 * (i + 0.5) / CAP_ROWS, p = (-180 + 360 * j / CAP_COLUMNS) * Math.PI / 180;
+    const q = i * W + j, d = [Math.sin(t) * Math.sin(p), Math.cos(t), Math.sin(t) * Math.cos(p)];
+    for (let c = 0; c < 3; c++) { dirs[3 * q + c] = d[c]; vertices[3 * q + c] = C[c] + R * d[c] + offset * R * d[c]; }
+    uv[2 * q] = j / (W - 1); uv[2 * q + 1] = i / (CAP_ROWS - 1);
+  }
+  const quads = [];
+  for (let m = 0; m < CAP_COLUMNS / 2 - 1; m++) quads.push([m, m + 1, CAP_COLUMNS - 2 - m, CAP_COLUMNS - 1 - m]);
+  for (let i = 0; i < CAP_ROWS - 1; i++) for (let j = 0; j < CAP_COLUMNS; j++) {
+    const a = i * W + j;
+    quads.push([a, a + W, a + W + 1, a + 1]);
+  }
+  const vn = new Float64Array(3 * V), P3 = (k, c) => vertices[3 * k + c];
+  for (const [a, b, c2, d] of quads) {
+    const e = (x, y) => [P3(y, 0) - P3(x, 0), P3(y, 1) - P3(x, 1), P3(y, 2) - P3(x, 2)];
+    const cr = (u, w) => [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+    const f1 = cr(e(a, b), e(a, d)), f2 = cr(e(c2, d), e(c2, b));
+    for (const k of [a, b, c2, d]) for (let c = 0; c < 3; c++) vn[3 * k + c] += f1[c] + f2[c];
+  }
+  for (let k = 0; k < V; k++) {
+    const o = 3 * k;
+    if (vn[o] * dirs[o] + vn[o + 1] * dirs[o + 1] + vn[o + 2] * dirs[o + 2] <= 0) for (let c = 0; c < 3; c++) vn[o + c] = dirs[o + c];
+    const l = Math.hypot(vn[o], vn[o + 1], vn[o + 2]);
+    for (let c = 0; c < 3; c++) normals[o + c] = vn[o + c] / l;
+    const dy = dirs[o + 1];
+    let down = [dy * dirs[o], -(1 - dy * dy), dy * dirs[o + 2]];
+    const dd = down[0] * normals[o] + down[1] * normals[o + 1] + down[2] * normals[o + 2];
+    down = down.map((x, c) => x - dd * normals[o + c]);
+    const dl = Math.hypot(...down);
+    if (dl > 1e-6) down = down.map((x) => x / Math.max(dl, 1e-12));
+    else {  // n x +Z
+      const sx = normals[o + 1], sy = -normals[o], sl = Math.max(Math.hypot(sx, sy), 1e-12);
+      down = [sx / sl, sy / sl, 0];
+    }
+    for (let c = 0; c < 3; c++) tangents[o + c] = down[c];
+  }
+  return { vertices, normals, tangents, uv, quads, rows: CAP_ROWS, columns: CAP_COLUMNS };
+}
+
+const rintEven = (x) => {  // numpy's rint: halves to even
+  const f = Math.floor(x), r = x - f;
+  return r > 0.5 ? f + 1 : r < 0.5 ? f : (f % 2 === 0 ? f : f + 1);
+};
+
+function capBox(a, rows, cols, max) {  // cap._box
+  const v = new Float64Array(rows * cols), out = new Float64Array(rows * cols);
+  for (let i = 0; i < rows; i++) for (let j = 0; j < cols; j++) {
+    const u = a[Math.max(i - 1, 0) * cols + j], m = a[i * cols + j], d = a[Math.min(i + 1, rows - 1) * cols + j];
+    v[i * cols + j] = max ? Math.max(Math.max(u, m), d) : (u + m + d) / 3;
+  }
+  for (let i = 0; i < rows; i++) for (let j = 0; j < cols; j++) {
+    const l = v[i * cols + (j + cols - 1) % cols], m = v[i * cols + j], r = v[i * cols + (j + 1) % cols];
+    out[i * cols + j] = max ? Math.max(Math.max(l, m), r) : (l + m + r) / 3;
+  }
+  return out;
+}
+
+export function capAlpha(grid, x, S, P, C, R, real) {  // cap_alpha
+  const rows = grid.rows, cols = grid.columns;
+  let mark = new Float64Array(rows * cols);
+  for (let s = 0; s < S; s++) {
+    if (!real[s]) continue;
+    for (let k = 0; k < P; k++) {
+      const o = (s * P + k) * 3, px = x[o] - C[0], py = x[o + 1] - C[1], pz = x[o + 2] - C[2];
+      const n0 = Math.sqrt(px * px + py * py + pz * pz);
+      if (!(k === 0 || n0 < R * (1 + CAP_NEAR))) continue;
+      const n = Math.max(n0, 1e-12);
+      const theta = Math.acos(Math.min(Math.max(py / n, -1), 1)) * 180 / Math.PI, phi = Math.atan2(px, pz) * 180 / Math.PI;
+      const i = rintEven(theta / CAP_POLAR * rows - 0.5), j = ((rintEven((phi + 180) / 360 * cols) % cols) + cols) % cols;
+      if (i >= 0 && i < rows) mark[i * cols + j] = 1;
+    }
+  }
+  for (let g = 0; g < CAP_GROW; g++) mark = capBox(mark, rows, cols, true);
+  for (let g = 0; g < CAP_SOFT; g++) mark = capBox(mark, rows, cols, false);
+  const W = cols + 1, alpha = new Float64Array(rows * W);
+  for (let i = 0; i < rows; i++) for (let j = 0; j < W; j++) alpha[i * W + j] = Math.min(Math.max(2 * mark[i * cols + j % cols], 0), 1);
+  return alpha;
+}
+
+// Generator.card_mesh on the sphere: the cards (clump island, root shade), then the base cap (cards.cap)
+export function cardMesh(x, S, P, C, R, cards, minLength, grid) {
+  const c = hairCards(x, S, P, C, R, { ...cards, island: ISLANDS.clump }, minLength);
+  if (!cards.cap) return c;
+  grid ??= capGrid(C, R, cards.cap_offset);
+  const real = new Uint8Array(S);
+  for (let s = 0; s < S; s++) {
+    let total = 0;
+    for (let k = 0, o = s * P * 3; k < P - 1; k++, o += 3) total += Math.hypot(x[o + 3] - x[o], x[o + 4] - x[o + 1], x[o + 5] - x[o + 2]);
+    real[s] = total >= minLength * R ? 1 : 0;
+  }
+  const alpha = capAlpha(grid, x, S, P, C, R, real);
+  const keep = grid.quads.filter((q) => q.some((k) => alpha[k] >= CAP_MIN_ALPHA));
+  const used = new Int32Array(alpha.length).fill(-1);
+  for (const q of keep) for (const k of q) used[k] = 0;
+  let m = 0;
+  for (let k = 0; k < used.length; k++) if (used[k] === 0) used[k] = m++;
+  const V0 = c.positions.length / 3, V = V0 + m, F0 = c.quads.length;
+  const pos = new Float32Array(3 * V), nrm = new Float32Array(3 * V), uv = new Float32Array(2 * V);
+  const col = new Float32Array(4 * V), tan = new Float32Array(4 * V);
+  pos.set(c.positions); nrm.set(c.normals); uv.set(c.uv); col.set(c.colors); tan.set(c.tangents);
+  const [u0, v0, u1, v1] = ISLANDS.cap;
+  for (let k = 0; k < used.length; k++) {
+    const j = used[k];
+    if (j < 0) continue;
+    const o = V0 + j;
+    for (let d = 0; d < 3; d++) {
+      pos[3 * o + d] = grid.vertices[3 * k + d]; nrm[3 * o + d] = grid.normals[3 * k + d];
+      tan[4 * o + d] = grid.tangents[3 * k + d]; col[4 * o + d] = CAP_SHADE;
+    }
+    tan[4 * o + 3] = 1; col[4 * o + 3] = alpha[k];
+    uv[2 * o] = u0 + (u1 - u0) * grid.uv[2 * k]; uv[2 * o + 1] = v0 + (v1 - v0) * grid.uv[2 * k + 1];
+  }
+  const quads = c.quads.concat(keep.map((q) => q.map((k) => V0 + used[k])));
+  const triangles = new Uint32Array(6 * quads.length);
+  triangles.set(c.triangles);
+  for (let f = F0; f < quads.length; f++) {
+    const [a, b, cc, d] = quads[f];
+    triangles.set([a, b, cc, a, cc, d], 6 * f);
+  }
+  return { positions: pos, normals: nrm, uv, quads, triangles, colors: col, tangents: tan, capQuads: quads.length - F0 };
 }

@@ -146,8 +146,26 @@ def get_strands(obj):
 _TOPOLOGY = {}
 
 
-def set_cards(obj, vertices, quads, uv=None, uv_loops=None):
-    """Card mesh (artcg frame) into a Mesh object, with a UV map (per vertex ``uv`` or per loop ``uv_loops``)."""
+def set_cards(obj, vertices, quads, uv=None, uv_loops=None, colors=None):
+    """Card mesh (artcg frame) into a Mesh object, with a UV map (per vertex ``uv`` or per loop ``uv_loops``)
+    and, given ``colors`` (V, 4) RGBA, the vertex colours (darker roots, the base cap's soft edge) as the
+    colour attribute ``COLOR_0`` the hair material reads."""
+    _set_cards(obj, vertices, quads, uv, uv_loops)
+    mesh = obj.data
+    if colors is not None and len(vertices):
+        attr = mesh.color_attributes.get(COLOR_ATTRIBUTE)
+        if attr is None or attr.domain != "POINT" or attr.data_type != "FLOAT_COLOR":
+            if attr is not None:
+                mesh.color_attributes.remove(attr)
+            attr = mesh.color_attributes.new(COLOR_ATTRIBUTE, "FLOAT_COLOR", "POINT")
+        attr.data.foreach_set("color", np.asarray(colors, np.float32).ravel())
+        mesh.update()
+
+
+COLOR_ATTRIBUTE = "COLOR_0"
+
+
+def _set_cards(obj, vertices, quads, uv=None, uv_loops=None):
     mesh = obj.data
     V, F = len(vertices), len(quads)
     quads = np.asarray(quads, np.int32)
@@ -248,12 +266,30 @@ def hair_material(rt, cfg):
     bsdf.inputs["Roughness"].default_value = float(c["roughness"])
     bsdf.inputs["Metallic"].default_value = 0.0
     links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    if "Anisotropic" in bsdf.inputs and float(c.get("anisotropy", 0.0)) > 0:
+        # anisotropic specular along the strands: the UV tangent runs across a card (u), so turned a quarter
+        bsdf.inputs["Anisotropic"].default_value = float(c["anisotropy"])
+        bsdf.inputs["Anisotropic Rotation"].default_value = 0.25
+        tangent = nodes.new("ShaderNodeTangent")
+        tangent.direction_type = "UV_MAP"
+        links.new(tangent.outputs["Tangent"], bsdf.inputs["Tangent"])
     path = rt.hair_texture_path()
     if path and os.path.isfile(path):
         tex = nodes.new("ShaderNodeTexImage")
         tex.image = bpy.data.images.load(path, check_existing=True)
-        links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-        alpha = tex.outputs["Alpha"]
+        # vertex colours (COLOR_0: darker roots, the cap's soft edge in alpha) times the atlas
+        vcol = nodes.new("ShaderNodeVertexColor")
+        vcol.layer_name = COLOR_ATTRIBUTE
+        mix = nodes.new("ShaderNodeVectorMath")
+        mix.operation = "MULTIPLY"
+        links.new(tex.outputs["Color"], mix.inputs[0])
+        links.new(vcol.outputs["Color"], mix.inputs[1])
+        links.new(mix.outputs["Vector"], bsdf.inputs["Base Color"])
+        times = nodes.new("ShaderNodeMath")
+        times.operation = "MULTIPLY"
+        links.new(tex.outputs["Alpha"], times.inputs[0])
+        links.new(vcol.outputs["Alpha"], times.inputs[1])
+        alpha = times.outputs[0]
         if c["alpha_mode"] == "MASK":  # alpha test at the cutoff, as glTF's MASK
             cut = nodes.new("ShaderNodeMath")
             cut.operation = "GREATER_THAN"
@@ -332,7 +368,7 @@ class Session:
             vv = cardlib.arclength_fraction(repaired)
             set_strands(strand_obj, repaired, 0.5 * c["width"] * r * cardlib.taper(vv, c["profile"], c["tip"]))
         if self.build in ("CARDS", "BOTH"):
-            set_cards(card_obj, cards.vertices, cards.quads, cards.uv)
+            set_cards(card_obj, cards.vertices, cards.quads, cards.uv, colors=cards.colors)
             if card_obj.data.materials[:] != [self.material]:
                 card_obj.data.materials.clear()
                 card_obj.data.materials.append(self.material)
@@ -408,7 +444,7 @@ class Experiment:
             obj = bpy.data.objects.new(TARGET, bpy.data.meshes.new(TARGET))
             _collection(self.scene).objects.link(obj)
         offset = np.array([3.0 * rt.scalp_radius, 0.0, 0.0])  # to the side, in artcg's frame
-        set_cards(obj, cards.vertices + offset, cards.quads, cards.uv)
+        set_cards(obj, cards.vertices + offset, cards.quads, cards.uv, colors=cards.colors)
         if material is not None and obj.data.materials[:] != [material]:
             obj.data.materials.clear()
             obj.data.materials.append(material)
