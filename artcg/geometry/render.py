@@ -27,6 +27,7 @@ HAIR = np.array([92.0, 58.0, 34.0])      # root colour
 HAIR_TIP = np.array([196.0, 150.0, 96.0])
 HEAD = (222, 206, 190)
 BACKGROUND = (250, 250, 250)
+RIBBON_WIDTH = 0.25      # reference ribbon width, scalp radii
 
 # view name -> (screen x axis, screen y axis, towards the viewer)
 VIEWS = {
@@ -146,6 +147,38 @@ def render(scalp_center, scalp_radius, cards=None, strands=None, head=None, size
         window = (windows or {}).get(view)
         out.paste(render_view(view, scalp_center, scalp_radius, cards, strands, head, size, window), (k * size, 0))
     return out
+
+
+def ribbon_arrays(strands, center, radius, width=RIBBON_WIDTH):
+    """Reference ribbons of the given strands (all of them; filter real ones first).
+
+    Returns vertices (n*P*2, 3), faces (n*(P-1)*2, 3) and, per face, the
+    fraction along its strand (0 root .. 1 tip).
+    """
+    s = np.asarray(strands, np.float64)
+    if s.ndim != 3 or len(s) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0)
+    n, P, _ = s.shape
+    t = np.gradient(s, axis=1)                                        # central differences
+    side = np.cross(t, s - np.asarray(center, np.float64))
+    norm = np.linalg.norm(side, axis=-1, keepdims=True)
+    weak = norm[..., 0] < 1e-12
+    if weak.any():  # tangent along the radial direction (or zero): any horizontal side
+        alt = np.cross(t[weak], [0.0, 1.0, 0.0])
+        alt[np.linalg.norm(alt, axis=-1) < 1e-12] = [1.0, 0.0, 0.0]
+        side[weak], norm[weak] = alt, np.linalg.norm(alt, axis=-1, keepdims=True)
+    side /= norm
+    agree = np.sign(np.einsum("skc,skc->sk", side[:, 1:], side[:, :-1]))
+    agree[agree == 0] = 1.0
+    side *= np.concatenate([np.ones((n, 1)), np.cumprod(agree, axis=1)], axis=1)[..., None]
+    half = 0.5 * width * radius * side
+    verts = np.stack([s - half, s + half], axis=2).reshape(-1, 3)      # strand k, point j, left/right
+    i = (np.arange(n)[:, None] * P + np.arange(P - 1)[None, :]) * 2    # left vertex of point j
+    a, b, c, d = i, i + 1, i + 3, i + 2                                # L_j, R_j, R_j+1, L_j+1
+    faces = np.concatenate([np.stack([a, b, c], -1)[..., None, :], np.stack([a, c, d], -1)[..., None, :]],
+                           axis=2).reshape(-1, 3)
+    along = np.repeat(np.broadcast_to((np.arange(P - 1) + 0.5) / (P - 1), (n, P - 1)).ravel(), 2)
+    return verts, faces, along
 
 
 def view_window(points, view, pad=1.1):
