@@ -25,14 +25,20 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 from decode import prepared_model  # noqa: E402
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--moves", type=int, default=300)
-    args = ap.parse_args()
+def blender_python():
+    """The Blender Python (ARTCG_BLENDER_PYTHON, else the checkout's .venv-blender); exits saying how to make it."""
     exe = os.environ.get("ARTCG_BLENDER_PYTHON") or os.path.join(ROOT, ".venv-blender", "bin", "python")
     if not os.path.isfile(exe):
         sys.exit(f"no Blender Python at {exe}: python3 -m venv .venv-blender && "
                  ".venv-blender/bin/pip install bpy==5.0.1 onnxruntime")
+    return exe
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--moves", type=int, default=300)
+    args = ap.parse_args()
+    exe = blender_python()
     tmp = prepared_model()
     out = os.path.join(tmp, "blender")
     os.makedirs(out)

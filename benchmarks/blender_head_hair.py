@@ -20,6 +20,8 @@ import sys
 import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+from blender import blender_python  # noqa: E402
 
 
 def main():
@@ -28,10 +30,7 @@ def main():
     ap.add_argument("head")
     ap.add_argument("--moves", type=int, default=100)
     args = ap.parse_args()
-    exe = os.environ.get("ARTCG_BLENDER_PYTHON") or os.path.join(ROOT, ".venv-blender", "bin", "python")
-    if not os.path.isfile(exe):
-        sys.exit(f"no Blender Python at {exe}: python3 -m venv .venv-blender && "
-                 ".venv-blender/bin/pip install bpy==5.0.1 onnxruntime")
+    exe = blender_python()
     with tempfile.TemporaryDirectory(prefix="artcg-bench-") as out:
         subprocess.run([exe, os.path.join(ROOT, "tests", "blender_head_hair_driver.py"), args.decoder, args.head,
                         out, "--moves", str(args.moves)], check=True, capture_output=True)

@@ -1,6 +1,7 @@
-"""Strand grooms in (issue 32): .usda / .abc curves as training data, straight to root selection and resampling
-on the scalp grid; bad grooms each refused with the file named while the batch finishes the rest; the 8
-MakeHuman styles trained from curve grooms match the mesh-trained model."""
+"""Strand grooms in (issue 32): .usda / .abc curves as training data: artcg's guides at their grid roots as they
+are, other curves straight to root selection and resampling on the scalp grid; bad grooms each refused with the file named while the batch finishes the rest; the 8
+MakeHuman styles trained from curve grooms match the mesh-trained model (their grooms extract back to the
+same strands, so the two trainings see the same data)."""
 
 import os
 
@@ -36,28 +37,34 @@ def synthetic(tmp_path_factory):
 
 
 @pytest.mark.parametrize("suffix", [".usda", ".abc"])
-def test_curve_grooms_extract_with_the_mesh_extractions_coverage(synthetic, tmp_path, suffix):
+def test_a_groom_of_a_datasets_strands_extracts_back_to_them_exactly(synthetic, tmp_path, suffix):
+    """Guides on the grid (artcg's grooms flag them and give their root index) are the generative input at
+    their roots as they are: no resampling, no root selection handing a root a neighbour's curve."""
     cfg, ds, head = synthetic
-    files = []
     for name, s, real in zip(ds.names, ds.strands, ds.real):
-        path = tmp_path / f"{name}{suffix}"
-        (write_usd if suffix != ".abc" else write_abc)(guides_groom(s, real, ds.scalp_center), path)
-        files.append(path)
+        (write_usd if suffix != ".abc" else write_abc)(guides_groom(s, real, ds.scalp_center), tmp_path / f"{name}{suffix}")
     got = extract([tmp_path], cfg, head=head)
     assert list(got.names) == list(ds.names) and all(r.get("kind") == "curves" for r in got.reports)
     assert "SKIPPED" not in "".join(describe(r) for r in got.reports)
-    r = ds.scalp_radius
+    np.testing.assert_array_equal(got.real, ds.real)
+    np.testing.assert_array_equal(got.strands, ds.strands)  # float32 in the file and in the dataset
+    assert [r["indexed"] for r in got.reports] == [int(m.sum()) for m in ds.real]
+    assert "guides at their grid roots" in describe(got.reports[0])
+
+
+def test_grooms_without_grid_indices_go_through_root_selection(synthetic, tmp_path):
+    """Another tool's curves (no guide index): rooted curves, root selection and resampling; every root the
+    meshes gave a strand gets one, nothing is attached."""
+    cfg, ds, head = synthetic
+    for name, s, real in zip(ds.names, ds.strands, ds.real):
+        c = ds.strands[list(ds.names).index(name)][real]
+        _usd(tmp_path / f"{name}.usda", c.reshape(-1, 3), [c.shape[1]] * len(c))
+    got = extract([tmp_path], cfg, head=head)
+    assert list(got.names) == list(ds.names)
     for k in range(len(ds)):
-        # every root the meshes gave a strand gets one from the curves
-        assert got.real[k][ds.real[k]].all()
-        # how many of them are a whole curve of the groom (resampled; float32 points: within 1e-3 r): measured,
-        # not yet asserted: 36-100 % per synthetic style, the rest not explained yet (issue 32 report)
-        curves = ds.strands[k][ds.real[k]]
-        curves = np.concatenate([curves, curves[:, ::-1]])  # a curve rooted only at its tip is taken reversed
-        d = np.linalg.norm(got.strands[k][got.real[k]][:, None] - curves[None], axis=-1).max(-1).min(1)
         rep = got.reports[k]
-        print(ds.names[k], "whole curves:", float((d < 1e-3 * r).mean()))
-        assert rep["attached"] == 0 and rep["selected"] > 0.5 * got.real[k].sum()
+        assert got.real[k][ds.real[k]].all()
+        assert rep["indexed"] == 0 and rep["attached"] == 0 and rep["selected"] > 0.5 * got.real[k].sum()
 
 
 def _usd(path, points, counts, up="Y"):
@@ -125,9 +132,6 @@ def test_usd_units_are_converted_to_mesh_units(tmp_path):
 
 
 @pytest.mark.makehuman
-@pytest.mark.xfail(strict=True, reason="issue 32, open: curve-trained and mesh-trained models differ by 0.021-0.155 r "
-                   "per style (ponytail01 worst), not <= 0.01 r: extraction of curves written from extracted strands "
-                   "does not give back the same strand at every root (36-100 % whole curves on the synthetic set)")
 def test_makehuman_trained_from_curve_grooms_matches_the_mesh_trained_model(makehuman_dataset, tmp_path):
     """Train on .abc grooms of the 8 MakeHuman styles' extracted strands; each training style decodes within
     0.01 r of the mesh-trained model's decode of it."""
@@ -141,6 +145,9 @@ def test_makehuman_trained_from_curve_grooms_matches_the_mesh_trained_model(make
     cfg["scalp"] = {**cfg["scalp"], "center": [float(x) for x in ds.scalp_center], "radius": float(ds.scalp_radius)}
     curves = extract([tmp_path], cfg)
     assert list(curves.names) == list(ds.names)
+    # every root gets its strand back, exactly: the guides carry their grid root index (artcg_guide_index)
+    np.testing.assert_array_equal(curves.real, ds.real)
+    np.testing.assert_array_equal(curves.strands, ds.strands)
     r = ds.scalp_radius
     models = [train_model(d.strands, d.roots, d.scalp_center, d.scalp_radius, d.names, ds.config)[0]
               for d in (ds, curves)]

@@ -101,8 +101,11 @@ def style_names(files):
     return names
 
 
-def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, surface=None):
+def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, surface=None, given=None):
     """Repaired strands -> ((S, P, 3) float, (S,) real, counts) for one mesh.
+
+    ``given``: (strands (S, P, 3), taken (S,) bool), strands already on the grid (a groom's indexed guides,
+    :func:`extract_curves`): the taken roots keep them as they are, and the steps below fill only the others.
 
     Each root takes, in this order: the streamline of the sheet over it (``flow``, a
     :class:`artcg.geometry.loops.HairFlow`; traced on the source and reflected when
@@ -125,6 +128,8 @@ def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, sur
     out = np.repeat(roots[:, None, :], s_cfg["points"], axis=1)
     real = np.zeros(len(roots), bool)
     counts = {"streamlines": 0, "selected": 0, "passed_over": 0, "interpolated": 0}
+    if given is not None:
+        out[given[1]], real[given[1]] = given[0][given[1]], True
     vicinity, height, min_length = sel["vicinity"] * r, sel["over_height"] * r, cfg["repair"]["min_length"] * r
 
     def take(found, what):
@@ -192,8 +197,11 @@ def describe(report):
             skipped.append(f"{report[key]} {what}")
     rec = f" ({report['quads_recovered']} recovered from triangles)" if report["quads_recovered"] else ""
     tubes = f", {report['tubes']} tubes" if report["tubes"] else ""
-    line = (f"{report['name']}: {report['strands']} strands from {report['submeshes']} sub-meshes{tubes}, "
-            f"{report['quads']} quads{rec}, coverage {report['coverage']:.1%} (roots: {report['streamlines']} "
+    source = f"{report['strands']} strands from {report['submeshes']} sub-meshes{tubes}, {report['quads']} quads{rec}"
+    if report.get("kind") == "curves":
+        source = (f"{report['curves']} curves ({report.get('indexed', 0)} guides at their grid roots, {report['strands']} "
+                  "more rooted)")
+    line = (f"{report['name']}: {source}, coverage {report['coverage']:.1%} (roots: {report['streamlines']} "
             f"streamlines, {report['selected']} rooted strands, {report['passed_over']} passing over, "
             f"{report['interpolated']} interpolated), {report['attached']} segments attached, "
             f"skipped: {', '.join(skipped) or 'nothing'}, {report['seconds']:.2f} s")
@@ -203,14 +211,26 @@ def describe(report):
 def extract_curves(path, cfg, scalp, roots, mirror=False, name=None):
     """Extract one strand groom (``.abc``, ``.usd*``, ``.blend`` hair curves) into generative inputs.
 
-    Curves are strands already: no mesh extraction and no joining of pieces. The rooted ones
-    (:func:`_rooted_curves`: within ``repair.root_vicinity``, at least ``repair.min_length``) go straight
-    to root selection and resampling onto the scalp grid (:func:`_generative_input`, without a sheet's
-    flow; the curve points are the hair surface that interpolation fills gaps under).
+    Curves are strands already: no mesh extraction and no joining of pieces.
+
+    - A guide of artcg's own grooms (the file flags it and gives its root index on the grid:
+      :func:`artcg.geometry.groom.read_curves` with ``guides=True``) with ``strands.points`` points whose
+      root projects within ``selection.vicinity`` of that grid root is the generative input there, as it
+      is: not resampled (resampling a sampled strand moves its points, as chords are shorter than arcs)
+      and not left to root selection (which may hand a root a neighbour's curve). So a groom written from
+      a dataset's strands (:func:`artcg.geometry.groom.write_usd` / ``write_abc``) gives them back exactly.
+    - The other curves (children, other tools' grooms): the rooted ones (:func:`_rooted_curves`: within
+      ``repair.root_vicinity``, at least ``repair.min_length``) go to root selection and resampling onto the
+      roots left (:func:`_generative_input`, without a sheet's flow; their points are the hair surface that
+      interpolation fills gaps under).
+
+    A mirrored copy (``mirror``) takes every curve through selection (a guide's index names the root it was
+    written at, not its mirror image).
 
     Returns
     -------
-    list of (name, strands (S, P, 3) float32, real (S,) bool, report dict), as :func:`extract_mesh`
+    list of (name, strands (S, P, 3) float32, real (S,) bool, report dict), as :func:`extract_mesh`; the
+    report's ``indexed`` counts the roots taken from indexed guides
 
     Raises
     ------
@@ -222,38 +242,67 @@ def extract_curves(path, cfg, scalp, roots, mirror=False, name=None):
     r = scalp.radius
     rp = cfg["repair"]
     try:
-        lines = read_curves(path, cfg["mesh"]["up"], cfg["groom"]["meters_per_unit"])
+        lines, index = read_curves(path, cfg["mesh"]["up"], cfg["groom"]["meters_per_unit"], guides=True)
     except InputError as exc:
         raise MeshError(str(exc)) from None
+    given, on_grid = _grid_guides(lines, index, scalp, roots, cfg["strands"]["points"],
+                                  cfg["selection"]["vicinity"] * r)
+    rest = [c for c, g in zip(lines, on_grid) if not g]
     fix = RepairReport()
-    strands = _rooted_curves(lines, scalp, rp["root_vicinity"] * r, rp["min_length"] * r, fix)
-    if not strands:
+    strands = _rooted_curves(rest, scalp, rp["root_vicinity"] * r, rp["min_length"] * r, fix) if rest else []
+    if not strands and not given[1].any():
         raise MeshError(f"{path}: none of its {len(lines)} curves is rooted within repair.root_vicinity "
                         f"({rp['root_vicinity']} scalp radii) of the scalp; check --head, the scalp sphere "
                         f"and the up axis{_other_up_axis(lines, scalp, rp['root_vicinity'] * r)}.")
-    root_dist = scalp.distance(np.array([s[0] for s in strands])) / r
-    surface = np.concatenate(lines)
+    starts = [s[0] for s in strands] + [g[0] for g in given[0][given[1]]]
+    root_dist = scalp.distance(np.array(starts)) / r
+    surface = np.concatenate(rest) if rest else None  # indexed guides are whole: nothing is filled under them
     name = name or mesh_name(path)
-    versions = [(name, strands, False, surface)]
+    versions = [(name, strands, False, surface, given)]
     if mirror:
-        versions.append((name + "_mirror", mirror_strands(strands, scalp.center), True,
-                         mirror_strands([surface], scalp.center)[0]))
+        every = strands + [g for g in given[0][given[1]]]
+        versions.append((name + "_mirror", mirror_strands(every, scalp.center), True,
+                         mirror_strands([np.concatenate(lines)], scalp.center)[0], None))
     out = []
-    for name, ss, mirrored, surf in versions:
-        gen, real, counts = _generative_input(ss, cfg, scalp, roots, None, mirrored, surf)
-        report = {
-            "name": name, "path": os.fspath(path), "kind": "curves", "curves": len(lines),
-            "quads": 0, "quads_recovered": 0, "degenerate_quads": 0, "warnings": [],
-            "triangles_skipped": 0, "ngons_skipped": 0, **asdict(LoopReport()), **asdict(fix),
-            "strands": len(ss), **counts, "coverage": float(real.mean()),
-            "root_distance_radii": {"median": float(np.median(root_dist)),
-                                    "p90": float(np.quantile(root_dist, 0.9)),
-                                    "max": float(root_dist.max())},
-        }
+    for name, ss, mirrored, surf, grid in versions:
+        gen, real, counts = _generative_input(ss, cfg, scalp, roots, None, mirrored, surf, grid)
+        report = _report(name, path, ss, real, counts, root_dist, fix, LoopReport(), kind="curves",
+                         curves=len(lines), indexed=int(grid[1].sum()) if grid is not None else 0,
+                         quads=0, quads_recovered=0, degenerate_quads=0, warnings=[], triangles_skipped=0,
+                         ngons_skipped=0)
         out.append((name, gen.astype(np.float32), real, report))
     for item in out:
         item[3]["seconds"] = (time.perf_counter() - t0) / len(out)
     return out
+
+
+def _grid_guides(lines, index, scalp, roots, points, vicinity):
+    """The curves that are guides on this root grid: ((strands (S, P, 3), taken (S,) bool), on_grid (C,) bool).
+
+    A curve is taken at root ``index[c]`` when that is a root of the grid, the curve has ``points`` points
+    and its first point projects onto the scalp within ``vicinity`` (mesh units) of the root (a groom
+    written on another grid, or moved, is not taken on trust); the first such curve a root gets wins."""
+    S = len(roots)
+    grid = np.repeat(np.asarray(roots, np.float64)[:, None], points, axis=1)
+    taken = np.zeros(S, bool)
+    on_grid = np.zeros(len(lines), bool)
+    for c in np.flatnonzero((index >= 0) & (index < S)):
+        g, curve = int(index[c]), lines[c]
+        if taken[g] or len(curve) != points:
+            continue
+        if np.linalg.norm(scalp.project(curve[:1])[0] - roots[g]) <= vicinity:
+            grid[g], taken[g], on_grid[c] = curve, True, True
+    return (grid, taken), on_grid
+
+
+def _report(name, path, strands, real, counts, root_dist, fix, loops, **source):
+    """One extraction report (see :func:`describe`): what the source was (``source``: a mesh's quads, a
+    groom's curves), the repair and loop counts, how the roots got their strands, the coverage and how far
+    the strands' roots sit from the scalp (radii)."""
+    return {"name": name, "path": os.fspath(path), **source, **asdict(loops), **asdict(fix),
+            "strands": len(strands), **counts, "coverage": float(real.mean()),
+            "root_distance_radii": {"median": float(np.median(root_dist)), "p90": float(np.quantile(root_dist, 0.9)),
+                                    "max": float(root_dist.max())}}
 
 
 def _rooted_curves(lines, scalp, vicinity, min_length, report):
@@ -327,17 +376,10 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False, name=None):
     out = []
     for name, ss, mirrored, surf in versions:
         gen, real, counts = _generative_input(ss, cfg, scalp, roots, flow, mirrored, surf)
-        report = {
-            "name": name, "path": os.fspath(path),
-            "quads": int(len(mesh.quads)), "quads_recovered": int(mesh.recovered),
-            "degenerate_quads": int(mesh.degenerate), "warnings": list(warnings),
-            "triangles_skipped": int(len(mesh.triangles)), "ngons_skipped": int(mesh.ngons),
-            **asdict(loops), **asdict(fix), "strands": len(ss), **counts,
-            "coverage": float(real.mean()),
-            "root_distance_radii": {"median": float(np.median(root_dist)),
-                                    "p90": float(np.quantile(root_dist, 0.9)),
-                                    "max": float(root_dist.max())},
-        }
+        report = _report(name, path, ss, real, counts, root_dist, fix, loops,
+                         quads=int(len(mesh.quads)), quads_recovered=int(mesh.recovered),
+                         degenerate_quads=int(mesh.degenerate), warnings=list(warnings),
+                         triangles_skipped=int(len(mesh.triangles)), ngons_skipped=int(mesh.ngons))
         out.append((name, gen.astype(np.float32), real, report))
     seconds = time.perf_counter() - t0
     for item in out:

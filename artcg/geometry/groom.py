@@ -15,11 +15,14 @@ the scalp and its root-to-tip parameter. It is written as
   ``ICurves`` ``hair`` with widths per vertex and the arbitrary geometry parameters
   ``groom_version`` ("1.0", constant string), ``groom_width`` (vertex float), ``groom_root_uv``
   (uniform float2), ``groom_guide`` (uniform int16, 1 for a guide) and ``groom_group_id``
-  (uniform int32, 0: one group). Alembic has no unit: points are mesh units, Y up (Alembic's
+  (uniform int32, 0: one group), and artcg's own ``artcg_guide_index`` (uniform int32, as USD's
+  ``guideIndex``; Unreal ignores it). Alembic has no unit: points are mesh units, Y up (Alembic's
   convention, Maya's).
 
 Reading (:func:`read_curves`) takes ``.abc``, ``.usd*`` and Blender ``.blend`` hair curves back to
-polylines in artcg's Y-up frame, for strand grooms as training data.
+polylines in artcg's Y-up frame, for strand grooms as training data; with ``guides=True`` also each curve's
+root index on the scalp grid where the file flags it as a guide and says its index (artcg's grooms:
+USD ``guide`` + ``guideIndex``, Alembic ``groom_guide`` + ``artcg_guide_index``).
 
 Root UV on the scalp: u = 0.5 + azimuth / 360 degrees (azimuth around +Y, 0 toward the face, +Z, and
 90 toward +X), v = 1 - polar / 180 degrees (polar angle from +Y): the crown is v = 1.
@@ -40,6 +43,7 @@ from ..files import InputError, atomic_path
 from .children import arc_parameter, child_strands, has_hair
 
 GROOM_EXTENSIONS = (".abc", ".usd", ".usda", ".usdc", ".blend")
+GUIDE_INDEX_ABC = "artcg_guide_index"  # Alembic: each curve's guide (root) index, as USD's guideIndex primvar
 BASES = ("catmull_rom", "linear")
 
 
@@ -228,11 +232,13 @@ def _abc(groom, filename):
     AbcGeom.OInt16GeomParam(arb, "groom_guide", False, uniform, 1).set(AbcGeom.OInt16GeomParamSample(guide, uniform))
     AbcGeom.OInt32GeomParam(arb, "groom_group_id", False, uniform, 1).set(AbcGeom.OInt32GeomParamSample(
         imath.IntArrayFromBuffer(np.ascontiguousarray(groom.group, np.int32)), uniform))
+    AbcGeom.OInt32GeomParam(arb, GUIDE_INDEX_ABC, False, uniform, 1).set(AbcGeom.OInt32GeomParamSample(
+        imath.IntArrayFromBuffer(np.ascontiguousarray(groom.guide_index, np.int32)), uniform))
 
 
 # --- reading ---------------------------------------------------------------------------------------------
 
-def read_curves(path, up="y", meters_per_unit=None):
+def read_curves(path, up="y", meters_per_unit=None, guides=False):
     """The curves of a groom file as polylines in artcg's frame (Y up).
 
     Parameters
@@ -242,10 +248,14 @@ def read_curves(path, up="y", meters_per_unit=None):
         its own (the stage's ``upAxis``); Blender is Z up.
     meters_per_unit : float, optional, metres in one mesh unit: a USD stage in other units is scaled to
         it (Alembic and Blender files are taken as they are)
+    guides : bool, also return each curve's guide index
 
     Returns
     -------
-    list of (k >= 2, 3) float64 arrays, mesh units, root first (a cubic curve's control points)
+    list of (k >= 2, 3) float64 arrays, mesh units, root first (a cubic curve's control points); with
+    ``guides``, (that list, (C,) int64): a curve's root index on the scalp grid of the strands it was
+    written from, where the file flags it as a guide and gives its index, else -1 (children, other tools'
+    curves, ``.blend`` files)
 
     Raises
     ------
@@ -262,17 +272,18 @@ def read_curves(path, up="y", meters_per_unit=None):
     elif ext in (".usd", ".usda", ".usdc"):
         found, frame, scale = _read_usd(path)
         if meters_per_unit and scale:
-            found = [(name, pts * (scale / float(meters_per_unit)), counts) for name, pts, counts in found]
+            found = [(name, pts * (scale / float(meters_per_unit)), counts, index)
+                     for name, pts, counts, index in found]
     elif ext == ".blend":
-        found, frame = _read_blend(path), "z"
+        found, frame = [(*f, None) for f in _read_blend(path)], "z"
     else:
         raise GroomError(f"{path}: not a groom file; use one of {', '.join(GROOM_EXTENSIONS)}")
     if frame not in ("y", "z"):
         raise GroomError(f"{path}: up axis {frame.upper()!r}; artcg reads Y-up or Z-up grooms")
     if not found:
         raise GroomError(f"{path}: the file has no curves (looked for {_KIND[ext]}).")
-    lines = []
-    for name, pts, counts in found:
+    lines, indices = [], []
+    for name, pts, counts, index in found:
         pts, counts = np.asarray(pts, np.float64).reshape(-1, 3), np.asarray(counts, np.int64).reshape(-1)
         if len(counts) == 0 or len(pts) == 0:
             raise GroomError(f"{path}: {name} is empty (no curves or no points).")
@@ -289,7 +300,16 @@ def read_curves(path, up="y", meters_per_unit=None):
                              f"({len(short)} such curve{'s' * int(len(short) != 1)}).")
         pts = _y_up(pts, frame)
         lines.extend(np.split(pts, np.cumsum(counts)[:-1]))
-    return lines
+        ok = index is not None and len(index) == len(counts)  # a malformed index is no index: the curves stay
+        indices.append(np.asarray(index, np.int64) if ok else np.full(len(counts), -1, np.int64))
+    return (lines, np.concatenate(indices)) if guides else lines
+
+
+def _guide_index(guide, index):
+    """(C,) guide index where ``guide`` flags a curve (nonzero), else -1; None when either is missing."""
+    if guide is None or index is None or len(guide) != len(index):
+        return None
+    return np.where(np.asarray(guide) != 0, np.asarray(index, np.int64), -1)
 
 
 _KIND = {".abc": "Alembic ICurves", ".usd": "UsdGeom Curves prims", ".usda": "UsdGeom Curves prims",
@@ -308,7 +328,7 @@ def _transform(points, matrix):
 
 
 def _read_usd(path):
-    """([(prim path, points (N, 3), counts (C,))], up axis, metres per unit or None)."""
+    """([(prim path, points (N, 3), counts (C,), guide index (C,) or None)], up axis, metres per unit or None)."""
     _need("pxr", "usd-core", path, "reading USD")
     from pxr import Usd, UsdGeom
 
@@ -326,12 +346,17 @@ def _read_usd(path):
         pts = np.asarray(c.GetPointsAttr().Get() or [], np.float64).reshape(-1, 3)
         counts = np.asarray(c.GetCurveVertexCountsAttr().Get() or [], np.int64)
         world = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
-        found.append((str(prim.GetPath()), _transform(pts, np.array(world)) if len(pts) else pts, counts))
+        pv = UsdGeom.PrimvarsAPI(prim)
+        guide, index = (pv.GetPrimvar(n).Get() if pv.HasPrimvar(n) else None for n in ("guide", "guideIndex"))
+        found.append((str(prim.GetPath()), _transform(pts, np.array(world)) if len(pts) else pts, counts,
+                      _guide_index(None if guide is None else np.asarray(guide),
+                                   None if index is None else np.asarray(index))))
     return found, up, (float(mpu) if mpu else None)
 
 
 def _read_abc(path):
-    """[(object path, points (N, 3), counts (C,))] of every ICurves, through its parents' transforms."""
+    """[(object path, points (N, 3), counts (C,), guide index (C,) or None)] of every ICurves, through its
+    parents' transforms."""
     _need("alembic3d", "alembic3d", path, "reading Alembic")
     from alembic3d import Abc, AbcGeom
 
@@ -349,15 +374,30 @@ def _read_abc(path):
                 local = AbcGeom.IXform(child, Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue().getMatrix()
                 m = np.array([[local[i][j] for j in range(4)] for i in range(4)]) @ matrix
             elif AbcGeom.ICurves.matches(header):
-                sample = AbcGeom.ICurves(child, Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
+                schema = AbcGeom.ICurves(child, Abc.WrapExistingFlag.kWrapExisting).getSchema()
+                sample = schema.getValue()
                 pos, counts = sample.getPositions(), sample.getCurvesNumVertices()
                 pts = np.array(pos, np.float64).reshape(-1, 3) if pos is not None and len(pos) else np.zeros((0, 3))
                 found.append((child.getFullName(), _transform(pts, m),
-                              np.array(counts, np.int64) if counts is not None else np.zeros(0, np.int64)))
+                              np.array(counts, np.int64) if counts is not None else np.zeros(0, np.int64),
+                              _abc_guide_index(AbcGeom, schema)))
             walk(child, m)
 
     walk(archive.getTop(), np.eye(4))
     return found
+
+
+def _abc_guide_index(AbcGeom, schema):
+    """(C,) guide index of an ICurves schema from ``groom_guide`` and ``artcg_guide_index``, or None."""
+    arb = schema.getArbGeomParams()
+    if not arb.valid():
+        return None
+    names = {arb.getPropertyHeader(i).getName() for i in range(arb.getNumProperties())}
+    if not {"groom_guide", GUIDE_INDEX_ABC} <= names:
+        return None
+    guide = np.array(list(AbcGeom.IInt16GeomParam(arb, "groom_guide").getExpandedValue().getVals()))
+    index = np.array(AbcGeom.IInt32GeomParam(arb, GUIDE_INDEX_ABC).getExpandedValue().getVals(), np.int64)
+    return _guide_index(guide, index)
 
 
 def _read_blend(path):
