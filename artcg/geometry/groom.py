@@ -400,6 +400,15 @@ def _abc_guide_index(AbcGeom, schema):
     return _guide_index(guide, index)
 
 
+def _blend_world(obj):
+    """(4, 4) object-to-world matrix of a Blender object from its own transform and its parents'. An object
+    loaded from a library into no scene has never been evaluated: its ``matrix_world`` is the identity."""
+    m = np.array(obj.matrix_basis, np.float64)
+    if obj.parent is not None:
+        m = _blend_world(obj.parent) @ np.array(obj.matrix_parent_inverse, np.float64) @ m
+    return m
+
+
 def _read_blend(path):
     """[(object name, points (N, 3), counts (C,))] of the hair Curves objects of a .blend, world space,
     Blender's frame (Z up); through bpy, which must be importable in this Python."""
@@ -427,7 +436,7 @@ def _read_blend(path):
             offsets = np.zeros(len(c.curves) + 1, np.int64)
             if len(c.curves):
                 c.curve_offset_data.foreach_get("value", offsets)
-            m = np.array(obj.matrix_world).T  # Blender's matrices act on column vectors
+            m = _blend_world(obj).T  # Blender's matrices act on column vectors
             found.append((obj.name, _transform(pts.reshape(-1, 3), m), np.diff(offsets)))
     finally:
         for obj in loaded:
