@@ -50,6 +50,8 @@ def parse_args(argv=None):
     ap.add_argument("--all-roots", action="store_true",
                     help="for comparison: measure the distance over every root, collapsed ones included")
     ap.add_argument("--only", nargs="*", help="left-out styles to measure (default: all)")
+    ap.add_argument("--strands-only", action="store_true",
+                    help="project without the left-out mesh (its silhouette from its strands), as from a .npz")
     return ap.parse_args(argv)
 
 
@@ -150,12 +152,13 @@ def main(argv=None):
         oracle = max(iou(decode_repaired(generator, x)[0][0]) for x in source.training_latent)
         group = groups[style]
         for variant, w in variants:
-            def project(x):
+            def project(x, meshes=None):
                 if w is None:
                     return before_project(source.model, x, args.before)
                 gp.LIKELIHOOD_WEIGHT = w
-                return _project_onnx(source, x, likelihood_weight=w) if args.onnx else source.project(x)
-            z, _ = project(it["strands"][None])
+                return _project_onnx(source, x, likelihood_weight=w, meshes=meshes) if args.onnx else \
+                    source.project(x, meshes)
+            z, _ = project(it["strands"][None], None if args.strands_only else [(it["mesh"].vertices, it["mesh"].faces)])
             s, lik, _ = decode_repaired(generator, z[0])
             ip = iou(s[0])
             # the README's leave-one-out figure: the style and its mirror projected, decoded raw

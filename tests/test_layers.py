@@ -100,6 +100,8 @@ DEFERRED = {
     ("artcg.geometry.scalp", "artcg.geometry.mesh"): "trimesh, for a head mesh file; Blender bundles scalp",
     ("artcg.hosts.experiment", "artcg.hosts.preview"): "Pillow, for target renders; Blender bundles experiment",
     ("artcg.hosts.experiment", "artcg.geometry.render"): "Pillow, for target renders; Blender bundles experiment",
+    ("artcg.model.projection", "artcg.geometry.render"): "Pillow, for a projection's silhouettes; Blender bundles "
+                                                          "projection (through source) and never projects",
 }
 
 

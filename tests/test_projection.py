@@ -87,9 +87,12 @@ def test_style_with_bald_roots_projects_onto_itself(small):
     assert np.linalg.norm(decoded[0][bald] - style[bald], axis=-1).mean() > 0.05 * model.scalp_radius
 
 
-def test_left_out_style_projects_at_least_as_close_as_the_nearest(small):
-    """A synthetic style left out of training: its projection is at least as close to it (the masked
-    distance) as every training style's reconstruction, the nearest by strands included."""
+def test_left_out_style_looks_at_least_as_close_as_every_training_style(small):
+    """A synthetic style left out of training: its projection's silhouette (the one the projection
+    chooses by) is at least as close to it as every training style's reconstruction, the nearest by
+    strands included, and the distance objective still finds a point at least as close by strands."""
+    from artcg.model.gp import project
+    from artcg.model.projection import Silhouette
     from artcg.model.training import train_model
 
     _, model, ds = small
@@ -99,15 +102,63 @@ def test_left_out_style_projects_at_least_as_close_as_the_nearest(small):
                          [ds.names[i] for i in keep], model.config)
     given = np.asarray(ds.strands[out], np.float64)
     latent, _ = sub.project(given[None])
-    projected = masked(sub, sub.predict(latent)[0], given)[0]
-    recon = masked(sub, sub.predict(sub.X)[0], given)
+    sil = Silhouette(given, sub.scalp_center, sub.scalp_radius)
+    chosen = sil.iou(sub.predict(latent)[0])[0]
+    recon = sil.iou(sub.predict(sub.X)[0])
+    assert chosen >= recon.max() - 1e-9
     full = np.linalg.norm(np.asarray(ds.strands[keep]) - given, axis=-1).mean(axis=(1, 2))
-    assert projected <= recon.min() + 1e-9
-    assert projected <= recon[int(np.argmin(full))] + 1e-9   # the nearest by strands
-    # a larger likelihood weight keeps it closer to the training styles
-    _, lik0 = sub.project(given[None], likelihood_weight=0.0)
-    _, lik1 = sub.project(given[None], likelihood_weight=1.0)
-    assert lik1[0] >= lik0[0] - 1e-9
+    assert chosen >= recon[int(np.argmin(full))]      # the nearest by strands
+    # the distance optima the choice starts from: at least as close by strands as every training style
+    mean = torch.from_numpy(sub.mean)
+    best = project(sub.posterior, sub.normalise(given[None]), sub.X, sub.gplvm.Y.numpy(),
+                   output=lambda f: sub._features_to_strands(mean + sub.scale * f) / sub.scale,
+                   real=np.linalg.norm(np.diff(given, axis=1), axis=-1).sum(-1)[None] > 0,
+                   unit=sub.scalp_radius / sub.scale)
+    assert masked(sub, sub.predict(best)[0], given)[0] <= masked(sub, sub.predict(sub.X)[0], given).min() + 1e-9
+
+
+def _hair(height, center=(0.0, 0.0, 0.0), n=40):
+    """(n, 5, 3) strands hanging from a ring of roots on the unit sphere, ``height`` long, straight down."""
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    roots = np.stack([np.cos(a) * 0.8, np.full(n, 0.6), np.sin(a) * 0.8], -1) + np.asarray(center)
+    return roots[:, None] - np.linspace(0, height, 5)[None, :, None] * np.array([0.0, 1.0, 0.0])
+
+
+def test_choice_takes_the_best_silhouette_above_the_likelihood_floor():
+    """choose() keeps the candidate that looks like the given hair, wherever it is listed, never one
+    below MIN_LIKELIHOOD, and its local search only ever improves on it."""
+    from artcg.model import projection
+
+    styles = {0.0: _hair(0.5), 1.0: _hair(1.5), 2.0: _hair(3.0), 3.0: _hair(1.5)}
+    likelihood = {0.0: 1.0, 1.0: 0.9, 2.0: 1.0, 3.0: 0.2}
+
+    def decode(z):  # latent (B, 1): a piecewise-constant decoder over four styles
+        keys = [min(styles, key=lambda k: abs(k - float(x[0]))) for x in np.atleast_2d(z)]
+        return np.stack([styles[k] for k in keys]), np.array([likelihood[k] for k in keys])
+    cand = np.array([[0.0], [2.0], [1.0], [3.0]])
+    target = _hair(1.5)
+    z = projection.choose(decode, cand, target, np.zeros(3), 1.0, step=0.3)
+    assert decode(z[None])[1][0] >= projection.MIN_LIKELIHOOD
+    assert abs(z[0] - 1.0) < 0.5          # the 1.5-long style (3.0 looks the same but is unlikely)
+    sil = projection.Silhouette(target, np.zeros(3), 1.0)
+    assert sil.iou(decode(z[None])[0])[0] == pytest.approx(1.0)
+    assert sil.iou(decode(np.array([[0.0]]))[0])[0] < 0.9
+    # with only the unlikely look-alike and a worse likely one, the likely one wins
+    z = projection.choose(decode, np.array([[3.0], [2.0]]), target, np.zeros(3), 1.0, step=0.3, evaluations=0)
+    assert z[0] == 2.0
+
+
+def test_silhouette_of_a_mesh_target():
+    """With the given hair's mesh, the silhouette is the mesh's: its own ribbons score ~1, a shorter
+    style less."""
+    from artcg.geometry.render import ribbon_arrays
+    from artcg.model.projection import Silhouette
+
+    target = _hair(1.5)
+    v, f, _ = ribbon_arrays(target, np.zeros(3), 1.0)
+    sil = Silhouette(target, np.zeros(3), 1.0, mesh=(v, f))
+    assert sil.iou(target[None])[0] > 0.97
+    assert sil.iou(_hair(0.5)[None])[0] < 0.6
 
 
 def test_onnx_path_projects_like_the_torch_path(small):

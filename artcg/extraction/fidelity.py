@@ -55,9 +55,7 @@ def source_surface(mesh):
     """
     if isinstance(mesh, trimesh.Trimesh):
         return mesh
-    q = np.asarray(mesh.quads, np.int64).reshape(-1, 4)
-    faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]], np.asarray(mesh.triangles, np.int64).reshape(-1, 3)])
-    return trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), faces, process=False)
+    return trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), mesh.faces, process=False)
 
 
 def reference_ribbons(strands, center, radius, min_length=0.0, width=RIBBON_WIDTH):

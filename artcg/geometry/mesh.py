@@ -51,6 +51,13 @@ class HairMesh:
     degenerate: int = 0
 
     @property
+    def faces(self):
+        """(2 Q + R, 3) int64 triangles of the whole surface: each quad split on its 0-2 diagonal, then
+        the triangles."""
+        q = np.asarray(self.quads, np.int64).reshape(-1, 4)
+        return np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]], np.asarray(self.triangles, np.int64).reshape(-1, 3)])
+
+    @property
     def quad_share(self):
         """Share of the faces that are quads (after pairing triangles): near 1 for hair cards."""
         faces = len(self.quads) + len(self.triangles) + self.ngons

@@ -29,7 +29,8 @@ from ..geometry.children import has_hair
 from ..files import save_png
 from .preview import preview_points, preview_sheet
 from ..config import generative_part, load_config
-from ..extraction.dataset import TIME_LIMIT, extract
+from ..extraction.dataset import MESH_EXTENSIONS, TIME_LIMIT, extract
+from ..geometry.mesh import load_mesh
 from .serve import make_server
 from . import activity
 from .experiment import read_logs, write_report
@@ -142,7 +143,7 @@ def cmd_project(args):
     cfg["scalp"]["center"], cfg["scalp"]["radius"] = list(map(float, source.scalp_center)), float(source.scalp_radius)
     t0 = time.perf_counter()
     ds = extract([args.mesh], cfg, head=args.head, mirror=False, time_limit=TIME_LIMIT)
-    latent, likelihood = source.project(ds.strands)
+    latent, likelihood = source.project(ds.strands, _hair_triangles(args.mesh, cfg, len(ds.strands)))
     result = [{"name": str(n), "latent": z.tolist(), "likelihood": float(lk), "coverage": float(cv)}
               for n, z, lk, cv in zip(ds.names, latent, likelihood, ds.coverage)]
     if args.json:
@@ -152,6 +153,15 @@ def cmd_project(args):
             print(f"{r['name']}: latent {np.round(r['latent'], 4).tolist()}, likelihood {r['likelihood']:.3f} "
                   f"(coverage {r['coverage']:.1%}, {time.perf_counter() - t0:.2f} s)")
     return 0
+
+
+def _hair_triangles(path, cfg, count):
+    """[(vertices (V, 3), triangles (F, 3))] of a hair-card mesh, whose silhouette the projection
+    matches; None for a strand groom (its strands are the silhouette) or when the file gave no style."""
+    if count != 1 or not os.fspath(path).lower().endswith(MESH_EXTENSIONS):
+        return None
+    mesh = load_mesh(path, cfg["mesh"]["up"])
+    return [(np.asarray(mesh.vertices, np.float64), mesh.faces)]
 
 
 def cmd_serve(args):

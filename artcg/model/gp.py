@@ -314,7 +314,7 @@ def convex_weights(a):
 
 OBJECTIVES = ("distance", "density")
 def project(posterior, Y_new, X_train, Y_train, prior=False, starts=STARTS, iters=200, objective="distance",
-            output=None, real=None, unit=1.0, likelihood_weight=None):
+            output=None, real=None, unit=1.0, likelihood_weight=None, optima=False):
     """Latent points of new normalised data.
 
     ``objective="distance"`` (the default) minimises what the decoded hair looks like against ``y``:
@@ -348,14 +348,16 @@ def project(posterior, Y_new, X_train, Y_train, prior=False, starts=STARTS, iter
 
     Returns
     -------
-    (m, q) float64 array of latent points
+    (m, q) float64 array of latent points; with ``optima``, also a list of m (k, q) arrays: every
+    start's optimum, the best first
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown projection objective {objective!r}; use one of {', '.join(OBJECTIVES)}")
     weight = LIKELIHOOD_WEIGHT if likelihood_weight is None else float(likelihood_weight)
     with one_thread_if_small(len(X_train)):
-        return _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output, real, unit,
-                        weight)
+        best, found = _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output, real,
+                               unit, weight)
+    return (best, found) if optima else best
 
 
 def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective, output, real, unit, weight):
@@ -367,7 +369,7 @@ def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective
             return f.reshape(*f.shape, 1)
     with torch.no_grad():
         train_out = output(posterior.predict(X_train)[0])  # what the training latents decode to
-    out = []
+    out, found = [], []
     for k, y in enumerate(Y_new):
         with torch.no_grad():
             target = output(y[None])[0]
@@ -391,7 +393,7 @@ def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective
             cand = torch.from_numpy(start_candidates(X_train.numpy(), masked_distance(
                 train_out, target, mask, unit).numpy()))
             first = loss(cand)
-        best, best_x = math.inf, None
+        best, best_x, ends = math.inf, None, []
         for i in torch.argsort(first, stable=True)[:starts]:
             x = cand[i].clone().reshape(1, -1).requires_grad_(True)
             opt = torch.optim.LBFGS([x], lr=1.0, max_iter=iters, tolerance_grad=1e-9, tolerance_change=1e-12,
@@ -408,7 +410,9 @@ def _project(posterior, Y_new, X_train, Y_train, prior, starts, iters, objective
                 value = loss(x).item()
             if not value < first[i].item():  # no better than where it started (or non-finite)
                 value, x = first[i].item(), cand[i].reshape(1, -1)
+            ends.append((value, x.detach().clone()[0]))
             if value < best:
                 best, best_x = value, x.detach().clone()
         out.append(best_x[0])
-    return torch.stack(out).numpy()
+        found.append(torch.stack([e for _, e in sorted(ends, key=lambda t: t[0])]).numpy())
+    return torch.stack(out).numpy(), found

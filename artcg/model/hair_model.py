@@ -41,6 +41,7 @@ from .gp import STARTS, GPLVMError, LatentGP, Posterior, project
 from .gplvm import GPLVM
 from .kernels import Sum, make_kernel
 from .manifold import Window
+from .projection import choose, latent_step, masked_distance, selection_candidates
 from .representation import Representation
 from .bgplvm import BayesianGPLVM
 
@@ -163,13 +164,17 @@ class HairModel:
         """(n, S, P, 3) the training hairstyles, mesh units, rebuilt from the normalised data."""
         return self.representation.decode(self.mean + self.scale * self.gplvm.Y.numpy())
 
-    def project(self, strands, starts=None, likelihood_weight=None):
+    def project(self, strands, starts=None, likelihood_weight=None, meshes=None):
         """Latent points (m, q) and normalised likelihoods (m,) of new hairstyles (m, S, P, 3).
 
-        :func:`artcg.model.gp.project`'s distance objective on world strands: the mean squared point
-        distance (scalp radii) between the decoded and the given strands over the roots whose given
-        strand is real (length > 0; a collapsed root is one the mesh does not cover, or one its
-        extraction missed), plus ``likelihood_weight * (1 - likelihood)``.
+        Two steps. :func:`artcg.model.gp.project`'s distance objective on world strands: the mean
+        squared point distance (scalp radii) between the decoded and the given strands over the roots
+        whose given strand is real (length > 0; a collapsed root is one the mesh does not cover, or one
+        its extraction missed), plus ``likelihood_weight * (1 - likelihood)``, from several starts.
+        Then the choice by what the hair looks like (:func:`artcg.model.projection.choose`): among
+        those optima, the training styles, midpoints of the nearest and a grid, the point of likelihood
+        >= 0.5 whose decoded silhouette best matches the given hair's (``meshes``: each style's hair
+        mesh, (vertices (V, 3), triangles (F, 3)), else its strands), refined by a local search.
         """
         Y = self.normalise(strands)
         mean = torch.from_numpy(self.mean)
@@ -178,9 +183,20 @@ class HairModel:
         def world(f):  # world strands in mesh units / scale, whatever the representation
             return self._features_to_strands(mean + self.scale * f) / self.scale
 
-        latent = project(self.posterior, Y, self.X, self.gplvm.Y.numpy(), prior=self.gplvm.prior,
-                         starts=STARTS if starts is None else starts, output=world, real=real,
-                         unit=self.scalp_radius / self.scale, likelihood_weight=likelihood_weight)
+        _, optima = project(self.posterior, Y, self.X, self.gplvm.Y.numpy(), prior=self.gplvm.prior,
+                            starts=STARTS if starts is None else starts, output=world, real=real,
+                            unit=self.scalp_radius / self.scale, likelihood_weight=likelihood_weight, optima=True)
+        train = self.predict(self.X)[0]
+        r, step = float(self.scalp_radius), latent_step(self.X)
+
+        def decode(z):
+            strands, _, likelihood = self.predict(z)
+            return strands, likelihood
+        meshes = [None] * len(Y) if meshes is None else meshes
+        latent = np.array([choose(decode, selection_candidates(self.X, masked_distance(train, y, mask, r), found),
+                                  y, self.scalp_center, r, step, mesh)
+                           for y, found, mask, mesh in zip(np.asarray(strands, np.float64).reshape(len(Y), *self.shape, 3),
+                                                           optima, real, meshes)])
         return latent, self.predict(latent)[2]
 
     def hyperparameters(self):

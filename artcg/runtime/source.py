@@ -12,7 +12,8 @@ import numpy as np
 
 from ..config import checked, resolved
 from ..files import InputError
-from ..model.projection import LIKELIHOOD_WEIGHT, STARTS, masked_distance, start_candidates
+from ..model.projection import (LIKELIHOOD_WEIGHT, STARTS, choose, latent_step, masked_distance, selection_candidates,
+                                start_candidates)
 from .decoder import Runtime
 
 
@@ -75,20 +76,24 @@ class Source:
             return lik.reshape(n, n)
         return self.runtime.likelihood_grid(n)
 
-    def project(self, strands):
-        """Latent points (m, q) and likelihoods (m,) of hairstyles (m, S, P, 3)."""
+    def project(self, strands, meshes=None):
+        """Latent points (m, q) and likelihoods (m,) of hairstyles (m, S, P, 3); ``meshes``: each one's
+        hair mesh as (vertices (V, 3), triangles (F, 3)), whose silhouette the projection matches (else
+        the strands')."""
         strands = np.asarray(strands, np.float64)
         if self.model is not None:
-            return self.model.project(strands)
-        return _project_onnx(self, strands)
+            return self.model.project(strands, meshes=meshes)
+        return _project_onnx(self, strands, meshes=meshes)
 
 
-def _project_onnx(source, strands, starts=None, likelihood_weight=None):
-    """Projection with onnxruntime alone, on the objective of :func:`artcg.model.gp.project`: the mean
-    squared point distance (scalp radii) between the decoded and the given strands over the roots whose
-    given strand is real, plus ``likelihood_weight * (1 - likelihood)``; the same deterministic starts
-    (the training latents nearest by that distance, midpoints of their pairs, a small grid over the
-    training latents), evaluated at once, then Nelder-Mead from the best ``starts``."""
+def _project_onnx(source, strands, starts=None, likelihood_weight=None, meshes=None):
+    """Projection with onnxruntime alone, as :meth:`artcg.model.hair_model.HairModel.project`: the
+    objective of :func:`artcg.model.gp.project`, the mean squared point distance (scalp radii) between
+    the decoded and the given strands over the roots whose given strand is real, plus
+    ``likelihood_weight * (1 - likelihood)``; the same deterministic starts (the training latents
+    nearest by that distance, midpoints of their pairs, a small grid over the training latents),
+    evaluated at once, then Nelder-Mead from the best ``starts``; then the same choice by silhouette
+    (:func:`artcg.model.projection.choose`)."""
     from scipy.optimize import minimize
 
     starts = STARTS if starts is None else starts
@@ -96,8 +101,13 @@ def _project_onnx(source, strands, starts=None, likelihood_weight=None):
     X = np.asarray(source.training_latent, np.float64)
     train = source.decode(X)[0]
     r = float(source.scalp_radius)
+    step = latent_step(X)
+
+    def decode(z):
+        decoded, _, lik = source.decode(z)[:3]
+        return decoded, lik
     out = []
-    for y in np.asarray(strands, np.float64):
+    for k, y in enumerate(np.asarray(strands, np.float64)):
         real = np.linalg.norm(np.diff(y, axis=-2), axis=-1).sum(-1) > 1e-9 * r
 
         def dist(decoded):  # (B, S, P, 3) -> (B,)
@@ -109,13 +119,13 @@ def _project_onnx(source, strands, starts=None, likelihood_weight=None):
 
         cand = start_candidates(X, dist(train))
         first = objective(cand)
-        best_x, best = None, np.inf
+        ends = []
         for i in np.argsort(first, kind="stable")[:starts]:
             res = minimize(lambda z: float(objective(z)[0]), cand[i], method="Nelder-Mead",
                            options={"xatol": 1e-4, "fatol": 1e-9, "maxiter": 400 * source.latent_dim})
-            x, value = (res.x, float(res.fun)) if res.fun < first[i] else (cand[i], float(first[i]))
-            if value < best:
-                best_x, best = x, value
-        out.append(best_x)
+            ends.append((float(res.fun), res.x) if res.fun < first[i] else (float(first[i]), cand[i]))
+        optima = np.array([x for _, x in sorted(ends, key=lambda t: t[0])])
+        out.append(choose(decode, selection_candidates(X, dist(train), optima), y, source.scalp_center, r, step,
+                          None if meshes is None else meshes[k]))
     latent = np.array(out)
     return latent, source.decode(latent)[2]
