@@ -27,10 +27,24 @@ DEFAULTS = {
               "representation": "root_frame", "init": "mds", "adam_iters": 100, "adam_lr": 0.05,
               "lbfgs_iters": 500, "restarts": "auto", "seed": 0, "manifold_size": 512, "manifold_margin": 0.15},
     # hair cards from predicted strands (artcg generate / preview)
-    "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False,
+    "cards": {"width": 0.15, "tip": 0.5, "profile": "linear", "segments": 0, "crossed": False,
               "v_scale": "card", "color": "#3b2619", "tip_color": "#8c6a48", "alpha_mode": "MASK",
               "alpha_cutoff": 0.4, "roughness": 0.65, "cap": True, "cap_offset": 0.01, "root_shade": 0.55,
-              "anisotropy": 0.6},
+              "anisotropy": 0.6, "tuck": 0.03, "root_width": 0.6,
+              # layers of cards (artcg/geometry/layers.py), drawn in this order; width is a factor on cards.width
+              "layers": {
+                  "under": {"guides": False, "density": 25.0, "width": 2.0, "length": 0.5, "islands": ["clump2"],
+                            "clump": 0.0, "shade": 0.75, "segments": 4, "seed": 1},
+                  "main": {"guides": True, "density": 25.0, "width": 1.0, "length": 1.0,
+                           "islands": ["clump", "clump2"], "clump": 0.25, "shade": 1.0, "segments": 0, "seed": 2},
+                  "top": {"guides": False, "density": 6.0, "width": 0.4, "length": 1.0, "islands": ["sparse", "flyaway"],
+                          "clump": 0.0, "shade": 1.0, "segments": 0, "seed": 3},
+              },
+              # levels of detail: factors on every layer's density and width, the segments of every card, and
+              # the base cap's grid divided by cap (1, 2 or 4)
+              "lods": [{"density": 1.0, "width": 1.0, "segments": 0, "cap": 1},
+                       {"density": 0.5, "width": 1.3, "segments": 5, "cap": 2},
+                       {"density": 0.0, "width": 1.8, "segments": 3, "cap": 4}]},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
     "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0, "min_plausibility": 0.0},
     # strand grooms: child strands, widths (scalp radii), curve basis, units (artcg/geometry/groom.py)
@@ -185,10 +199,81 @@ def _check_cards(cfg, fail):
     if not isinstance(c["cap"], bool):
         fail(f"cards.cap must be true (a base cap under the cards) or false, got {c['cap']!r}")
     for key, lo, hi in (("alpha_cutoff", 0.0, 1.0), ("roughness", 0.0, 1.0), ("cap_offset", 0.0, 0.2),
-                        ("root_shade", 0.0, 1.0), ("anisotropy", 0.0, 1.0)):
+                        ("root_shade", 0.0, 1.0), ("anisotropy", 0.0, 1.0), ("tuck", 0.0, 0.2),
+                        ("root_width", 0.0, 1.0)):
         v = c[key]
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not lo <= v <= hi:  # NaN fails too
             fail(f"cards.{key} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+    _check_layers(c, fail)
+
+
+CARD_ISLANDS = ("clump", "clump2", "sparse", "flyaway")  # the atlas islands a card may use (geometry.material.ISLANDS)
+MAX_LAYERS, MAX_LODS, MAX_CARD_CHILDREN = 8, 4, 200_000
+_LAYER_NAME = re.compile(r"^[A-Za-z0-9_]{1,32}$")
+
+
+def layer_template():
+    """The keys and default values a new ``[cards.layers.NAME]`` table starts from (the main layer's)."""
+    return copy.deepcopy(DEFAULTS["cards"]["layers"]["main"])
+
+
+def _merged(table, key, old, value):
+    """``value`` set over ``old`` for ``table.key``: the cards' layer tables merge key by key (a config
+    that sets ``[cards.layers.under] width`` keeps the other layers and the under layer's other keys; a
+    new layer name starts from :func:`layer_template`); every other key is replaced."""
+    if table == "cards" and key == "layers" and isinstance(old, dict) and isinstance(value, dict):
+        out = {name: dict(layer) for name, layer in old.items()}
+        for name, layer in value.items():
+            out[name] = {**out.get(name, layer_template()), **layer} if isinstance(layer, dict) else layer
+        return out
+    return copy.deepcopy(value)
+
+
+def _check_layers(c, fail):
+    layers, template = c["layers"], layer_template()
+    if not isinstance(layers, dict) or not 1 <= len(layers) <= MAX_LAYERS:
+        fail(f"cards.layers must be 1 to {MAX_LAYERS} tables [cards.layers.NAME], got {layers!r}")
+    children = 0.0
+    for name, layer in layers.items():
+        where = f"cards.layers.{name}"
+        if not _LAYER_NAME.match(str(name)):
+            fail(f"{where}: a layer name is letters, digits and _ (at most 32)")
+        if not isinstance(layer, dict):
+            fail(f"{where} must be a table of {', '.join(template)}, got {layer!r}")
+        unknown = sorted(set(layer) - set(template))
+        if unknown:
+            fail(f"unknown key {where}.{unknown[0]}; known: {', '.join(template)}")
+        if not isinstance(layer["guides"], bool):
+            fail(f"{where}.guides must be true (a card on every guide strand) or false, got {layer['guides']!r}")
+        for key, lo, hi in (("density", 0.0, 2000.0), ("width", 0.0, 20.0), ("clump", 0.0, 1.0), ("shade", 0.0, 1.0)):
+            if not _real(layer[key], lo, hi):
+                fail(f"{where}.{key} must be a number in [{lo:g}, {hi:g}], got {layer[key]!r}")
+        if not _real(layer["length"], 0.0, 1.0) or not layer["length"] > 0:
+            fail(f"{where}.length must be a number in (0, 1] (a share of the guide strand), got {layer['length']!r}")
+        if not _int(layer["segments"], 0, 256):
+            fail(f"{where}.segments must be 0 (the cards' segments) or an integer up to 256, got {layer['segments']!r}")
+        if not _int(layer["seed"], 0, 2**63 - 1):
+            fail(f"{where}.seed must be a non-negative integer, got {layer['seed']!r}")
+        isl = layer["islands"]
+        if not (isinstance(isl, list) and isl and all(x in CARD_ISLANDS for x in isl)):
+            fail(f"{where}.islands must be a non-empty list of atlas islands ({', '.join(CARD_ISLANDS)}), got {isl!r}")
+        children += 4 * math.pi * layer["density"]
+    lods = c["lods"]
+    if not isinstance(lods, list) or not 1 <= len(lods) <= MAX_LODS:
+        fail(f"cards.lods must be a list of 1 to {MAX_LODS} levels {{density, width, segments, cap}}, got {lods!r}")
+    for k, level in enumerate(lods):
+        if not isinstance(level, dict) or set(level) != {"density", "width", "segments", "cap"}:
+            fail(f"cards.lods[{k}] must be a table {{density = .., width = .., segments = .., cap = ..}}, got {level!r}")
+        if level["cap"] not in (1, 2, 4) or isinstance(level["cap"], bool):
+            fail(f"cards.lods[{k}].cap must be 1, 2 or 4 (the base cap's grid divided by it), got {level['cap']!r}")
+        if not _real(level["density"], 0.0, 10.0) or not _real(level["width"], 0.0, 10.0):
+            fail(f"cards.lods[{k}]: density and width are factors in [0, 10], got {level!r}")
+        if not _int(level["segments"], 0, 256):
+            fail(f"cards.lods[{k}].segments must be 0 (each layer's) or an integer up to 256, got {level['segments']!r}")
+        children_k = children * level["density"]
+        if children_k > MAX_CARD_CHILDREN:
+            fail(f"cards.layers' densities ask for {children_k:,.0f} child cards at level {k}, more than "
+                 f"{MAX_CARD_CHILDREN:,}")
 
 
 def _check_generate_and_scalp(cfg, fail):
@@ -243,7 +328,8 @@ def resolved(config):
         raise ConfigError(f"a stored config must be a JSON object of tables, got {type(config).__name__}")
     for table, values in (config or {}).items():
         if table in cfg and isinstance(values, dict):
-            cfg[table].update(values)
+            for key, value in values.items():
+                cfg[table][key] = _merged(table, key, cfg[table].get(key), value)
     return cfg
 
 
@@ -304,7 +390,7 @@ def load_config(path=None, overrides=None, overrides_source="command-line option
             for key, value in values.items():
                 if key not in cfg[table]:
                     raise ConfigError(f"{source}: unknown key {table}.{key}; known: {', '.join(cfg[table])}")
-                cfg[table][key] = value
+                cfg[table][key] = _merged(table, key, cfg[table][key], value)
         _check(cfg, source)  # after each layer, so an error names the layer that made it
     if not layers:
         _check(cfg, "built-in defaults")
@@ -374,8 +460,20 @@ def overrides(args):
     tables = getattr(args, "config_tables", None)
     for item in getattr(args, "config_set", None) or []:
         table, key, value = parse_setting(item, tables)
-        out.setdefault(table, {})[key] = value
+        add_setting(out, table, key, value)
     return out
+
+
+def add_setting(changes, table, key, value):
+    """Put one :func:`parse_setting` result into ``changes`` ({table: {key: value}}), in place: layer keys
+    (``cards.layers.NAME.KEY``) gather into one ``layers`` table, so several of them add up."""
+    t = changes.setdefault(table, {})
+    if table == "cards" and key == "layers" and isinstance(t.get("layers"), dict):
+        for name, layer in value.items():
+            t["layers"].setdefault(name, {}).update(layer)
+    else:
+        t[key] = value
+    return changes
 
 
 def parse_setting(item, tables=None):
@@ -389,13 +487,25 @@ def parse_setting(item, tables=None):
     if table not in allowed:
         fixed = "" if table not in DEFAULTS else f" ([{table}] is fixed by the model's training; retrain to change it)"
         raise ConfigError(f"--set {item!r}: unknown table [{table}]{fixed}; valid tables: {', '.join(allowed)}")
-    if key not in DEFAULTS[table]:
+    layer = None
+    if table == "cards" and key.startswith("layers."):  # cards.layers.NAME.KEY=value: one key of one layer
+        _, _, rest = key.partition(".")
+        layer, _, key = rest.partition(".")
+        if not layer or key not in layer_template():
+            raise ConfigError(f"--set {item!r}: write a layer's key as cards.layers.NAME.KEY=value, KEY one of "
+                              f"{', '.join(layer_template())}")
+    elif key not in DEFAULTS[table]:
         raise ConfigError(f"--set {item!r}: unknown key {table}.{key}; valid keys of [{table}]: "
                           f"{', '.join(DEFAULTS[table])}")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = text.strip()  # a bare word: rbf, MASK, #3b2619
+    if layer is not None:
+        default = layer_template()[key]
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        return table, "layers", {layer: {key: value}}
     return table, key, _as_type(table, key, value, f"--set {item!r}")
 
 
@@ -437,7 +547,8 @@ def with_overrides(cfg, changes, source="command-line options"):
     """A copy of the resolved ``cfg`` with ``changes`` ({table: {key: value}}) applied, checked."""
     out = {t: dict(v) for t, v in cfg.items()}
     for table, values in changes.items():
-        out[table].update(values)
+        for key, value in values.items():
+            out[table][key] = _merged(table, key, out[table].get(key), value)
     return checked(out, source)
 
 

@@ -1,20 +1,25 @@
-"""Latent point -> hair cards: decode, scalp repair and card geometry, per hairstyle.
+"""Latent point -> hair cards: decode, scalp repair and every card layer at each level of detail, per hairstyle.
 
-    python benchmarks/cards.py [--runs 1000]
+    python benchmarks/cards.py [--runs 1000] [--decoder DECODER.onnx]
 
 The model: RBF GP-LVM on the embedded default data (n = 30, S = 342 roots x
 P = 10 points), exported as a float32 decoder (trained and exported in a child
-process by benchmarks/decode.py --prepare). This process imports numpy,
+process by benchmarks/decode.py --prepare), or ``--decoder``. This process imports numpy,
 onnxruntime, scipy and trimesh only, like a host. Each figure is the median
 over --runs calls at latent points spread over the training range, in wall-clock
 time and, beside it, in this thread's CPU time: on a virtual machine whose host
 takes the CPU away ("steal", read from /proc/stat on Linux and printed for the
-whole run) the wall clock grows while the CPU time the code needs does not. The
-anchor is the dissertation's Blender pipeline: about 0.1 s per hairstyle (ten
-meshes a second, section 4.4).
+whole run) the wall clock grows while the CPU time the code needs does not.
 
-Last line: ``cards: decode_cards_ms=<a> with_repair_ms=<b> with_repair_cpu_ms=<c> steal=<d>
-speedup_vs_dissertation=<e>`` (steal: the share of the machine's CPU time its host took during the run,
+The rows that count: ``Generator.cards(latent, lod=K)`` (decode + repair + all layers + base cap, what
+every host runs) at each level of detail. Beside them, measured in the same run and so in the same
+machine state, the anchor: the previous card mesh (one card per guide strand, the clump island, the
+base cap: ``cards_from_config`` + the cap), whose time was 3.8 ms CPU when the machine was quiet; the
+ratio of a level's median to the anchor's says what the layers cost whatever the machine's load. And
+the dissertation's Blender pipeline: about 0.1 s per hairstyle (ten meshes a second, section 4.4).
+
+Last line: ``cards: lod0_ms=<a> lod0_cpu_ms=<b> lod2_ms=<c> lod2_cpu_ms=<d> anchor_cpu_ms=<e> steal=<f>
+triangles=<lod0>/<lod1>/<lod2>`` (steal: the share of the machine's CPU time its host took during the run,
 ``n/a`` where /proc/stat is not there).
 """
 
@@ -30,7 +35,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 
-from artcg.geometry.cards import hair_cards  # noqa: E402
+from artcg.geometry.cap import cap_alpha, cap_cards  # noqa: E402
+from artcg.geometry.cards import cards_from_config, concatenate  # noqa: E402
+from artcg.geometry.children import has_hair  # noqa: E402
+from artcg.geometry.material import ISLANDS  # noqa: E402
 from artcg.runtime.generator import Generator  # noqa: E402
 from decode import prepared_model  # noqa: E402
 
@@ -72,35 +80,57 @@ def steal_share(before, after):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--decoder", help="a decoder.onnx (default: the embedded data's, benchmarks/decode.py --prepare)")
     args = ap.parse_args()
-    tmp = prepared_model()
-    gen = Generator.from_file(os.path.join(tmp, "decoder.onnx"))
+    onnx = args.decoder or os.path.join(prepared_model(), "decoder.onnx")
+    gen = Generator.from_file(onnx)
     rt = gen.decoder
-    c, r = rt.scalp_center, rt.scalp_radius
+    cfg = gen.config
     rng = np.random.default_rng(0)
     lo, hi = rt.training_latent.min(0), rt.training_latent.max(0)
-    latents = rng.uniform(lo, hi, (64, rt.latent_dim)).astype(np.float32)[:, None, :]
+    latents = rng.uniform(lo, hi, (64, rt.latent_dim))[:, None, :]
+    for k in range(gen.lods):  # the per-scalp constants (triangulation, children's places, cap grid), once
+        gen.card_plan(k)
+    gen.cap  # noqa: B018
+
+    def anchor(z):  # the previous card mesh: one card per guide, then the base cap
+        hair = gen.strands(z[0], min_likelihood=0.0)
+        s = hair.strands
+        cards = cards_from_config(s, gen.scalp.center, gen.scalp.radius, cfg)
+        alpha = cap_alpha(gen.cap, s, gen.scalp.center, gen.scalp.radius,
+                          has_hair(s, gen.scalp.radius, cfg["repair"]["min_length"]))
+        return concatenate([cards, cap_cards(gen.cap, alpha, ISLANDS["cap"])])
 
     ticks = cpu_ticks()
     decode = median_ms(lambda z: rt.decode(z), latents, args.runs)
-    cards = median_ms(lambda z: hair_cards(rt.decode(z)[0][0], c, r), latents, args.runs)
-    full = median_ms(lambda z: gen.cards(z[0]), latents, args.runs)  # what every host runs
-    crossed = median_ms(lambda z: hair_cards(rt.decode(z)[0][0], c, r, crossed=True), latents, args.runs)
-    mesh = median_ms(lambda z: hair_cards(rt.decode(z)[0][0], c, r).to_trimesh(), latents, args.runs)
+    repair = median_ms(lambda z: gen.strands(z[0], min_likelihood=0.0), latents, args.runs)
+    before = median_ms(anchor, latents, args.runs)
+    levels = [median_ms(lambda z, k=k: gen.cards(z[0], min_likelihood=0.0, lod=k), latents, args.runs)
+              for k in range(gen.lods)]
+    after = median_ms(anchor, latents, args.runs)  # again: the machine's state may change during the run
     steal = steal_share(ticks, cpu_ticks())
-    sample = hair_cards(rt.decode(latents[0])[0][0], c, r)
-    print(f"S={rt.shape[0]} P={rt.shape[1]}: {len(np.unique(sample.strand))} cards, {len(sample.vertices)} vertices, "
-          f"{len(sample.quads)} quads per hairstyle (median of {args.runs})")
-    rows = [("decode only (onnxruntime)", decode), ("decode + cards", cards),
-            ("generator: decode + repair (sphere) + cards", full), ("decode + crossed cards", crossed),
-            ("decode + cards + trimesh.Trimesh", mesh)]
-    print(f"{'':<46} {'wall':>9}      {'per s':>8}   {'CPU':>9}")
-    for name, (ms, cpu) in rows:
-        print(f"{name:<46} {ms:>9.3f} ms   {1e3 / ms:>8.0f} /s {cpu:>9.3f} ms")
-    print(f"{'dissertation, Blender curves':<46} {DISSERTATION_S * 1e3:>9.3f} ms   {1 / DISSERTATION_S:>8.0f} /s")
+    sample = [gen.cards(latents[0][0], min_likelihood=0.0, lod=k).cards for k in range(gen.lods)]
+    triangles = [2 * len(c.quads) for c in sample]
+    print(f"S={rt.shape[0]} P={rt.shape[1]}, {os.path.basename(os.path.dirname(onnx)) or onnx}; median of {args.runs}")
+    for k, c in enumerate(sample):
+        cap = int((c.strand < 0).sum())
+        print(f"  LOD{k}: {len(np.unique(c.strand[c.strand >= 0]))} cards, {len(c.vertices)} vertices, "
+              f"{triangles[k]} triangles ({2 * cap} of them the base cap)")
+    a = 0.5 * (before[1] + after[1])
+    rows = [("decode only (onnxruntime)", decode, None), ("decode + repair (sphere)", repair, None),
+            ("anchor: previous card mesh (1 card/guide + cap)", before, None)]
+    rows += [(f"generator: decode + repair + all layers, LOD{k}", m, m[1] / a) for k, m in enumerate(levels)]
+    rows += [("anchor again", after, None)]
+    print(f"{'':<50} {'wall':>9}      {'per s':>8}   {'CPU':>9}   {'CPU / anchor':>12}")
+    for name, (ms, cpu), ratio in rows:
+        print(f"{name:<50} {ms:>9.3f} ms   {1e3 / ms:>8.0f} /s {cpu:>9.3f} ms   "
+              + (f"{ratio:>12.2f}" if ratio is not None else ""))
+    print(f"{'dissertation, Blender curves':<50} {DISSERTATION_S * 1e3:>9.3f} ms   {1 / DISSERTATION_S:>8.0f} /s")
     print(f"host steal during the run: {'n/a' if steal is None else f'{100 * steal:.1f} % of CPU time'}")
-    print(f"cards: decode_cards_ms={cards[0]:.3f} with_repair_ms={full[0]:.3f} with_repair_cpu_ms={full[1]:.3f} "
-          f"steal={'n/a' if steal is None else f'{steal:.3f}'} speedup_vs_dissertation={DISSERTATION_S * 1e3 / cards[0]:.0f}")
+    last = len(levels) - 1
+    print(f"cards: lod0_ms={levels[0][0]:.3f} lod0_cpu_ms={levels[0][1]:.3f} lod{last}_ms={levels[last][0]:.3f} "
+          f"lod{last}_cpu_ms={levels[last][1]:.3f} anchor_cpu_ms={a:.3f} "
+          f"steal={'n/a' if steal is None else f'{steal:.3f}'} triangles={'/'.join(map(str, triangles))}")
 
 
 if __name__ == "__main__":

@@ -27,8 +27,9 @@ of the training style nearest to it in latent space (the scalp a viewer expects 
 the map to hide), and its IoU is against that source too (reported, not a target).
 
 ``--source``: also score each source mesh itself, written as an opaque GLB (fidelity.md: 0.001).
-Writes DIR/showthrough.json and DIR/showthrough.png (per style the five coverage views: C grey-red
-where scalp shows, white where covered). DIR defaults to runs/showthrough/.
+Writes DIR/showthrough.json, DIR/showthrough.png (per style the five coverage views: C grey-red
+where scalp shows, white where covered) and DIR/showthrough_iou.png (the drawn IoU's masks: source
+alone orange, cards alone blue, both grey). DIR defaults to runs/showthrough/.
 """
 
 from __future__ import annotations
@@ -163,8 +164,9 @@ def measure(jobs, head, pictures=False, timeout=3600):
             from PIL import Image
 
             for v in views.values():
-                data = base64.b64decode(v.pop("picture").split(",", 1)[1])
-                v["picture"] = Image.open(io.BytesIO(data)).convert("RGB")
+                for key in ("picture", "iou_picture"):
+                    data = base64.b64decode(v.pop(key).split(",", 1)[1])
+                    v[key] = Image.open(io.BytesIO(data)).convert("RGB")
         results.append({"name": r["name"], "showthrough": float(np.mean(st)) if st else float("nan"),
                         "iou": float(np.mean([v["iou"] for v in views.values()])), "views": views,
                         "materials": r["materials"], "meshes": r["meshes"]})
@@ -186,15 +188,16 @@ def _styles(rt, meshes_dir):
     return out
 
 
-def contact(results, size=128):
-    """Per result one row of its five coverage pictures, labelled: a PIL image."""
+def contact(results, size=128, key="picture"):
+    """Per result one row of its five coverage pictures (``key`` "iou_picture": the drawn IoU's masks,
+    source alone orange, cards alone blue, both grey), labelled: a PIL image."""
     from PIL import Image, ImageDraw
 
     sheet = Image.new("RGB", (size * len(VIEWS) + 190, size * len(results)), (20, 20, 20))
     draw = ImageDraw.Draw(sheet)
     for i, r in enumerate(results):
         for j, v in enumerate(VIEWS):
-            sheet.paste(r["views"][v]["picture"].resize((size, size)), (190 + j * size, i * size))
+            sheet.paste(r["views"][v][key].resize((size, size)), (190 + j * size, i * size))
         draw.text((4, i * size + 4), r["name"], fill=(255, 255, 255))
         draw.text((4, i * size + 20), f"show-through {r['showthrough']:.1%}", fill=(255, 180, 180))
         draw.text((4, i * size + 36), f"drawn IoU {r['iou']:.3f}", fill=(180, 220, 255))
@@ -213,7 +216,7 @@ def main(argv=None):
                    help="a config override for the cards (as artcg generate --set)")
     args = p.parse_args(argv)
 
-    from artcg.config import parse_setting, resolved, with_overrides
+    from artcg.config import add_setting, parse_setting, resolved, with_overrides
     from artcg.geometry.mesh import load_mesh
     from artcg.geometry.scalp import reference_head
     from artcg.runtime.decoder import Runtime
@@ -224,7 +227,7 @@ def main(argv=None):
     changes = {}
     for item in args.set:
         table, key, value = parse_setting(item, ("cards", "generate", "mesh"))
-        changes.setdefault(table, {})[key] = value
+        add_setting(changes, table, key, value)
     cfg = with_overrides(cfg, changes)
     head = reference_head(args.head, cfg)
     gen = Generator(rt, cfg, head)
@@ -270,9 +273,11 @@ def main(argv=None):
                        grid_worst=float(np.max([r["showthrough"] for r in gridded])))
     print("showthrough: " + " ".join(f"{k}={v:.4f}" for k, v in summary.items()))
     contact(results).save(os.path.join(args.out, "showthrough.png"))
+    contact(results, key="iou_picture").save(os.path.join(args.out, "showthrough_iou.png"))
     for r in results:
         for v in r["views"].values():
             v.pop("picture", None)
+            v.pop("iou_picture", None)
     with open(os.path.join(args.out, "showthrough.json"), "w") as f:
         json.dump({"decoder": os.path.abspath(args.decoder), "summary": summary, "results": results}, f, indent=1)
     print(f"wrote {args.out}/showthrough.json and showthrough.png")

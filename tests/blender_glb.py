@@ -13,8 +13,10 @@ def main():
     glb, out = sys.argv[1], sys.argv[2]
     bpy.ops.wm.read_factory_settings(use_empty=True)
     result = {"import": sorted(bpy.ops.import_scene.gltf(filepath=glb))}
-    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    meshes = sorted((o for o in bpy.context.scene.objects if o.type == "MESH"), key=lambda o: o.name)
     result["meshes"] = len(meshes)
+    result["names"] = [o.name for o in meshes]
+    result["faces_per_mesh"] = [len(o.data.polygons) for o in meshes]
     mat = meshes[0].active_material
     tree = mat.node_tree
     bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")

@@ -127,7 +127,10 @@ def test_generated_glb_opens_in_blender_with_the_hair_material(blender_run, tmp_
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.loads((tmp_path / "glb.json").read_text())
-    assert r["import"] == ["FINISHED"] and r["meshes"] == 1 and r["material"] == "artcg_hair"
+    # one object per level of detail (Blender's importer does not read MSFT_lod: the coarser levels come in as
+    # objects of their own), the finest first
+    assert r["import"] == ["FINISHED"] and r["meshes"] == 3 and r["material"] == "artcg_hair"
+    assert r["names"][0] == "artcg_hair_lod0" and r["faces_per_mesh"] == sorted(r["faces_per_mesh"], reverse=True)
     assert r["images"] == [[1024, 1024]]  # the atlas
     assert "TEX_IMAGE" in r["base_color_from"] and "TEX_IMAGE" in r["alpha_from"]  # alpha from the texture
     assert r["color_attributes"], r  # COLOR_0: darker roots, the base cap's soft edge

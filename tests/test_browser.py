@@ -220,12 +220,15 @@ def test_generated_glb_shows_its_hair_texture_in_three_js(run_dir, tmp_path):
 
 
 class _Sphere:
-    """A stand-in decoder for a Generator on the scalp sphere alone (only card_mesh is used)."""
+    """A stand-in decoder for a Generator on the scalp sphere alone (only card_mesh is used), with a root
+    grid when ``roots`` (S, 3) is given."""
 
     latent_dim = 2
 
-    def __init__(self, center, radius):
+    def __init__(self, center, radius, roots=None):
         self.scalp_center, self.scalp_radius, self.config = np.asarray(center, float), float(radius), None
+        if roots is not None:
+            self.roots = np.asarray(roots, float)
 
 
 @pytest.mark.browser
@@ -277,12 +280,23 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
         {"margin": 0.02, "smooth": 3, "min_length": 0.08,
          "cards": {"width": 0.004, "tip": 0.1, "profile": "linear", "segments": 0, "crossed": False,
                    "v_scale": "card"}},
-        # the whole card mesh, as Generator.card_mesh builds it on the sphere: atlas island, root shade and
-        # tangents, the base cap
-        {"margin": 0.02, "smooth": 3, "min_length": 0.08,
-         "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False,
-                   "v_scale": "longest", "cap": True, "cap_offset": 0.01, "root_shade": 0.55}},
+        # the whole card mesh, as Generator.card_mesh builds it on the sphere: the layers (guides and children
+        # with clumps, shortened and resampled under-layer cards, a seeded island per card, tucked and tapered
+        # roots, shades), root shade and tangents, the base cap; at each level of detail
+        *({"margin": 0.02, "smooth": 3, "min_length": 0.08, "lod": lod,
+           "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False,
+                     "v_scale": "longest", "cap": True, "cap_offset": 0.01, "root_shade": 0.55, "tuck": 0.03,
+                     "root_width": 0.6}} for lod in range(3)),
     ]
+    plans = {}
+    for case in cases:  # the plans (children's places and islands) as the page gets them from the server
+        if "cap" in case["cards"]:
+            cfg = resolved({"cards": case["cards"], "repair": {"min_length": case["min_length"]}})
+            gen = Generator(_Sphere(C, R, hang[:, 0]), cfg)
+            plans[case["lod"]] = gen, gen.card_plan(case["lod"])
+            case["plans"] = [p.as_json() for p in plans[case["lod"]][1]]
+            case["cards"] = {**cfg["cards"], "layers": None}  # (the page reads the plans, not the layer tables)
+    assert sum(len(p.neighbours) for p in plans[0][1]) > 200 and not any(len(p.neighbours) for p in plans[2][1])
     (tmp_path / "in.json").write_text(json.dumps({"S": S, "P": P, "C": C.tolist(), "R": R,
                                                    "strands": hang.ravel().tolist(), "cases": cases}))
     res = subprocess.run(["node", os.path.join(ROOT, "tests", "browser", "hair_parity.mjs"), str(tmp_path / "in.json"),
@@ -297,9 +311,11 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
         c = case["cards"]
         halvings.append([])
         if "cap" in c:
-            cfg = resolved({"cards": c, "repair": {"min_length": case["min_length"]}})
-            cards = Generator(_Sphere(C, R), cfg).card_mesh(ours)
+            cards = plans[case["lod"]][0].card_mesh(ours, case["lod"])
             assert (cards.strand < 0).any() and cards.colors is not None
+            if case["lod"] == 0:  # children, clumped, with several islands and shades: all compared
+                assert cards.strand.max() + 1 > 1.5 * (cards.width.shape[0])
+                assert len(np.unique(cards.uv[:, 0])) >= 8 and len(np.unique(cards.colors[:, 0])) > 20
             np.testing.assert_allclose(np.asarray(got["colors"]).reshape(-1, 4), cards.colors, atol=1e-5)
             np.testing.assert_allclose(np.asarray(got["tangents"]).reshape(-1, 4), cards.tangents, atol=1e-3)
         else:

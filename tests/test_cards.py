@@ -147,7 +147,8 @@ def test_gltf_carries_the_hair_material(tmp_path, ext, mode):
     loaded = trimesh.load(path, force="mesh", process=False)
     tex = loaded.visual.material.baseColorTexture
     assert tex.mode == "RGBA" and tex.size == MATERIAL.texture.size
-    np.testing.assert_array_equal(np.asarray(tex), np.asarray(MATERIAL.texture))
+    # the written material's own atlas (BLEND's alpha is not baked for an alpha test)
+    np.testing.assert_array_equal(np.asarray(tex), np.asarray(dataclasses.replace(MATERIAL, alpha_mode=mode).texture))
 
 
 def test_obj_gets_an_mtl_and_the_texture_beside_it(tmp_path):
@@ -182,16 +183,20 @@ def test_the_strand_texture_has_strands_with_alpha_and_the_root_to_tip_colours(i
     h, w, _ = tex.shape
     alpha = tex[..., 3]
     assert 0.15 < (alpha > 0.5).mean() < 0.85  # strands with gaps between them
-    assert set(np.unique(alpha)) == {0.0, 1.0}
+    raw = np.asarray(hair_texture(MATERIAL.color, MATERIAL.tip_color), float)[:, x0:x1, 3] / 255
+    assert set(np.unique(raw)) == {0.0, 1.0}  # unbaked (BLEND's): strands and gaps
+    # MASK's alpha, baked for its mips (tests/test_material.py), passes the alpha test on the same texels
+    np.testing.assert_array_equal(alpha >= MATERIAL.alpha_cutoff, raw > 0.5)
     root, tip = tex[-h // 10:], tex[:h // 10]  # v = 0 (the root) is the bottom row
     opaque = lambda part: part[part[..., 3] > 0.5][:, :3].mean(0)  # noqa: E731
     assert np.abs(opaque(root) - MATERIAL.color).max() < 0.08
     assert np.abs(opaque(tip) - MATERIAL.tip_color).max() < 0.15
     assert alpha[-h // 10:].mean() > alpha[:h // 10].mean()  # strands end at different heights: a ragged tip
     # transparent texels keep their row's colour (no dark fringe when filtered)
-    clear = tex[-1][tex[-1, :, 3] == 0][:, :3]
+    clear = tex[-1][tex[-1, :, 3] < MATERIAL.alpha_cutoff][:, :3]
     assert np.abs(clear - MATERIAL.color).max() < 0.02
-    assert np.array_equal(np.asarray(hair_texture(MATERIAL.color, MATERIAL.tip_color)), np.asarray(MATERIAL.texture))
+    assert np.array_equal(np.asarray(hair_texture(MATERIAL.color, MATERIAL.tip_color, cutoff=0.4)),
+                          np.asarray(MATERIAL.texture))
     other = np.asarray(hair_texture((0.9, 0.9, 0.1), (1.0, 1.0, 1.0)), float)[:, x0:x1, :3] / 255
     assert np.abs(other - tex[..., :3]).max() > 0.5  # the colour comes from the arguments
 
@@ -366,8 +371,11 @@ def test_the_card_mesh_has_a_base_cap_under_the_hair_with_a_soft_edge():
     assert (off.strand >= 0).all() and len(off.quads) == (cards.strand >= 0).sum()
     # darker roots in COLOR_0, tangents along the strand
     k = cards.strand >= 0
-    first = cards.quads[k][:, 0]
-    assert cards.colors[first[::9], 0].max() == pytest.approx(cfg["cards"]["root_shade"], abs=1e-6)
+    card_vertices = np.unique(cards.quads[k])
+    root = card_vertices[cards.uv[card_vertices, 1] == 0]  # v = 0: the cards' roots (each layer's)
+    shades = {round(cfg["cards"]["root_shade"] * layer["shade"], 5) for layer in cfg["cards"]["layers"].values()}
+    assert len(root) > 0 and set(np.round(cards.colors[root, 0].astype(float), 5).tolist()) <= shades
+    assert cards.colors[card_vertices, 0].max() == pytest.approx(1.0)  # brightening toward the tips
     assert np.abs(np.linalg.norm(cards.tangents[:, :3], axis=1) - 1).max() < 1e-5
     assert np.abs(np.einsum("ij,ij->i", cards.tangents[:, :3], cards.normals)).max() < 1e-4
 
@@ -386,11 +394,15 @@ def test_khronos_validator_finds_no_error_or_warning_in_glb_and_gltf(tmp_path):
     from artcg.geometry.material import hair_material
     from artcg.runtime.generator import Generator
 
+    from artcg.runtime.generator import Hair
+
     cfg = resolved(None)
-    cards = Generator(_Sphere(C, R), cfg).card_mesh(hanging_strands())
+    gen = Generator(_Sphere(C, R), cfg)
+    strands = hanging_strands(n=60)
     files = []
-    for ext in (".glb", ".gltf"):
-        write_cards(cards, tmp_path / f"hair{ext}", hair_material(cfg["cards"]))
+    for ext in (".glb", ".gltf"):  # every level of detail, as artcg generate writes them (scene k = LOD k)
+        hair = Hair(np.zeros(2), strands, 1.0, 0.0, {}, None, {})
+        gen.write(hair, tmp_path / f"hair{ext}")
         files.append(str(tmp_path / f"hair{ext}"))
     res = subprocess.run(["node", os.path.join(root, "tests", "gltf_validate.mjs"), *files], capture_output=True,
                          text=True, timeout=300)
@@ -400,7 +412,100 @@ def test_khronos_validator_finds_no_error_or_warning_in_glb_and_gltf(tmp_path):
         bad = [m for m in issues["messages"] if m["severity"] <= 1]
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, (path, bad)
         doc = _gltf_json(type(tmp_path)(path))
-        attributes = doc["meshes"][0]["primitives"][0]["attributes"]
-        assert {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0"} <= set(attributes)
+        # every level of detail: the finest in the scene, the coarser ones its MSFT_lod levels
+        assert len(doc["meshes"]) == len(doc["nodes"]) == gen.lods == 3 and doc["scenes"][0]["nodes"] == [0]
+        assert doc["nodes"][0]["extensions"]["MSFT_lod"]["ids"] == [1, 2]
+        for mesh in doc["meshes"]:
+            attributes = mesh["primitives"][0]["attributes"]
+            assert {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0"} <= set(attributes)
+        triangles = [doc["accessors"][m["primitives"][0]["indices"]]["count"] // 3 for m in doc["meshes"]]
+        assert triangles[0] > triangles[1] > triangles[2] > 0  # fewer triangles at each level
         assert doc["materials"][0]["extensions"]["KHR_materials_anisotropy"]["anisotropyStrength"] > 0
-        assert doc["extensionsUsed"] == ["KHR_materials_anisotropy"]
+        assert doc["extensionsUsed"] == ["MSFT_lod", "KHR_materials_anisotropy"]
+
+
+def test_layers_children_and_levels_of_detail():
+    """The card mesh's layers: children between the guides at the layer's density (independent of the guide
+    count), clumped toward their guides, a seeded island per card, short under-layer cards, tucked and
+    narrowed roots; fewer, wider cards at coarser levels of detail."""
+    from artcg.config import resolved
+    from artcg.geometry.children import has_hair, scalp_triangles, sphere_places
+    from artcg.geometry.layers import card_plan, layer_strands
+    from artcg.geometry.material import ISLANDS
+    from artcg.geometry.scalp import root_directions
+    from artcg.runtime.generator import Generator
+
+    cfg = resolved(None)
+    # guides on two root grids of different sizes: the children's count follows the density, not the grid
+    counts = []
+    for polar, azimuth in ((10, 12), (20, 24)):
+        d = root_directions((10.0, 110.0), polar, (-180.0, 180.0), azimuth)
+        roots = C + R * d
+        tri = scalp_triangles(roots, C)
+        nb, w = sphere_places(roots, C, tri, 30.0, seed=1)
+        assert (w >= 0).all() and np.allclose(w.sum(1), 1)
+        counts.append(len(nb))
+    area = 2 * np.pi * (np.cos(np.radians(10)) - np.cos(np.radians(110)))  # the grid's band, in r^2
+    for n in counts:
+        assert abs(n - 30.0 * area) < 0.12 * 30.0 * area
+    # the same places every time (seeded), others with another seed
+    assert np.array_equal(sphere_places(roots, C, tri, 30.0, 1)[0], sphere_places(roots, C, tri, 30.0, 1)[0])
+    assert not np.array_equal(sphere_places(roots, C, tri, 30.0, 2)[1][:50], sphere_places(roots, C, tri, 30.0, 1)[1][:50])
+
+    s = np.linspace(0, 1, 10)[None, :, None]
+    guides = roots[:, None] + R * (0.6 * d[:, None] * s + np.array([0, -2.0, 0]) * s)
+    guides[:40] = guides[:40, :1]  # a bald patch: no child between bald guides
+    real = has_hair(guides, R)
+    plans = card_plan(guides[:, 0], C, R, cfg["cards"], tri, 0)
+    names = [p.name for p in plans]
+    assert names == list(cfg["cards"]["layers"])
+    for plan in plans:
+        layer = cfg["cards"]["layers"][plan.name]
+        strands, isl = layer_strands(guides, C, R, plan, real)
+        kids = real[plan.neighbours].all(1).sum()
+        assert len(strands) == kids + (real.sum() if layer["guides"] else 0) and kids > 0
+        assert set(np.unique(isl)) <= set(range(len(layer["islands"])))
+        if len(layer["islands"]) > 1:
+            assert len(np.unique(isl)) == len(layer["islands"])  # the draw uses them all
+        # length: the share of the blended strand's arc the layer's cards cover
+        full = np.linalg.norm(np.diff(guides[real][:1], axis=1), axis=-1).sum()
+        if layer["guides"]:
+            got = np.linalg.norm(np.diff(strands[:1], axis=1), axis=-1).sum()
+            assert got == pytest.approx(layer["length"] * full, rel=1e-6)
+        assert strands.shape[1] == (layer["segments"] or 9) + 1
+    # the clump pulls children's tips toward their guide's tip
+    main = plans[names.index("main")]
+    keep = real[main.neighbours].all(1)
+    loose = dataclasses.replace(main, clump=0.0)
+    a, _ = layer_strands(guides, C, R, main, real)
+    b, _ = layer_strands(guides, C, R, loose, real)
+    guide = main.neighbours[keep][np.arange(keep.sum()), main.weights[keep].argmax(1)]
+    n = real.sum()
+    gap = lambda x: np.linalg.norm(x[n:, -1] - guides[guide, -1], axis=1)  # noqa: E731
+    np.testing.assert_allclose(gap(a), (1 - main.clump) * gap(b), rtol=1e-6, atol=1e-9)
+
+    gen = Generator(_Sphere(C, R), cfg)
+    cards = gen.card_mesh(guides)
+    k = cards.strand >= 0
+    # each card's UVs inside one island of its layer
+    u = cards.uv[np.unique(cards.quads[k])][:, 0]
+    edges = {round(x, 6) for name in ("clump", "clump2", "sparse", "flyaway") for x in ISLANDS[name][::2]}
+    assert set(np.round(u.astype(float), 6).tolist()) <= edges
+    # roots: sunk cards.tuck under their strand's root, and narrower than the card further on
+    v = cards.vertices.reshape(-1, 3)
+    root_rows = np.flatnonzero(cards.uv[:cards.quads[k].max() + 1, 1] == 0)[::2]  # (the cards' vertices, not the cap's)
+    depth = np.linalg.norm(0.5 * (v[root_rows] + v[root_rows + 1]) - C, axis=1) / R
+    assert depth.max() < 1 - 0.9 * cfg["cards"]["tuck"]
+    # levels of detail: fewer cards and triangles, wider cards
+    per_level = [gen.card_mesh(guides, lod) for lod in range(gen.lods)]
+    tris = [len(c.quads) for c in per_level]
+    assert tris[0] > tris[1] > tris[2]
+    for fine, coarse in zip(gen.card_plan(0, guides[:, 0]), gen.card_plan(2, guides[:, 0])):
+        assert coarse.width > fine.width and len(coarse.neighbours) < len(fine.neighbours) + 1
+    # the main layer's guide cards (first at level 2, which has no under-layer children) are wider there
+    main0 = layer_strands(guides, C, R, gen.card_plan(0, guides[:, 0])[names.index("main")], real)[0]
+    assert per_level[2].width.shape[0] == len(main0) - main.neighbours[keep].shape[0]
+    assert np.median(per_level[2].width[:, 1]) > 1.3 * np.median(per_level[0].width[:, 1]) * \
+        main.width / plans[0].width
+    with pytest.raises(ValueError, match="level of detail 3 out of range"):
+        gen.card_mesh(guides, 3)

@@ -42,3 +42,35 @@ def test_bad_config(tmp_path, text, message):
 def test_missing_config(tmp_path):
     with pytest.raises(ConfigError, match="no such config"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_card_layers_merge_key_by_key_and_are_checked(tmp_path):
+    """[cards.layers.NAME] tables: a file or --set that changes one key keeps the other layers and keys; a new
+    layer starts from the main layer's values; wrong values name the layer and key."""
+    from artcg.config import ConfigError, layer_template, load_config, overrides, parse_setting, with_overrides
+
+    path = tmp_path / "layers.toml"
+    path.write_text("[cards.layers.under]\nwidth = 3.0\n\n[cards.layers.extra]\ndensity = 2.0\nislands = ['sparse']\n")
+    cfg = load_config(path)
+    layers = cfg["cards"]["layers"]
+    assert list(layers) == ["under", "main", "top", "extra"]
+    assert layers["under"]["width"] == 3.0 and layers["under"]["length"] == load_config()["cards"]["layers"]["under"]["length"]
+    assert layers["extra"] == {**layer_template(), "density": 2.0, "islands": ["sparse"]}
+    assert parse_setting("cards.layers.top.density=3") == ("cards", "layers", {"top": {"density": 3.0}})
+    import argparse
+    args = argparse.Namespace(config_set=["cards.layers.top.density=3", "cards.layers.top.width=1",
+                                          "cards.layers.main.clump=0.5"], config_tables=None)
+    changed = with_overrides(load_config(), overrides(args))["cards"]["layers"]
+    assert changed["top"]["density"] == 3.0 and changed["top"]["width"] == 1.0 and changed["main"]["clump"] == 0.5
+    assert changed["under"] == load_config()["cards"]["layers"]["under"]
+    for bad, match in (({"under": {"islands": ["cap"]}}, "cards.layers.under.islands"),
+                       ({"under": {"length": 0.0}}, r"cards.layers.under.length must be a number in \(0, 1\]"),
+                       ({"main": {"colour": 1}}, "unknown key cards.layers.main.colour"),
+                       ({"main": {"density": 1e9}}, r"cards.layers.main.density"),
+                       ({"bad name": {}}, "a layer name")):
+        with pytest.raises(ConfigError, match=match):
+            load_config(overrides={"cards": {"layers": bad}})
+    with pytest.raises(ConfigError, match=r"cards.lods\[1\]"):
+        load_config(overrides={"cards": {"lods": [{"density": 1.0, "width": 1.0, "segments": 0, "cap": 1}, {"density": 1.0}]}})
+    with pytest.raises(ConfigError, match="write a layer's key as"):
+        parse_setting("cards.layers.top.colour=3")

@@ -118,9 +118,15 @@ def test_round_trip_generate_then_extract(trained, tmp_path):
 
     source = Source(trained["run"])
     r, cfg = source.scalp_radius, source.config
-    # the cards alone: the base cap under them is a sheet of hair too, and would be extracted as one
-    gen = Generator(source, {**cfg, "cards": {**cfg["cards"], "cap": False}})
+    # the guides' cards alone: the base cap under them is a sheet of hair too, and would be extracted as one;
+    # children and under-layer cards are more hair between and under the guides', not strands of their own
+    from artcg.geometry.children import has_hair
+
+    layers = {name: {"density": 0.0, "guides": name == "main"} for name in cfg["cards"]["layers"]}
+    gen = Generator(source, {**cfg, "cards": {**cfg["cards"], "cap": False, "tuck": 0.0, "layers": layers}})
     hair = gen.cards(trained["model"].X[1])
+    # (a card's strand index counts the cards; with one card per guide that has hair, guide k is the k-th real)
+    hair.cards.strand = np.flatnonzero(has_hair(hair.strands, r, cfg["repair"]["min_length"]))[hair.cards.strand]
     path = tmp_path / "hair.obj"
     gen.write(hair, path)
     tol = 0.5 * cfg["cards"]["width"] * r + 0.01 * r

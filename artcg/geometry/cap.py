@@ -39,7 +39,8 @@ class CapGrid:
     vertices (V, 3) float64 mesh units, V = ROWS x (COLUMNS + 1) (the seam column repeated for UVs);
     normals (V, 3) unit, outward; uv (V, 2) in [0, 1] over the cap island (v = 0 at the crown);
     quads (F, 4) vertex indices, counter-clockwise seen from outside; directions (V, 3) unit, from the
-    centre; rows, columns: the grid's shape (vertex (i, j) is i * (columns + 1) + j).
+    centre; rows, columns: the grid's shape (vertex (i, j) is i * (columns + 1) + j); surface (V,) mesh
+    units, the head's (or the sphere's) distance from the centre along each direction (the cap less its offset).
     """
 
     vertices: np.ndarray
@@ -50,6 +51,18 @@ class CapGrid:
     tangents: np.ndarray
     rows: int
     columns: int
+    surface: np.ndarray = None
+    coarse: int = 1
+
+    @property
+    def grow(self):
+        """Grid steps the hair mark is dilated by: ``GROW`` at full resolution, as many fewer on a coarser grid."""
+        return max(1, round(GROW / self.coarse))
+
+    @property
+    def soft(self):
+        """3 x 3 box blurs of the dilated mark (``SOFT`` at full resolution)."""
+        return max(1, round(SOFT / self.coarse))
 
 
 def grid_directions(rows=ROWS, columns=COLUMNS, polar=POLAR):
@@ -72,11 +85,14 @@ def cap_quads(rows=ROWS, columns=COLUMNS):
     return np.concatenate([crown, ring]).astype(np.int64)
 
 
-def cap_grid(scalp, offset):
+def cap_grid(scalp, offset, coarse=1):
     """The :class:`CapGrid` of a :class:`artcg.geometry.scalp.Scalp`, ``offset`` scalp radii above its head
     (bisection along each direction to the head surface; where a direction misses the head's box, or
-    there is no head, the sphere)."""
-    d = grid_directions()
+    there is no head, the sphere). ``coarse`` (1, 2 or 4): ``ROWS / coarse`` x ``COLUMNS / coarse``
+    directions, for a coarser level of detail (its alpha grown and softened by as many fewer steps, so
+    the hairline stays where it was)."""
+    rows, columns = ROWS // int(coarse), COLUMNS // int(coarse)
+    d = grid_directions(rows, columns)
     rows, w = d.shape[:2]
     dirs = d.reshape(-1, 3)
     c, r = scalp.center, scalp.radius
@@ -114,15 +130,17 @@ def cap_grid(scalp, offset):
     side = np.cross(vn, np.array([0.0, 0.0, 1.0]))  # at the crown, where "down" has no direction
     down = np.where(length > 1e-6, down / np.maximum(length, 1e-12),
                     side / np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-12))
-    return CapGrid(verts, vn, uv.reshape(-1, 2), quads, dirs, down, rows, w - 1)
+    return CapGrid(verts, vn, uv.reshape(-1, 2), quads, dirs, down, rows, w - 1, dist, int(coarse))
 
 
 def cap_alpha(grid, strands, center, radius, real):
     """(V,) alpha of the cap's vertices for one hairstyle: 1 under the hair, a soft edge, 0 elsewhere.
 
     strands (S, P, 3) mesh units; real (S,) bool, the strands that have hair (get cards). The grid
-    vertices nearest each real strand's root and each of its points within ``NEAR`` r of the sphere
-    are marked; the mark is dilated by ``GROW`` steps and blurred ``SOFT`` times (3 x 3, the azimuth
+    vertices nearest each real strand's root and each of its points within ``NEAR`` r of the head (the
+    grid's ``surface`` in that direction; the sphere where the grid has none) are marked (a strand
+    passing over the sphere beside a narrower part of the head, e.g. hanging past the temples, lies off
+    the scalp there and marks nothing); the mark is dilated by ``GROW`` steps and blurred ``SOFT`` times (3 x 3, the azimuth
     wrapping round), then doubled and clipped to [0, 1].
     """
     rows, cols = grid.rows, grid.columns
@@ -130,20 +148,22 @@ def cap_alpha(grid, strands, center, radius, real):
     s = np.asarray(strands, np.float64)[np.asarray(real, bool)]
     if len(s):
         p = s.reshape(-1, 3) - np.asarray(center, np.float64)
-        n = np.sqrt(np.einsum("ij,ij->i", p, p))
-        near = n < radius * (1.0 + NEAR)
-        near[::s.shape[1]] = True  # every root
-        p, n = p[near], np.maximum(n[near], 1e-12)
+        n = np.maximum(np.sqrt(np.einsum("ij,ij->i", p, p)), 1e-12)
         theta = np.degrees(np.arccos(np.clip(p[:, 1] / n, -1.0, 1.0)))
         phi = np.degrees(np.arctan2(p[:, 0], p[:, 2]))
         i = np.rint(theta / POLAR * rows - 0.5).astype(np.int64)
         j = np.rint((phi + 180.0) / 360.0 * cols).astype(np.int64) % cols
         keep = (i >= 0) & (i < rows)
+        surface = radius if grid.surface is None else \
+            np.asarray(grid.surface).reshape(rows, cols + 1)[np.clip(i, 0, rows - 1), j]
+        near = n < surface + NEAR * radius
+        near[::s.shape[1]] = True  # every root
+        keep &= near
         mark[i[keep], j[keep]] = 1.0
     grown = mark.copy()
-    for _ in range(GROW):
+    for _ in range(grid.grow):
         grown = _box(grown, np.maximum)
-    for _ in range(SOFT):
+    for _ in range(grid.soft):
         grown = _box(grown, None)
     alpha = np.clip(2.0 * grown, 0.0, 1.0)
     return np.concatenate([alpha, alpha[:, :1]], 1).ravel()  # the seam column repeats column 0

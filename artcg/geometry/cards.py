@@ -88,13 +88,14 @@ def arclength_fraction(strands, seg=None):
     return v / np.maximum(v[:, -1:], 1e-12)
 
 
-def resample_arclength(strands, k):
-    """Strands (S, P, 3) resampled to k points evenly spaced by arc length (vectorised)."""
+def resample_arclength(strands, k, length=1.0):
+    """Strands (S, P, 3) resampled to k points evenly spaced by arc length (vectorised), over the first
+    ``length`` share of each strand's arc (1: the whole strand; a short under-layer card: less)."""
     S, P, _ = strands.shape
     seg = np.linalg.norm(np.diff(strands, axis=1), axis=-1)                   # (S, P-1)
     cum = np.concatenate([np.zeros((S, 1)), np.cumsum(seg, axis=1)], axis=1)  # (S, P)
     total = np.maximum(cum[:, -1:], 1e-12)
-    target = np.linspace(0.0, 1.0, k)[None, :] * total                         # (S, k)
+    target = (np.linspace(0.0, 1.0, k) * float(length))[None, :] * total                       # (S, k)
     # segment index of each target, found per strand by counting cumulative lengths below it
     idx = np.clip((cum[:, None, :] <= target[:, :, None]).sum(-1) - 1, 0, P - 2)  # (S, k)
     rows = np.arange(S)[:, None]
@@ -308,8 +309,18 @@ def taper(v, profile="linear", tip=0.25):
     raise ValueError(f"unknown taper profile {profile!r}; use one of {', '.join(PROFILES)}")
 
 
+ROOT_RAMP = 0.12  # the share of a card over which its width grows from cards.root_width to the asked width
+
+
+def root_ramp(v, root_width):
+    """Width factor near a card's root: ``root_width`` at v = 0, rising (smoothstep) to 1 at v = ROOT_RAMP."""
+    x = np.clip(v / ROOT_RAMP, 0.0, 1.0)
+    return root_width + (1.0 - root_width) * x * x * (3.0 - 2.0 * x)
+
+
 def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profile="linear",
-               segments=None, crossed=False, min_length=0.08, v_scale="card", island=None, root_shade=None):
+               segments=None, crossed=False, min_length=0.08, v_scale="card", island=None, root_shade=None,
+               shade=1.0, root_width=1.0):
     """Hair-card geometry for one hairstyle.
 
     Parameters
@@ -332,12 +343,17 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         v along a card follows arc length: 0 .. 1 on every card ("card"), or arc
         length over the longest card's, so texel density is the same on every
         card ("longest").
-    island : (u0, v0, u1, v1), optional
+    island : (u0, v0, u1, v1), or (S, 4) one per strand, optional
         The texture island the UVs map into (an atlas's, :data:`artcg.geometry.material.ISLANDS`);
         default the whole texture.
     root_shade : float in [0, 1], optional
-        With it, vertex colours (grey root_shade at the root to 1 at 0.4 of the card, alpha 1) and
-        tangents along the strand are filled in.
+        With it, vertex colours (grey root_shade at the root to 1 at 0.4 of the card, times ``shade``,
+        alpha 1) and tangents along the strand are filled in.
+    shade : float in [0, 1]
+        A factor on the whole card's vertex colour (a layer in the others' shadow).
+    root_width : float in [0, 1]
+        The width at the root as a share of the asked width, widening to it over the first ``ROOT_RAMP``
+        of the card (a root that narrows into the hair, not a square end).
 
     Widths are limited so cards never fold (:func:`card_widths`); where a quad
     still folds, its width is halved as often as that quad needs, in up to ``FOLD_PASSES`` rounds. A width under
@@ -351,11 +367,15 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     s, seg, real = _samples(strands, scalp_center, scalp_radius, segments, min_length)
     k, n = s.shape[1], s.shape[2]
     if n == 0:
-        return _no_cards(k)
+        return no_cards(k)
     tangent, side, normal = _frames(s)
     v, tex_v = _arc_v(seg, v_scale)
     asked = float(width) * float(scalp_radius) * taper(v, profile, float(tip))                         # (k, n)
+    if root_width != 1.0:
+        asked *= root_ramp(v, float(root_width))
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
+    if island is not None and np.ndim(island) == 2:
+        island = np.asarray(island, np.float64)[real]
     uv, quad = _ribbon_uv(tex_v, island), _ribbon_quads(n, k)
     owner = np.repeat(np.flatnonzero(real), k - 1)
     e = s[:, 1:] - s[:, :-1]
@@ -365,7 +385,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     parts = [_ribbon(world, e, ee, across, facing, asked, seg, floor) for across, facing in ribbons]
     colors = tangents = None
     if root_shade is not None:
-        colors, tangents = _shade_and_tangents(v, tangent, float(root_shade), parts)
+        colors, tangents = _shade_and_tangents(v, tangent, float(root_shade), parts, float(shade))
     if len(parts) == 1:
         (verts, normals, w), = parts
         return Cards(verts, quad, uv, normals, owner, w, colors, tangents)
@@ -378,12 +398,14 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
 ROOT_FADE = 0.4  # the share of a card over which the root shade brightens to 1
 
 
-def _shade_and_tangents(v, tangent, root_shade, parts):
+def _shade_and_tangents(v, tangent, root_shade, parts, shade=1.0):
     """Vertex colours (V, 4) and tangents (V, 4) of the ribbons ``parts`` (each (verts, normals, w)):
     grey from ``root_shade`` at the root (v = 0) to 1 at v = ROOT_FADE (smoothstep), alpha 1; the strand
     tangent (3, k, n) made orthogonal to each vertex normal, w = 1."""
     x = np.clip(v / ROOT_FADE, 0.0, 1.0)
     grey = (root_shade + (1.0 - root_shade) * x * x * (3.0 - 2.0 * x)).T                     # (n, k)
+    if shade != 1.0:
+        grey = grey * FLOAT(shade)
     one = np.empty(grey.shape + (2, 4), FLOAT)
     one[..., :3] = grey[:, :, None, None]
     one[..., 3] = 1.0
@@ -392,10 +414,12 @@ def _shade_and_tangents(v, tangent, root_shade, parts):
     out = []
     for _, normals, _ in parts:
         d = t - np.einsum("ij,ij->i", t, normals)[:, None] * normals
-        length = np.linalg.norm(d, axis=1, keepdims=True)
-        d = np.where(length > 1e-6, d / np.maximum(length, 1e-12), _any_perpendicular(normals))
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
         tan = np.ones((len(d), 4), FLOAT)
-        tan[:, :3] = d
+        np.multiply(d, (1.0 / np.maximum(length, 1e-12))[:, None], out=tan[:, :3])
+        along = length <= 1e-6  # (a normal along the strand, rare: any direction across it)
+        if along.any():
+            tan[along, :3] = _any_perpendicular(normals[along])
         out.append(tan)
     return colors, np.concatenate(out)
 
@@ -453,7 +477,7 @@ def _samples(strands, scalp_center, scalp_radius, segments, min_length):
     return s, seg, real
 
 
-def _no_cards(k):
+def no_cards(k):
     """Cards of a hairstyle with no hair: every array empty, widths (0, k)."""
     return Cards(np.zeros((0, 3), FLOAT), np.zeros((0, 4), np.int64), np.zeros((0, 2), FLOAT),
                  np.zeros((0, 3), FLOAT), np.zeros(0, np.int64), np.zeros((0, k), FLOAT))
@@ -485,6 +509,10 @@ def _ribbon_uv(tex_v, island=None):
     if island is None:
         uv[:, :, 0, 0], uv[:, :, 1, 0] = 0.0, 1.0
         uv[:, :, 0, 1] = uv[:, :, 1, 1] = tex_v.T
+    elif np.ndim(island) == 2:  # one island per strand: (n, 4)
+        u0, v0, u1, v1 = (np.asarray(island, FLOAT)[:, j, None] for j in range(4))
+        uv[:, :, 0, 0], uv[:, :, 1, 0] = u0, u1
+        uv[:, :, 0, 1] = uv[:, :, 1, 1] = v0 + (v1 - v0) * tex_v.T
     else:
         u0, v0, u1, v1 = (float(x) for x in island)
         uv[:, :, 0, 0], uv[:, :, 1, 0] = u0, u1

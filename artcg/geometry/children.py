@@ -175,17 +175,92 @@ def child_strands(strands, center, radius, count, seed=0, clump=0.0, min_length=
     a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
     w = np.stack([1 - a - b, a, b], axis=1)                                                # (N, 3)
     nb = tri[pick]                                                                          # (N, 3)
+    child, guide, t = blend_children(g, c, nb, w, clump)
+    return Children(child, guide, nb, w, t)
+
+
+def blend_children(strands, center, neighbours, weights, clump=0.0):
+    """Children of guides at given places: steps 2 (the root), 3 (the shape) and 4 (the clump) above.
+
+    The one blend every product of children uses (:func:`child_strands` for grooms, and the hair cards'
+    layers, :mod:`artcg.geometry.layers`, which place their children once per scalp).
+
+    Parameters
+    ----------
+    strands : (S, P, 3) float64, the guides, mesh units, root first
+    center : (3,) float, scalp centre, mesh units
+    neighbours : (N, 3) int, the three guides each child is blended from
+    weights : (N, 3) float, their barycentric weights (non-negative, summing to 1)
+    clump : float in [0, 1], or (N,) per child: the pull toward the guide of largest weight, ``clump * t``
+
+    Returns
+    -------
+    child (N, P, 3) float64 mesh units, guide (N,) int, t (N, P) float64 root-to-tip parameter
+    """
+    g, c = strands, center
+    nb, w = np.asarray(neighbours, np.int64), np.asarray(weights, np.float64)
+    count = len(nb)
+    roots = g[:, 0]
     # the root: the weighted point pushed out to the guide roots' weighted distance from the centre
     rel = roots[nb] - c                                                                     # (N, 3, 3)
     mix = np.einsum("nk,nkc->nc", w, rel)
     dist = np.einsum("nk,nk->n", w, np.linalg.norm(rel, axis=2))
     root = c + mix * (dist / np.maximum(np.linalg.norm(mix, axis=1), 1e-300))[:, None]
     # the shape: the guides' offsets from their roots, blended
-    shape = g - roots[:, None]                                                              # (S, P, 3)
-    child = root[:, None] + np.einsum("nk,nkpc->npc", w, shape[nb])
+    child = root[:, None] + np.einsum("nk,nkpc->npc", w, g[nb] - roots[nb][:, :, None])
     guide = nb[np.arange(count), np.argmax(w, axis=1)]
     t = arc_parameter(child)
-    if clump > 0:
-        child += (clump * t)[..., None] * (g[guide] - child)
+    clump = np.asarray(clump, np.float64)
+    if (clump > 0).any():
+        child += (clump.reshape(-1, 1) * t if clump.ndim else clump * t)[..., None] * (g[guide] - child)
         t = arc_parameter(child)
-    return Children(child, guide, nb, w, t)
+    return child, guide, t
+
+
+def sphere_places(roots, center, triangles, density, seed=0):
+    """Where children grow at an even ``density``, fixed for a root grid: (neighbours (N, 3), weights (N, 3)).
+
+    Points of a Fibonacci lattice over the whole unit sphere, ``round(4 pi density)`` of them (so
+    ``density`` children per squared scalp radius, whatever the number of guides), turned by a seeded
+    random rotation; each point inside a triangle of the guide roots' directions (``triangles`` (T, 3),
+    :func:`scalp_triangles`) becomes a child of that triangle's three guides, with the barycentric weights
+    of the point's ray through the triangle. Points outside every triangle (the face, the crown's hole)
+    get none; a point in two (the grid's cells are covered twice) takes the first. Unlike
+    :func:`child_strands`, the places do not depend on which guides have hair: a host moving through
+    the latent space keeps its children where they were, and drops those whose guides are bald.
+
+    Parameters
+    ----------
+    roots : (S, 3) float, the guide roots, mesh units
+    center : (3,) float, scalp centre, mesh units
+    triangles : (T, 3) int
+    density : float >= 0, children per squared scalp radius of the sphere
+    seed : int, the lattice's rotation
+    """
+    d = np.asarray(roots, np.float64) - np.asarray(center, np.float64).reshape(3)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    tri = np.asarray(triangles, np.int64).reshape(-1, 3)
+    n = int(round(4.0 * np.pi * float(density)))
+    if n == 0 or len(tri) == 0:
+        return np.zeros((0, 3), np.int64), np.zeros((0, 3))
+    i = np.arange(n) + 0.5
+    polar, azimuth = np.arccos(1.0 - 2.0 * i / n), np.pi * (1.0 + 5.0 ** 0.5) * i
+    p = np.stack([np.sin(polar) * np.cos(azimuth), np.cos(polar), np.sin(polar) * np.sin(azimuth)], 1)
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    p = p @ (q * np.sign(np.diag(r))).T                                                   # a random rotation
+    corners = np.transpose(d[tri], (0, 2, 1))                                              # (T, 3 xyz, 3 corners)
+    ok = np.abs(np.linalg.det(corners)) > 1e-12
+    tri, inverse = tri[ok], np.linalg.inv(corners[ok])
+    owner, weights = np.full(n, -1), np.zeros((n, 3))
+    for lo in range(0, n, 256):  # (chunks of points: (256, T, 3) at a time)
+        x = np.einsum("tkc,nc->ntk", inverse, p[lo:lo + 256])
+        total = x.sum(2)
+        inside = (x >= -1e-12).all(2) & (total > 0)
+        first = np.argmax(inside, axis=1)
+        has = inside[np.arange(len(x)), first]
+        owner[lo:lo + 256] = np.where(has, first, -1)
+        w = x[np.arange(len(x)), first] / np.maximum(total[np.arange(len(x)), first], 1e-300)[:, None]
+        weights[lo:lo + 256] = np.clip(w, 0.0, None)
+    keep = owner >= 0
+    w = weights[keep]
+    return tri[owner[keep]], w / w.sum(1, keepdims=True)

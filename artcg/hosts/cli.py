@@ -91,7 +91,10 @@ def cmd_generate(args):
     cfg = _config(source, args)
     generator = Generator(source, cfg, reference_head(args.head, cfg))
     groom = FORMATS[os.path.splitext(args.out)[1].lower()].product == "groom"
-    hair = generator.strands(args.latent) if groom else generator.cards(args.latent)
+    if not groom and not 0 <= args.lod < generator.lods:
+        raise InputError(f"--lod {args.lod} out of range: the config's cards.lods has "
+                         f"{generator.lods} levels (0 .. {generator.lods - 1})")
+    hair = generator.strands(args.latent) if groom else generator.cards(args.latent, lod=args.lod)
     t = time.perf_counter()
     generator.write(hair, args.out)
     written = time.perf_counter() - t
@@ -238,6 +241,8 @@ def build_parser():
     g.add_argument("--out", required=True, help="the file to write; its suffix picks the format (below)")
     g.add_argument("--head", help="reference head mesh: scalp repair tests against its surface")
     g.add_argument("--strands", help="also write the repaired strands to this .npz")
+    g.add_argument("--lod", type=int, default=0, help="level of detail of the cards (0 = finest; cards.lods); "
+                   ".glb and .gltf hold it and every coarser level (MSFT_lod)")
     add_config_options(g, CARD_ALIASES + ("--min-likelihood", "--min-plausibility"), HOST_TABLES)
     g.set_defaults(run=cmd_generate)
 

@@ -212,9 +212,13 @@ def check_front_end():
                          "npm ci --prefix web && npm run --prefix web vendor")
 
 
-def page_meta(rt, cfg, run_dir, token):
-    """The page's meta.json as a dict: the decoder's metadata, the complete config, shapes and the log token."""
+def page_meta(rt, cfg, run_dir, token, card_plans=None):
+    """The page's meta.json as a dict: the decoder's metadata, the complete config, shapes, the log token and
+    ``card_plans``: per level of detail the card layers' fixed part (:meth:`Generator.card_plan`, as JSON:
+    the children's places and islands, which hair.js does not compute itself)."""
     meta = {k: v for k, v in rt.meta.items()}
+    if card_plans is not None:
+        meta["card_plans"] = card_plans
     meta["config"] = cfg  # complete: the page has no defaults of its own
     meta.update(latent_dim=rt.latent_dim, roots_count=rt.shape[0], points_per_strand=rt.shape[1],
                 scalp_radius=rt.scalp_radius, noise=rt.noise, name=os.path.basename(run_dir))
@@ -257,7 +261,8 @@ class _Site:
         onnx, rt, cfg = self.onnx, self.rt, self.generator.config
         png = png_beside(onnx, rt.manifold_image_path(), "manifold image")
         hair = png_beside(onnx, rt.hair_texture_path(), "hair texture")
-        meta = page_meta(rt, cfg, self.run_dir, self.token)
+        plans = [[p.as_json() for p in self.generator.card_plan(k)] for k in range(self.generator.lods)]
+        meta = page_meta(rt, cfg, self.run_dir, self.token, plans)
         head_mesh = reference_head(head, cfg)
         head_bytes = json.dumps(head_json(head_mesh) if head_mesh is not None else None).encode()
         pictures = []

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from ..geometry.scalp import root_frames
+from .plausibility import NEIGHBOURS, OVERSHOOT, neighbourhoods
 
 KINDS = ("world", "root_frame")
 MIN_REACH = 1e-3  # scalp radii: roots bald in every training style keep a (tiny) direction weight
@@ -136,29 +137,23 @@ class Representation:
             return self.decoder()(torch.as_tensor(np.asarray(feats, np.float64))).numpy()
 
 
-NEIGHBOURS = 9  # a root and its 8 nearest roots: the neighbourhood whose training strands bound a decoded one
-
-
-OVERSHOOT = 0.1  # scalp radii: a strand this much longer, or higher, than its neighbourhood's overshoots
 
 
 def strand_bounds(strands, roots, neighbours=NEIGHBOURS):
     """(length_max (S,), rise_max (S,)): the longest real training strand (length > 0) and the
     highest rise (along +Y, mesh units) of one above its own root, its first point, at each root's
-    neighbourhood: the root and its ``neighbours - 1`` nearest roots (../shared/fidelity.md).
+    neighbourhood: the root, its ``neighbours - 1`` nearest roots and every root tied with the last
+    of them (:func:`artcg.model.plausibility.neighbourhoods`, the neighbourhood ../shared/fidelity.md
+    measures overshoot against).
 
     Blends of a strand swept up (a ponytail, a crown plait) and one hanging down turn through
     "up" on the way: without the rise bound the map grows antennae from the crown. Roots whose
     neighbourhood has no real training strand get 0.
     """
-    from scipy.spatial import cKDTree
-
     s = np.asarray(strands, np.float64)
-    roots = np.asarray(roots, np.float64)
     length = np.linalg.norm(np.diff(s, axis=2), axis=-1).sum(-1)              # (m, S)
     rise = np.where(length > 0, (s[..., 1] - s[..., :1, 1]).max(-1), 0.0)     # (m, S)
-    _, near = cKDTree(roots).query(roots, min(neighbours, len(roots)))
-    near = near.reshape(len(roots), -1)
+    near = neighbourhoods(roots, neighbours)                                  # (S, K), padded with the root
     return np.maximum(length.max(0), 0.0)[near].max(-1), np.maximum(rise.max(0), 0.0)[near].max(-1)
 
 

@@ -21,12 +21,13 @@ from typing import Optional
 import numpy as np
 
 from ..geometry.cap import cap_alpha, cap_cards, cap_grid
-from ..geometry.cards import Cards, cards_from_config, concatenate
+from ..geometry.cards import Cards, concatenate, no_cards
+from ..geometry.layers import card_plan, layer_cards
 from ..geometry.material import ISLANDS
 from ..config import checked, resolved
 from ..geometry.scalp import Scalp
 from ..geometry.scalp_repair import push_outside
-from ..geometry.children import scalp_triangles
+from ..geometry.children import has_hair, scalp_triangles
 from ..geometry.groom import make_groom
 from .writers import format_of
 from .decoder import Runtime
@@ -49,6 +50,7 @@ class Hair:
     cards: Optional[Cards]      # None from Generator.strands
     seconds: dict               # decode / repair / cards, seconds
     plausibility: float = float("nan")  # share of strands the decoder did not have to hold to their bounds
+    lod: int = 0                # the level of detail of ``cards``
 
 
 class Generator:
@@ -108,21 +110,54 @@ class Generator:
 
     @property
     def cap(self):
-        """The base cap's fixed geometry on this scalp (:class:`artcg.geometry.cap.CapGrid`), built once."""
-        if self._cap is None:
-            self._cap = cap_grid(self.scalp, self.config["cards"]["cap_offset"])
-        return self._cap
+        """The base cap's fixed geometry on this scalp at level of detail 0 (:class:`artcg.geometry.cap.CapGrid`)."""
+        return self.cap_at(0)
 
-    def card_mesh(self, strands):
+    def cap_at(self, lod):
+        """The base cap's fixed geometry at level ``lod`` (its grid divided by ``cards.lods[lod].cap``), built once."""
+        caps = self._cap if isinstance(self._cap, dict) else {}
+        self._cap = caps
+        coarse = int(self.config["cards"]["lods"][lod]["cap"])
+        if coarse not in caps:
+            caps[coarse] = cap_grid(self.scalp, self.config["cards"]["cap_offset"], coarse)
+        return caps[coarse]
+
+    @property
+    def lods(self):
+        """How many levels of detail the config's ``cards.lods`` has (level 0 the finest)."""
+        return len(self.config["cards"]["lods"])
+
+    def card_plan(self, lod=0, roots=None):
+        """The layers' fixed part at level ``lod`` (list of :class:`artcg.geometry.layers.LayerPlan`): where
+        children grow and each card's island, from the decoder's root grid (or ``roots`` (S, 3), a
+        stand-in decoder's), built once per level."""
+        grid = getattr(self.decoder, "roots", None)
+        if grid is None:  # (a stand-in decoder without a root grid: the strands' own roots, not kept)
+            return card_plan(roots, self.scalp.center, self.scalp.radius, self.config["cards"],
+                             scalp_triangles(roots, self.scalp.center), lod)
+        plans = self.__dict__.setdefault("_plans", {})
+        if lod not in plans:
+            if getattr(self, "_grid_triangles", None) is None:
+                self._grid_triangles = scalp_triangles(grid, self.scalp.center)
+            plans[lod] = card_plan(grid, self.scalp.center, self.scalp.radius, self.config["cards"],
+                                   self._grid_triangles, lod)
+        return plans[lod]
+
+    def card_mesh(self, strands, lod=0):
         """Hair cards (:class:`artcg.geometry.cards.Cards`) for repaired strands (S, P, 3), by the config's
-        ``cards``: one ribbon per real strand, then (``cards.cap``) the base cap under the hair."""
-        cards = cards_from_config(strands, self.scalp.center, self.scalp.radius, self.config)
-        if not self.config["cards"]["cap"]:
-            return cards
+        ``cards`` at level of detail ``lod`` (0 .. :attr:`lods` - 1): each layer's cards
+        (:mod:`artcg.geometry.layers`: guides and children, in the layers' order), then (``cards.cap``) the
+        base cap under the hair."""
         s = np.asarray(strands, np.float64)
-        real = np.linalg.norm(np.diff(s, axis=1), axis=-1).sum(1) >= self.config["repair"]["min_length"] * self.scalp.radius
-        alpha = cap_alpha(self.cap, s, self.scalp.center, self.scalp.radius, real)
-        return concatenate([cards, cap_cards(self.cap, alpha, ISLANDS["cap"])])
+        c, radius = self.config["cards"], self.scalp.radius
+        plans = self.card_plan(lod, s[:, 0])
+        parts = layer_cards(s, self.scalp.center, radius, c, self.config["repair"]["min_length"], plans)
+        if c["cap"]:
+            real = has_hair(s, radius, self.config["repair"]["min_length"])
+            grid = self.cap_at(lod)
+            alpha = cap_alpha(grid, s, self.scalp.center, radius, real)
+            parts.append(cap_cards(grid, alpha, ISLANDS["cap"]))
+        return concatenate(parts) if parts else no_cards(s.shape[1])
 
     def strands(self, latent, min_likelihood=None):
         """One latent point (q,) -> :class:`Hair` with repaired strands and no cards.
@@ -148,11 +183,12 @@ class Generator:
         return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, None,
                     {"decode": t1 - t0, "repair": t2 - t1, "cards": 0.0}, float(plausibility[0]))
 
-    def cards(self, latent, min_likelihood=None):
-        """One latent point (q,) -> :class:`Hair` with repaired strands and their cards."""
+    def cards(self, latent, min_likelihood=None, lod=0):
+        """One latent point (q,) -> :class:`Hair` with repaired strands and their cards at level ``lod``."""
         hair = self.strands(latent, min_likelihood)
         t = time.perf_counter()
-        hair.cards = self.card_mesh(hair.strands)
+        hair.cards = self.card_mesh(hair.strands, lod)
+        hair.lod = lod
         hair.seconds["cards"] = time.perf_counter() - t
         return hair
 
@@ -172,7 +208,8 @@ class Generator:
 
     def write(self, hair, path):
         """Write a :class:`Hair` in the format its suffix names (:data:`artcg.runtime.writers.FORMATS`), with the
-        material; cards are built first if the hair has none."""
+        material; cards are built first if the hair has none. A format that holds levels of detail (.glb,
+        .gltf) gets the hair's own level (``hair.lod``) and every coarser level of ``cards.lods`` after it."""
         fmt, path = format_of(path), os.fspath(path)
         if fmt.product == "strands":
             fmt.write(hair, path)
@@ -181,6 +218,10 @@ class Generator:
             fmt.write(self.groom(hair), path)
             return fmt
         if hair.cards is None:
-            hair.cards = self.card_mesh(hair.strands)
-        fmt.write(hair.cards, path, self.material)
+            hair.cards = self.card_mesh(hair.strands, hair.lod)
+        if fmt.levels:
+            levels = [hair.cards] + [self.card_mesh(hair.strands, k) for k in range(hair.lod + 1, self.lods)]
+            fmt.write(levels, path, self.material)
+        else:
+            fmt.write(hair.cards, path, self.material)
         return fmt

@@ -1,7 +1,9 @@
 """glTF 2.0 of hair cards, written directly (numpy, json, struct): what a hair shader needs, validator-clean.
 
-One mesh per level of detail, each a node of its own scene (scene 0, LOD0, is the default one a
-viewer shows; ``scenes[k]`` holds LOD k), sharing one material and one atlas texture. Each primitive
+One mesh per level of detail, sharing one material and one atlas texture: the finest level's node is
+the one scene's, and the coarser levels' nodes are its ``MSFT_lod`` levels (the extension's ``ids``,
+finest first, with ``MSFT_screencoverage`` in its extras), so a viewer that ignores the extension
+(three.js, Blender's importer) shows the finest level alone and an engine that reads it switches. Each primitive
 has POSITION, NORMAL, TANGENT (along the strand, w = 1), TEXCOORD_0 (glTF's v = 1 - ours: image rows
 from the top) and COLOR_0 (the last two when the cards have them) (RGBA: darker roots, the cap's soft edge in alpha), uint32 triangle
 indices. The material is metallic-roughness with the atlas as base colour (alphaMode MASK or BLEND,
@@ -62,12 +64,12 @@ def gltf_document(levels, material, names=None):
         accessors.append(acc)
         return len(accessors) - 1
 
-    meshes, nodes, scenes = [], [], []
+    meshes, nodes = [], []
     for k, cards in enumerate(levels):
         name = names[k] if names else f"artcg_hair_lod{k}"
         v = np.asarray(cards.vertices, np.float32)
-        if len(v) == 0:
-            scenes.append({"name": name, "nodes": []})
+        if len(v) == 0:  # (no hair at all: an empty node keeps the levels' count)
+            nodes.append({"name": name})
             continue
         n = _unit(np.asarray(cards.normals, np.float32))
         uv = np.asarray(cards.uv, np.float32).copy()
@@ -88,9 +90,15 @@ def gltf_document(levels, material, names=None):
         prim["material"] = 0
         meshes.append({"name": name, "primitives": [prim]})
         nodes.append({"name": name, "mesh": len(meshes) - 1})
-        scenes.append({"name": name, "nodes": [len(nodes) - 1]})
-    doc = {"asset": {"version": "2.0", "generator": "artcg"}, "scene": 0, "scenes": scenes, "nodes": nodes,
-           "meshes": meshes, "accessors": accessors}
+    used = []
+    if len(nodes) > 1:
+        nodes[0]["extensions"] = {"MSFT_lod": {"ids": list(range(1, len(nodes)))}}
+        # the screen share (of the viewport's height) above which each level is drawn, finest first
+        nodes[0]["extras"] = {"MSFT_screencoverage": [round(0.5 ** (k + 1), 4) for k in range(len(nodes))]}
+        used.append("MSFT_lod")
+    doc = {"asset": {"version": "2.0", "generator": "artcg"}, "scene": 0,
+           "scenes": [{"name": "artcg_hair", "nodes": [0]}], "nodes": nodes, "meshes": meshes,
+           "accessors": accessors}
     if material is None:  # the cards as they are: a plain double-sided material
         doc["materials"] = [{"name": "artcg_hair", "pbrMetallicRoughness": {"metallicFactor": 0.0}, "doubleSided": True}]
     else:
@@ -104,11 +112,13 @@ def gltf_document(levels, material, names=None):
         if material.anisotropy > 0:
             mat["extensions"] = {"KHR_materials_anisotropy": {"anisotropyStrength": float(material.anisotropy),
                                                               "anisotropyRotation": 0.0}}
-            doc["extensionsUsed"] = ["KHR_materials_anisotropy"]
+            used.append("KHR_materials_anisotropy")
         doc.update(materials=[mat], textures=[{"sampler": 0, "source": 0}],
                    images=[{"bufferView": image_view, "mimeType": "image/png"}],
                    samplers=[{"magFilter": LINEAR, "minFilter": LINEAR_MIPMAP_LINEAR, "wrapS": CLAMP_TO_EDGE,
                               "wrapT": CLAMP_TO_EDGE}])
+    if used:
+        doc["extensionsUsed"] = used
     doc["bufferViews"] = views
     binary = b"".join(chunks)
     doc["buffers"] = [{"byteLength": len(binary)}]

@@ -30,6 +30,7 @@ class Format:
     carries: str
     hosts: str
     write: Callable
+    levels: bool = False  # a cards format that holds levels of detail: write(levels (list of Cards, finest first), ...)
 
 
 def _write_obj(cards, path, material):
@@ -64,13 +65,18 @@ def _mtl(material, png):
             f"map_Kd {png}\nmap_d {png}\n")
 
 
+def _levels(cards):
+    return list(cards) if isinstance(cards, (list, tuple)) else [cards]
+
+
 def _write_gltf(cards, path, material):
-    """One self-contained file (buffers and texture as data URIs): one atomic write, nothing beside it."""
-    _write_bytes(path, gltf_text([cards], material))
+    """One self-contained file (buffers and texture as data URIs): one atomic write, nothing beside it.
+    ``cards``: one :class:`Cards` or a list, one per level of detail, finest first (MSFT_lod)."""
+    _write_bytes(path, gltf_text(_levels(cards), material))
 
 
 def _write_glb(cards, path, material):
-    _write_bytes(path, glb_bytes([cards], material))
+    _write_bytes(path, glb_bytes(_levels(cards), material))
 
 
 def _write_ply(cards, path, material):
@@ -98,11 +104,11 @@ def _write_strands(hair, path):
 
 
 FORMATS = {f.suffix: f for f in (
-    Format(".glb", "cards", "triangulated cards and base cap, UVs, normals, tangents, vertex colours, the PBR "
-           "hair material (KHR_materials_anisotropy) with its atlas embedded",
-           "game engines, three.js, Blender's glTF importer", _write_glb),
+    Format(".glb", "cards", "triangulated cards (layers) and base cap, UVs, normals, tangents, vertex colours, the PBR "
+           "hair material (KHR_materials_anisotropy) with its atlas embedded; the coarser levels of detail as MSFT_lod",
+           "game engines, three.js, Blender's glTF importer", _write_glb, True),
     Format(".gltf", "cards", "as .glb, as one JSON file with its buffers and texture embedded",
-           "the same, where a text file is wanted", _write_gltf),
+           "the same, where a text file is wanted", _write_gltf, True),
     Format(".obj", "cards", "quads kept, UVs, normals; <stem>.mtl and <stem>_hair.png beside it",
            "DCC tools: Maya, 3ds Max, Blender", _write_obj),
     Format(".ply", "cards", "triangles with UVs (s, t) and vertex normals, no material",

@@ -89,9 +89,13 @@ window.addEventListener("resize", () => { resize(); renderer.render(scene, camer
 controls.addEventListener("change", () => renderer.render(scene, camera));
 resize();
 
-const cap = capGrid(C, R, cardsCfg.cap_offset);  // the base cap's fixed grid (artcg.geometry.cap), built once
+// the level of detail (?lod=K, default 0) and its card layers' plans (children's places, islands) from the server
+const lod = Math.min(Math.max(Number(new URLSearchParams(location.search).get("lod")) || 0, 0), meta.card_plans.length - 1);
+state.lod = lod;
+// the base cap's fixed grid at that level (artcg.geometry.cap), built once
+const cap = capGrid(C, R, cardsCfg.cap_offset, cardsCfg.lods[lod].cap);
 function draw(repaired) {
-  const cards = cardMesh(repaired, S, P, C, R, cardsCfg, minLength, cap);
+  const cards = cardMesh(repaired, S, P, C, R, cardsCfg, minLength, meta.card_plans[lod], cap);
   state.cards = cards;
   const g = new THREE.BufferGeometry();
   g.setAttribute("position", new THREE.BufferAttribute(cards.positions, 3));

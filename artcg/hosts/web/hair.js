@@ -145,7 +145,7 @@ function taper(v, profile, tip) {
   return 1;
 }
 
-function resampleArclength(p, k) {  // resample_arclength for one strand (flat K x 3 in, flat k x 3 out)
+function resampleArclength(p, k, length = 1) {  // resample_arclength for one strand (flat K x 3 in, flat k x 3 out)
   const P = p.length / 3, seg = [], cum = [0];
   for (let j = 0; j < P - 1; j++) {
     seg.push(Math.hypot(p[3 * j + 3] - p[3 * j], p[3 * j + 4] - p[3 * j + 1], p[3 * j + 5] - p[3 * j + 2]));
@@ -153,7 +153,7 @@ function resampleArclength(p, k) {  // resample_arclength for one strand (flat K
   }
   const total = Math.max(cum[P - 1], 1e-12), out = new Float64Array(3 * k);
   for (let i = 0; i < k; i++) {
-    const target = (k === 1 ? 0 : i / (k - 1)) * total;
+    const target = (k === 1 ? 0 : i / (k - 1)) * length * total;
     let idx = -1;
     for (let j = 0; j < P; j++) if (cum[j] <= target) idx++;
     idx = Math.min(Math.max(idx, 0), P - 2);
@@ -365,13 +365,14 @@ function foldFree(p, po, across, facing, K, floor, work) {  // _fold_free for on
 
 export function hairCards(x, S, P, C, R, cards, minLength) {
   // the real strands (longer than minLength), resampled when cards.segments is set: [array, offset]
-  const strands = [];
+  const strands = [], real = new Uint8Array(S);
   for (let s = 0; s < S; s++) {
     let total = 0;
     for (let k = 0, o = s * P * 3; k < P - 1; k++, o += 3) {
       total += Math.hypot(x[o + 3] - x[o], x[o + 4] - x[o + 1], x[o + 5] - x[o + 2]);
     }
-    if (total >= minLength * R) {
+    real[s] = total >= minLength * R ? 1 : 0;
+    if (real[s]) {
       strands.push(cards.segments ? [resampleArclength(x.subarray(s * P * 3, (s + 1) * P * 3), cards.segments + 1), 0]
         : [x, s * P * 3]);
     }
@@ -392,8 +393,11 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
   if (cards.v_scale === "longest") for (const [p, po] of strands) longest = Math.max(longest, arcLength(p, po));
   const R2 = cards.crossed ? 2 : 1, V = R2 * n * K * 2, F = R2 * n * (K - 1);
   const pos = new Float32Array(3 * V), nrm = new Float32Array(3 * V), uv = new Float32Array(2 * V);
-  // the texture island (cards.island: [u0, v0, u1, v1]) and, with cards.root_shade, vertex colours and tangents
-  const [u0, v0, u1, v1] = cards.island || [0, 0, 1, 1], shade = cards.root_shade;
+  // the texture island (cards.island: [u0, v0, u1, v1], or cards.islands: one per input strand S) and, with
+  // cards.root_shade, vertex colours (times cards.shade) and tangents
+  const shade = cards.root_shade, layerShade = cards.shade ?? 1, rootWidth = cards.root_width ?? 1;
+  const islandOf = [];
+  for (let s = 0; s < S; s++) if (real[s]) islandOf.push(cards.islands ? cards.islands[s] : cards.island || [0, 0, 1, 1]);
   const col = shade === undefined || shade === null ? null : new Float32Array(4 * V);
   const tan = col ? new Float32Array(4 * V) : null;
   const quads = new Array(F), triangles = new Uint32Array(6 * F);
@@ -405,7 +409,11 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
       arcLength(p, po);
       for (let j = 0; j < 3 * K; j++) minus[j] = -side[j];
       const across = ribbon ? normal : side, facing = ribbon ? minus : normal;
-      for (let k = 0; k < K; k++) asked[k] = cards.width * R * taper(v[k], cards.profile, cards.tip);
+      for (let k = 0; k < K; k++) {
+        asked[k] = cards.width * R * taper(v[k], cards.profile, cards.tip);
+        if (rootWidth !== 1) asked[k] *= rootRamp(v[k], rootWidth);
+      }
+      const [u0, v0, u1, v1] = islandOf[s];
       cardWidths(across, K, work);
       // a hairpin (the two ends span opposite ways about the segment) is pinched at its narrower end
       const { pinch, atEnd } = work;
@@ -433,7 +441,9 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
           }
           uv[2 * vtx] = sd ? u1 : u0; uv[2 * vtx + 1] = v0 + (v1 - v0) * tv;
           if (col) {  // _shade_and_tangents
-            const x = Math.min(Math.max(v[k] / ROOT_FADE, 0), 1), grey = shade + (1 - shade) * x * x * (3 - 2 * x);
+            const x = Math.min(Math.max(v[k] / ROOT_FADE, 0), 1);
+            let grey = shade + (1 - shade) * x * x * (3 - 2 * x);
+            if (layerShade !== 1) grey = Math.fround(grey) * Math.fround(layerShade);  // (float32, as Python)
             col[4 * vtx] = col[4 * vtx + 1] = col[4 * vtx + 2] = grey; col[4 * vtx + 3] = 1;
             const t = work.t, o = 3 * k, nx = nrm[3 * vtx], ny = nrm[3 * vtx + 1], nz = nrm[3 * vtx + 2];
             const d = t[o] * nx + t[o + 1] * ny + t[o + 2] * nz;
@@ -459,7 +469,12 @@ export function hairCards(x, S, P, C, R, cards, minLength) {
   return { positions: pos, normals: nrm, uv, quads, triangles, colors: col, tangents: tan };
 }
 
-const ROOT_FADE = 0.4;  // cards.ROOT_FADE
+const ROOT_FADE = 0.4, ROOT_RAMP = 0.12;  // cards.ROOT_FADE, cards.ROOT_RAMP
+
+function rootRamp(v, rootWidth) {  // cards.root_ramp
+  const x = Math.min(Math.max(v / ROOT_RAMP, 0), 1);
+  return rootWidth + (1 - rootWidth) * x * x * (3 - 2 * x);
+}
 
 // ---- artcg.geometry.material.ISLANDS: the atlas islands (u0, v0, u1, v1)
 const ATLAS = 1024, GUTTER = 4;
@@ -468,10 +483,11 @@ export const ISLANDS = { cap: island(0, 256), clump: island(256, 512), clump2: i
                          sparse: island(768, 896), flyaway: island(896, 1024) };
 
 // ---- artcg.geometry.cap on the scalp sphere: the base cap's grid, its alpha per hairstyle, its quads
-const CAP_ROWS = 40, CAP_COLUMNS = 64, CAP_POLAR = 130.0, CAP_NEAR = 0.25, CAP_GROW = 2, CAP_SOFT = 2;
+const CAP_FULL_ROWS = 40, CAP_FULL_COLUMNS = 64, CAP_POLAR = 130.0, CAP_NEAR = 0.25, CAP_GROW = 2, CAP_SOFT = 2;
 const CAP_MIN_ALPHA = 0.02, CAP_SHADE = 0.7;
 
-export function capGrid(C, R, offset) {  // cap_grid(Scalp(C, R), offset): vertices, normals, tangents, uv, quads
+export function capGrid(C, R, offset, coarse = 1) {  // cap_grid(Scalp(C, R), offset, coarse): vertices, normals, ...
+  const CAP_ROWS = Math.floor(CAP_FULL_ROWS / coarse), CAP_COLUMNS = Math.floor(CAP_FULL_COLUMNS / coarse);
   const W = CAP_COLUMNS + 1, V = CAP_ROWS * W;
   const vertices = new Float64Array(3 * V), normals = new Float64Array(3 * V), tangents = new Float64Array(3 * V);
   const uv = new Float64Array(2 * V), dirs = new Float64Array(3 * V);
@@ -511,7 +527,9 @@ export function capGrid(C, R, offset) {  // cap_grid(Scalp(C, R), offset): verti
     }
     for (let c = 0; c < 3; c++) tangents[o + c] = down[c];
   }
-  return { vertices, normals, tangents, uv, quads, rows: CAP_ROWS, columns: CAP_COLUMNS };
+  // (CapGrid.grow, .soft: as many fewer steps on a coarser grid, numpy's round: halves to even)
+  return { vertices, normals, tangents, uv, quads, rows: CAP_ROWS, columns: CAP_COLUMNS,
+           grow: Math.max(1, rintEven(CAP_GROW / coarse)), soft: Math.max(1, rintEven(CAP_SOFT / coarse)) };
 }
 
 const rintEven = (x) => {  // numpy's rint: halves to even
@@ -547,39 +565,122 @@ export function capAlpha(grid, x, S, P, C, R, real) {  // cap_alpha
       if (i >= 0 && i < rows) mark[i * cols + j] = 1;
     }
   }
-  for (let g = 0; g < CAP_GROW; g++) mark = capBox(mark, rows, cols, true);
-  for (let g = 0; g < CAP_SOFT; g++) mark = capBox(mark, rows, cols, false);
+  for (let g = 0; g < grid.grow; g++) mark = capBox(mark, rows, cols, true);
+  for (let g = 0; g < grid.soft; g++) mark = capBox(mark, rows, cols, false);
   const W = cols + 1, alpha = new Float64Array(rows * W);
   for (let i = 0; i < rows; i++) for (let j = 0; j < W; j++) alpha[i * W + j] = Math.min(Math.max(2 * mark[i * cols + j % cols], 0), 1);
   return alpha;
 }
 
-// Generator.card_mesh on the sphere: the cards (clump island, root shade), then the base cap (cards.cap)
-export function cardMesh(x, S, P, C, R, cards, minLength, grid) {
-  const c = hairCards(x, S, P, C, R, { ...cards, island: ISLANDS.clump }, minLength);
-  if (!cards.cap) return c;
-  grid ??= capGrid(C, R, cards.cap_offset);
+// ---- artcg.geometry.children.blend_children and artcg.geometry.layers.layer_cards. The children's places
+// and islands (layers.card_plan, fixed per scalp and level of detail) come from Python: the page's meta.json
+// (artcg serve) or the parity test, so there is one placement and this ports only the per-hairstyle blend.
+
+function hasHair(x, S, P, R, minLength) {  // children.has_hair
   const real = new Uint8Array(S);
   for (let s = 0; s < S; s++) {
     let total = 0;
     for (let k = 0, o = s * P * 3; k < P - 1; k++, o += 3) total += Math.hypot(x[o + 3] - x[o], x[o + 4] - x[o + 1], x[o + 5] - x[o + 2]);
     real[s] = total >= minLength * R ? 1 : 0;
   }
+  return real;
+}
+
+function arcParameter(y, P, t) {  // children.arc_parameter for one strand y (P x 3) into t (P)
+  let total = 0;
+  t[0] = 0;
+  for (let k = 0; k < P - 1; k++) {
+    total += Math.hypot(y[3 * k + 3] - y[3 * k], y[3 * k + 4] - y[3 * k + 1], y[3 * k + 5] - y[3 * k + 2]);
+    t[k + 1] = total;
+  }
+  for (let k = 0; k < P; k++) t[k] = total > 0 ? t[k] / total : P > 1 ? k / (P - 1) : 0;
+}
+
+export function blendChildren(x, P, C, nb, w, clump, out, o0) {
+  // children.blend_children for one child: guides nb[0..2] with weights w[0..2], into out from o0 (P x 3)
+  let mx = 0, my = 0, mz = 0, dist = 0;
+  for (let j = 0; j < 3; j++) {
+    const o = nb[j] * P * 3, rx = x[o] - C[0], ry = x[o + 1] - C[1], rz = x[o + 2] - C[2];
+    mx += w[j] * rx; my += w[j] * ry; mz += w[j] * rz; dist += w[j] * Math.hypot(rx, ry, rz);
+  }
+  const f = dist / Math.max(Math.hypot(mx, my, mz), 1e-300), root = [C[0] + mx * f, C[1] + my * f, C[2] + mz * f];
+  for (let k = 0; k < P; k++) for (let c = 0; c < 3; c++) {
+    let v = 0;
+    for (let j = 0; j < 3; j++) { const o = nb[j] * P * 3; v += w[j] * (x[o + 3 * k + c] - x[o + c]); }
+    out[o0 + 3 * k + c] = root[c] + v;
+  }
+  if (clump > 0) {
+    let g = 0;  // the guide: the neighbour of largest weight (the first of equals, as argmax)
+    for (let j = 1; j < 3; j++) if (w[j] > w[g]) g = j;
+    const y = out.subarray(o0, o0 + 3 * P), t = new Float64Array(P), go = nb[g] * P * 3;
+    arcParameter(y, P, t);
+    for (let k = 0; k < P; k++) for (let c = 0; c < 3; c++) y[3 * k + c] += clump * t[k] * (x[go + 3 * k + c] - y[3 * k + c]);
+  }
+}
+
+function layerStrands(x, S, P, C, plan, real) {  // layers.layer_strands: [flat strands, n, k, islands (n)]
+  const parts = [], islands = [];
+  if (plan.guides) for (let s = 0; s < S; s++) if (real[s]) { parts.push(x.subarray(s * P * 3, (s + 1) * P * 3)); islands.push(plan.guide_island[s]); }
+  const N = plan.child_island.length;
+  for (let i = 0; i < N; i++) {
+    const nb = plan.neighbours.slice(3 * i, 3 * i + 3);
+    if (!(real[nb[0]] && real[nb[1]] && real[nb[2]])) continue;
+    const y = new Float64Array(3 * P);
+    blendChildren(x, P, C, nb, plan.weights.slice(3 * i, 3 * i + 3), plan.clump, y, 0);
+    parts.push(y); islands.push(plan.child_island[i]);
+  }
+  const k = plan.segments ? plan.segments + 1 : P, resample = plan.length < 1 || k !== P;
+  const out = new Float64Array(parts.length * 3 * k);
+  parts.forEach((p, i) => out.set(resample ? resampleArclength(p, k, plan.length) : p, i * 3 * k));
+  return [out, parts.length, k, islands];
+}
+
+export function concatCards(parts) {  // cards.concatenate
+  let V = 0, F = 0;
+  for (const c of parts) { V += c.positions.length / 3; F += c.quads.length; }
+  const pos = new Float32Array(3 * V), nrm = new Float32Array(3 * V), uv = new Float32Array(2 * V);
+  const col = new Float32Array(4 * V), tan = new Float32Array(4 * V), quads = [], triangles = new Uint32Array(6 * F);
+  let v0 = 0, f0 = 0;
+  for (const c of parts) {
+    pos.set(c.positions, 3 * v0); nrm.set(c.normals, 3 * v0); uv.set(c.uv, 2 * v0);
+    if (c.colors) col.set(c.colors, 4 * v0);
+    if (c.tangents) tan.set(c.tangents, 4 * v0);
+    for (const q of c.quads) quads.push(q.map((j) => j + v0));
+    for (let i = 0; i < c.triangles.length; i++) triangles[6 * f0 + i] = c.triangles[i] + v0;
+    v0 += c.positions.length / 3; f0 += c.quads.length;
+  }
+  return { positions: pos, normals: nrm, uv, quads, triangles, colors: col, tangents: tan };
+}
+
+export function layerCards(x, S, P, C, R, cards, minLength, plans) {  // layers.layer_cards: one card set per layer
+  const real = hasHair(x, S, P, R, minLength), out = [];
+  for (const plan of plans) {
+    const [s, n, k, isl] = layerStrands(x, S, P, C, plan, real);
+    for (let i = 0; i < n; i++) {  // tuck_roots
+      const o = i * k * 3, dx = s[o] - C[0], dy = s[o + 1] - C[1], dz = s[o + 2] - C[2];
+      const f = cards.tuck * R / Math.max(Math.hypot(dx, dy, dz), 1e-300);
+      if (cards.tuck > 0) { s[o] -= f * dx; s[o + 1] -= f * dy; s[o + 2] -= f * dz; }
+    }
+    const islands = isl.map((j) => ISLANDS[plan.islands[j]]);
+    out.push(hairCards(s, n, k, C, R, { ...cards, width: plan.width, segments: 0, islands, shade: plan.shade }, 0));
+  }
+  return out;
+}
+
+function capCards(x, S, P, C, R, cards, minLength, grid) {  // cap.cap_cards of cap.cap_alpha
+  const real = hasHair(x, S, P, R, minLength);
   const alpha = capAlpha(grid, x, S, P, C, R, real);
   const keep = grid.quads.filter((q) => q.some((k) => alpha[k] >= CAP_MIN_ALPHA));
   const used = new Int32Array(alpha.length).fill(-1);
   for (const q of keep) for (const k of q) used[k] = 0;
   let m = 0;
   for (let k = 0; k < used.length; k++) if (used[k] === 0) used[k] = m++;
-  const V0 = c.positions.length / 3, V = V0 + m, F0 = c.quads.length;
-  const pos = new Float32Array(3 * V), nrm = new Float32Array(3 * V), uv = new Float32Array(2 * V);
-  const col = new Float32Array(4 * V), tan = new Float32Array(4 * V);
-  pos.set(c.positions); nrm.set(c.normals); uv.set(c.uv); col.set(c.colors); tan.set(c.tangents);
+  const pos = new Float32Array(3 * m), nrm = new Float32Array(3 * m), uv = new Float32Array(2 * m);
+  const col = new Float32Array(4 * m), tan = new Float32Array(4 * m);
   const [u0, v0, u1, v1] = ISLANDS.cap;
   for (let k = 0; k < used.length; k++) {
-    const j = used[k];
-    if (j < 0) continue;
-    const o = V0 + j;
+    const o = used[k];
+    if (o < 0) continue;
     for (let d = 0; d < 3; d++) {
       pos[3 * o + d] = grid.vertices[3 * k + d]; nrm[3 * o + d] = grid.normals[3 * k + d];
       tan[4 * o + d] = grid.tangents[3 * k + d]; col[4 * o + d] = CAP_SHADE;
@@ -587,12 +688,21 @@ export function cardMesh(x, S, P, C, R, cards, minLength, grid) {
     tan[4 * o + 3] = 1; col[4 * o + 3] = alpha[k];
     uv[2 * o] = u0 + (u1 - u0) * grid.uv[2 * k]; uv[2 * o + 1] = v0 + (v1 - v0) * grid.uv[2 * k + 1];
   }
-  const quads = c.quads.concat(keep.map((q) => q.map((k) => V0 + used[k])));
-  const triangles = new Uint32Array(6 * quads.length);
-  triangles.set(c.triangles);
-  for (let f = F0; f < quads.length; f++) {
-    const [a, b, cc, d] = quads[f];
-    triangles.set([a, b, cc, a, cc, d], 6 * f);
+  const quads = keep.map((q) => q.map((k) => used[k])), triangles = new Uint32Array(6 * quads.length);
+  quads.forEach(([a, b, c, d], f) => triangles.set([a, b, c, a, c, d], 6 * f));
+  return { positions: pos, normals: nrm, uv, quads, triangles, colors: col, tangents: tan };
+}
+
+// Generator.card_mesh(x, lod) on the sphere: each layer's cards (plans: Generator.card_plan(lod) as_json, one
+// per layer), then the base cap (cards.cap; grid: capGrid at the level's cards.lods[lod].cap, or made here)
+export function cardMesh(x, S, P, C, R, cards, minLength, plans, grid, lod = 0) {
+  const parts = layerCards(x, S, P, C, R, cards, minLength, plans);
+  if (cards.cap) {
+    grid ??= capGrid(C, R, cards.cap_offset, cards.lods[lod].cap);
+    const cap = capCards(x, S, P, C, R, cards, minLength, grid);
+    parts.push(cap);
   }
-  return { positions: pos, normals: nrm, uv, quads, triangles, colors: col, tangents: tan, capQuads: quads.length - F0 };
+  const out = concatCards(parts);
+  out.capQuads = cards.cap ? parts[parts.length - 1].quads.length : 0;
+  return out;
 }
