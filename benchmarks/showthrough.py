@@ -101,7 +101,7 @@ def source_glb(mesh, path):
         f.write(m.export(file_type="glb"))
 
 
-def measure(jobs, head, pictures=False, timeout=3600):
+def measure(jobs, head, pictures=False, timeout=3600, size=512):
     """Show-through and drawn IoU of GLB files in headless Chromium.
 
     Parameters
@@ -110,12 +110,15 @@ def measure(jobs, head, pictures=False, timeout=3600):
         "windows" (optional {view: (u0, v0, side)}; default: source hair + head, x1.1)}
     head : trimesh.Trimesh, the reference head in the same frame
     pictures : bool, also return each view's coverage picture (PIL image)
+    size : int, the views' pixels a side (fidelity.md: 512; smaller is the same hair seen from farther
+        away, where the texture's coarser mip levels are used)
 
     Returns
     -------
     list of dict per job: "showthrough" (mean over views with a non-empty C, fraction), "iou" (mean over
-    views), "views" {view: {"C" pixels, "H" pixels, "showthrough", "iou"[, "picture"]}}, "materials" (what
-    three.js loaded)
+    views), "ink" and "source_ink" (mean over views of the hair's, or the opaque source's, mean coverage
+    of the window, hair alone), "views" {view: {"C" pixels, "H" pixels, "showthrough", "iou", "ink",
+    "source_ink"[, "picture"]}}, "materials" (what three.js loaded)
     """
     from artcg.extraction.fidelity import source_surface, view_windows
 
@@ -141,21 +144,10 @@ def measure(jobs, head, pictures=False, timeout=3600):
                             "pictures": bool(pictures), "windows": {v: list(map(float, windows[v])) for v in VIEWS}})
         # one set of views per job (windows differ per source); the page reads the views from each job
         views = [{"name": v, "ax": axes[v][0], "ay": axes[v][1], "az": axes[v][2]} for v in VIEWS]
-        payload = {"radius": float(3.0 * reach), "views": views, "jobs": entries}
+        payload = {"radius": float(3.0 * reach), "views": views, "jobs": entries, "size": int(size)}
         with open(os.path.join(site, "jobs.json"), "w") as f:
             json.dump(payload, f)
-        httpd = ThreadingHTTPServer(("127.0.0.1", 0), partial(_Quiet, directory=site))
-        threading.Thread(target=httpd.serve_forever, daemon=True).start()
-        try:
-            url = f"http://127.0.0.1:{httpd.server_address[1]}/index.html?jobs=/jobs.json"
-            res = subprocess.run(["node", DRIVER, url, site], capture_output=True, text=True, timeout=timeout)
-            out_path = os.path.join(site, "showthrough.json")
-            out = json.load(open(out_path)) if os.path.exists(out_path) else {}
-        finally:
-            httpd.shutdown()
-            httpd.server_close()
-    if res.returncode != 0 or out.get("errors"):
-        raise RuntimeError(f"show-through page failed: {res.stderr[-2000:]} {out.get('errors')}")
+        out = run_page(site, DRIVER, "showthrough.json", timeout)
     results = []
     for r in out["results"]:
         views = r["views"]
@@ -168,9 +160,30 @@ def measure(jobs, head, pictures=False, timeout=3600):
                     data = base64.b64decode(v.pop(key).split(",", 1)[1])
                     v[key] = Image.open(io.BytesIO(data)).convert("RGB")
         results.append({"name": r["name"], "showthrough": float(np.mean(st)) if st else float("nan"),
-                        "iou": float(np.mean([v["iou"] for v in views.values()])), "views": views,
+                        "iou": float(np.mean([v["iou"] for v in views.values()])),
+                        "ink": float(np.mean([v["ink"] for v in views.values()])),
+                        "source_ink": float(np.mean([v["source_ink"] for v in views.values()])), "views": views,
                         "materials": r["materials"], "meshes": r["meshes"]})
     return results
+
+
+def run_page(site, driver, result_name, timeout=3600):
+    """Serve the folder ``site`` on 127.0.0.1 (index.html, jobs.json and what they name) and run the node
+    ``driver`` (URL, site) on it; the dict it wrote to ``site/result_name``. Raises with the driver's
+    stderr and the page's errors when it failed."""
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), partial(_Quiet, directory=site))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{httpd.server_address[1]}/index.html?jobs=/jobs.json"
+        res = subprocess.run(["node", driver, url, site], capture_output=True, text=True, timeout=timeout)
+        out_path = os.path.join(site, result_name)
+        out = json.load(open(out_path)) if os.path.exists(out_path) else {}
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+    if res.returncode != 0 or out.get("errors"):
+        raise RuntimeError(f"page {os.path.basename(driver)} failed: {res.stderr[-2000:]} {out.get('errors')}")
+    return out
 
 
 class _Quiet(SimpleHTTPRequestHandler):
@@ -204,6 +217,17 @@ def contact(results, size=128, key="picture"):
     return sheet
 
 
+def host_config(rt, settings):
+    """The decoder's resolved config with ``--set TABLE.KEY=VALUE`` host settings (cards, generate, mesh) over it."""
+    from artcg.config import add_setting, parse_setting, resolved, with_overrides
+
+    changes = {}
+    for item in settings:
+        table, key, value = parse_setting(item, ("cards", "generate", "mesh"))
+        add_setting(changes, table, key, value)
+    return with_overrides(resolved(rt.meta["config"]), changes)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("decoder", nargs="?", default=os.path.join(ROOT, "runs", "mh", "decoder.onnx"))
@@ -216,19 +240,13 @@ def main(argv=None):
                    help="a config override for the cards (as artcg generate --set)")
     args = p.parse_args(argv)
 
-    from artcg.config import add_setting, parse_setting, resolved, with_overrides
     from artcg.geometry.mesh import load_mesh
     from artcg.geometry.scalp import reference_head
     from artcg.runtime.decoder import Runtime
     from artcg.runtime.generator import Generator
 
     rt = Runtime(args.decoder)
-    cfg = resolved(rt.meta["config"])
-    changes = {}
-    for item in args.set:
-        table, key, value = parse_setting(item, ("cards", "generate", "mesh"))
-        add_setting(changes, table, key, value)
-    cfg = with_overrides(cfg, changes)
+    cfg = host_config(rt, args.set)
     head = reference_head(args.head, cfg)
     gen = Generator(rt, cfg, head)
     styles = _styles(rt, args.meshes)
