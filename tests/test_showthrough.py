@@ -19,6 +19,7 @@ import trimesh
 from PIL import Image
 from trimesh.visual.material import PBRMaterial
 
+from benchmarks.mip_coverage import plain_glb, quad
 from benchmarks.showthrough import VIEWS, measure, prerequisites, source_glb
 
 pytestmark = pytest.mark.browser
@@ -32,26 +33,6 @@ def chromium():
     missing = prerequisites()
     if missing:
         pytest.skip("the show-through measure needs " + ", ".join(missing) + " (bash .ci/extras installs them)")
-
-
-def quad(corners, uv=None):
-    """Two triangles of 4 corners (4, 3), counter-clockwise, with optional uv (4, 2)."""
-    return np.asarray(corners, float), np.array([[0, 1, 2], [0, 2, 3]]), uv
-
-
-def plain_glb(path, pieces, material):
-    """A GLB of quads from :func:`quad` with one trimesh PBR material (a texture when the pieces have uv)."""
-    v, f, uv, n = [], [], [], 0
-    for corners, faces, tex in pieces:
-        v.append(corners)
-        f.append(faces + n)
-        uv.append(tex if tex is not None else np.zeros((4, 2)))
-        n += 4
-    mesh = trimesh.Trimesh(np.concatenate(v), np.concatenate(f), process=False,
-                           visual=trimesh.visual.TextureVisuals(uv=np.concatenate(uv), material=material))
-    with open(path, "wb") as fh:
-        fh.write(mesh.export(file_type="glb"))
-    return str(path)
 
 
 def half_shell():
@@ -185,3 +166,22 @@ def test_shared_sources_score_themselves_and_holes_show(chromium, makehuman, tmp
             h = results[name + " holed"]
             assert h["showthrough"] > max(0.1, 50 * r["showthrough"]), (name, h["showthrough"], r["showthrough"])
             assert h["iou"] < r["iou"] - 0.05, (name, h["iou"], r["iou"])
+
+
+def test_baked_atlas_keeps_each_islands_coverage_far_away(chromium):
+    """One card per island drawn at 512, 128, 64 and 32 pixels (coarser mip levels as it gets farther):
+    the MASK atlas's baked alpha (artcg.geometry.material.keep_coverage) shows about the share of texels
+    that pass at full resolution; the unbaked one loses sparse strands and flyaways."""
+    from artcg.geometry.material import HairMaterial
+    from benchmarks.mip_coverage import island_cards
+
+    material = HairMaterial((0.23, 0.15, 0.1), (0.55, 0.42, 0.28), "MASK", 0.4)
+    cards = island_cards(material, (512, 128, 64, 32), islands=("clump", "sparse", "flyaway"))
+    baked, raw = cards["baked"], cards["raw"]
+    # measured (vs base): sparse 1.35 0.77 0.54 0.01 -> 0.92 0.89 0.73 0.15, flyaway 1.43 0 0 0 -> 0.93 1.29
+    # 0.79 0; the clumps are not baked (1.25 1.25 1.22 1.20: they never fade)
+    for size in (512, 128, 64):
+        assert 0.65 < baked["sparse"][size]["vs_base"] < 1.2, (size, baked["sparse"])
+        assert baked["clump"][size]["vs_base"] > 0.9, (size, baked["clump"])
+    assert 0.5 < baked["flyaway"][128]["vs_base"] < 1.5 and baked["flyaway"][64]["vs_base"] > 0.5, baked["flyaway"]
+    assert raw["sparse"][64]["vs_base"] < 0.6 and raw["flyaway"][128]["vs_base"] < 0.1, raw

@@ -50,8 +50,9 @@ class HairMaterial:
 
     @property
     def texture(self):
-        """The strand texture, a Pillow RGBA image (drawn once per colour pair)."""
-        return hair_texture(self.color, self.tip_color)
+        """The strand texture, a Pillow RGBA image (drawn once per colour pair); for MASK its alpha keeps the
+        strands' coverage across box-filtered mip levels at ``alpha_cutoff`` (:func:`keep_coverage`)."""
+        return hair_texture(self.color, self.tip_color, cutoff=self.alpha_cutoff if self.alpha_mode == "MASK" else None)
 
     def settings(self):
         """The material as plain JSON values (what the page and Blender read from the decoder's metadata)."""
@@ -87,7 +88,7 @@ TEXTURE_WIDTH, TEXTURE_HEIGHT = ATLAS_WIDTH, ATLAS_HEIGHT
 
 
 @functools.lru_cache(maxsize=8)
-def hair_texture(color, tip_color, seed=0):
+def hair_texture(color, tip_color, seed=0, cutoff=None):
     """The card atlas (ATLAS_WIDTH x ATLAS_HEIGHT RGBA Pillow image), the same for the same arguments.
 
     Islands (:data:`ISLANDS`): ``cap``, dense streaks over an opaque base (alpha 0.55 .. 1: opaque on the
@@ -98,6 +99,10 @@ def hair_texture(color, tip_color, seed=0):
     ----------
     color, tip_color : (3,) tuples in [0, 1]: the colour at the root (bottom row) and at the tip (top row)
     seed : int, the strands' random layout
+    cutoff : float or None: the alpha test's cutoff. Given, the islands that fade at coarse mip levels
+        (:data:`KEEP_COVERAGE`: sparse, flyaway) have their alpha rewritten by :func:`keep_coverage` (the
+        same texels pass the test at full size, and about as many at each box-filtered mip level); None:
+        strands alpha 1, gaps 0 (what BLEND wants)
     """
     from PIL import Image
 
@@ -112,6 +117,12 @@ def hair_texture(color, tip_color, seed=0):
             spread = {"clump": 0.45, "clump2": 0.4, "sparse": 0.6, "flyaway": 0.2}[name]
             island = _strands_island(color, tip_color, w, ATLAS_HEIGHT, count, spread, rng,
                                      thick=(1, 3) if name != "flyaway" else (2, 4))
+            if cutoff is not None and name in KEEP_COVERAGE:
+                rgba = np.asarray(island).copy()
+                alpha = keep_coverage(rgba[..., 3] / 255.0, cutoff, *KEEP_COVERAGE[name],
+                                      rng=np.random.default_rng([seed, x0]))
+                rgba[..., 3] = np.round(255 * alpha).astype(np.uint8)
+                island = Image.fromarray(rgba, "RGBA")
         atlas.paste(island, (x0, 0))
     return atlas
 
@@ -166,3 +177,85 @@ def _strands_island(color, tip_color, width, height, strands, spread, rng, thick
             c = np.clip(rows[int(min(ya, height - 1))] * shade, 0, 1)
             draw.line([(xa, ya), (xb, yb)], fill=tuple(int(round(255 * x)) for x in c) + (255,), width=t)
     return img
+
+
+def box_mips(alpha):
+    """The box-filtered mip chain of an (H, W) array, as ``gl.generateMipmap`` builds it for a power-of-two
+    texture (each level the mean of 2 x 2 texels of the one above): a list, level 0 (``alpha``) first, down
+    to 1 x 1."""
+    levels = [np.asarray(alpha, np.float64)]
+    while max(levels[-1].shape) > 1:
+        a = levels[-1]
+        h, w = max(a.shape[0] // 2, 1), max(a.shape[1] // 2, 1)
+        levels.append(a[:2 * h, :2 * w].reshape(h, a.shape[0] // h, w, a.shape[1] // w).mean((1, 3)))
+    return levels
+
+
+def mip_coverage(image, cutoff, levels=7):
+    """{island: [share of its texels with alpha >= ``cutoff`` at mip level 0, 1, ... ``levels - 1``]} of an
+    atlas (a Pillow RGBA image laid out as :data:`ISLAND_PIXELS`), its mips box-filtered (:func:`box_mips`).
+
+    An alpha-tested island keeps its coverage when these stay near level 0's: the share of a card the
+    alpha test keeps is the same seen near and far."""
+    chain = box_mips(np.asarray(image)[..., 3] / 255.0)
+    out = {}
+    for name, (x0, x1) in ISLAND_PIXELS.items():
+        cov = []
+        for k, level in enumerate(chain[:levels]):
+            s = 2 ** k
+            island = level[:, x0 // s:max(x1 // s, x0 // s + 1)]
+            cov.append(float((island >= cutoff).mean()))
+        out[name] = cov
+    return out
+
+
+# Coverage kept across mip levels (issue 31: "alpha mip levels that fade distant cards into floating tufts").
+# A viewer builds the mips of a glTF PNG itself (three.js: gl.generateMipmap, a 2 x 2 box filter per level;
+# a PNG cannot carry its own chain), so the base level is baked so its box-filtered levels keep coverage,
+# Castano's coverage-preserving scaling approximated in the base level: an alpha test only asks whether a
+# texel's alpha is at or above the cutoff, so any value in [cutoff, 1] on a strand and in [0, cutoff)
+# between strands draws the same full-size picture, and those values are what the mip averages are made of.
+# Strands are lowered to ``1 - lower * (1 - cutoff)`` and gaps get ``gain`` x the strands' local density
+# (a 3-pass box blur of radius ``radius`` px), times ``1 + depth * n(v)``, n a smooth random ramp along v
+# (a knot every 64 rows), clipped below the cutoff: where strands are sparse, a coarse texel then passes
+# in some rows and not others, about as many as at full size (without the ramp a sparse island's coarse
+# texels all fail, or all pass). Per island (lower, radius, gain, depth), chosen by a grid search that
+# minimised the mean relative change of coverage over levels 1 .. 6 at the cutoff 0.4 (:func:`mip_coverage`:
+# sparse 0.195 at level 0, levels 1-6 0.29 0.26 0.16 0.14 0.06 0 -> 0.17 0.16 0.17 0.17 0.13 0; flyaway
+# 0.026, then 0.04 0.04 0 0 0 0 -> 0.02 0.02 0.03 0.03 0.04 0).
+# The dense clumps are left as drawn: their coverage only grows at coarse levels (0.41 -> 0.41 .. 0.53),
+# it never fades. Thinned to their level-0 share too ((0.5, 1, 0.25, 0) for clump, (0.5, 8, 0.25, 0) for
+# clump2 held levels 1-6 within 0.38 .. 0.45), the main layer hid less scalp from afar: show-through of
+# the 8 MakeHuman styles 0.67 -> 0.89 % at 512 x 512 and 0.77 -> 1.80 % (worst 2.65 %) at 64 x 64.
+KEEP_COVERAGE = {"sparse": (0.9, 16, 1.0, 2.0), "flyaway": (0.9, 16, 4.0, 2.0)}
+
+
+def keep_coverage(alpha, cutoff, lower, radius, gain, depth, rng):
+    """(H, W) alpha in [0, 1] rewritten so an alpha test at ``cutoff`` keeps the same texels at full size
+    and about their share at each box-filtered mip level (see :data:`KEEP_COVERAGE`).
+
+    alpha : (H, W) float, the island's alpha (strands = texels >= cutoff); rng : numpy Generator (the ramp)
+    Returns (H, W) float: strands in [cutoff, 1], gaps in [0, cutoff - 1.5 / 255] (still below the cutoff
+    after 8-bit rounding).
+    """
+    a = np.asarray(alpha, np.float64)
+    strands = a >= cutoff
+    density = _blur(strands.astype(np.float64), int(radius))
+    knots = rng.uniform(-1.0, 1.0, a.shape[0] // 64 + 2)
+    ramp = np.interp(np.arange(a.shape[0]) / 64.0, np.arange(len(knots)), knots)[:, None]
+    gaps = np.clip(gain * density * (1.0 + depth * ramp), 0.0, cutoff - 1.5 / 255)
+    return np.where(strands, 1.0 - lower * (1.0 - cutoff), gaps)
+
+
+def _blur(a, radius, passes=3):
+    """(H, W) mean over (2 radius + 1)-wide boxes along both axes, ``passes`` times (~ a Gaussian), edges held."""
+    out = np.asarray(a, np.float64)
+    width = 2 * radius + 1
+    for axis in (0, 1):
+        for _ in range(passes):
+            pad = [(radius, radius) if k == axis else (0, 0) for k in (0, 1)]
+            c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
+            c = np.concatenate([np.zeros_like(np.take(c, [0], axis=axis)), c], axis=axis)
+            n = out.shape[axis]
+            out = (np.take(c, np.arange(width, n + width), axis=axis) - np.take(c, np.arange(n), axis=axis)) / width
+    return out
