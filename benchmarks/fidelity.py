@@ -110,7 +110,8 @@ from artcg.extraction.fidelity import (  # noqa: E402, F401  (the extraction mea
     point_distance, polyline_distance, radial_hits, ray_coverage, real_mask, reference_ribbons, ribbon_arrays,
     root_coverage, root_hair, silhouette_iou, source_surface, strand_lengths, surface_points, view_windows,
 )
-from artcg.geometry.render import HAIR, hair_colour, head_layer, mask_view, render_meshes, view_window  # noqa: E402
+from artcg.geometry.render import (HAIR, hair_colour, hair_layer, head_layer, mask_view, render_meshes,  # noqa: E402
+                                   view_window)
 
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 SHEET_VIEWS = ("front", "right", "back", "top")
@@ -422,8 +423,9 @@ def interpolation_sheet(generator, pairs, steps=5, thumb=176, views=("front", "r
             x = j * (thumb * len(views) + gap)
             draw.text((x + 4, y + 4), f"{a} -> {b}  t={t[j]:.2f}  L={lik[j]:.2f}", fill=(20, 20, 20), font=font)
             for v, view in enumerate(views):
-                mesh = cards_mesh(k)
-                layers = [(mesh.vertices, mesh.faces, HAIR, False), head_layer(head, scalp.center, scalp.radius)]
+                # the cards as a viewer draws them: root-to-tip colour, the cap's soft edge faded (render.card_opacity)
+                hair = hair_layer(view, cards=k, material=generator.material)
+                layers = [hair] * (hair is not None) + [head_layer(head, scalp.center, scalp.radius)]
                 img = render_meshes(view, layers, windows[view], thumb)
                 sheet.paste(img, (x + v * thumb, y + label_h))
     return sheet, figures

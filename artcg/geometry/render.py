@@ -16,12 +16,19 @@ Meshes (any triangles: hair, cards, the head) are drawn by :func:`render_meshes`
 Lambert-shaded triangles in depth order (painter's algorithm) over a square
 window of view coordinates; :func:`mask_view` gives a view's silhouette (no
 depth, no shading), and :func:`view_window` a window around some points.
+
+Cards are drawn with the opacity a viewer gives them (:func:`card_opacity`): the
+base cap's soft hairline (its COLOR_0 alpha) fades as the alpha test at the
+material's cutoff thins its texture out, and card triangles a viewer would not
+draw at all are left out, so the cap no longer shows as a solid helmet.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from PIL import Image, ImageDraw
+
+from .material import ATLAS_WIDTH, ISLAND_PIXELS, HairMaterial
 
 HAIR = np.array([92.0, 58.0, 34.0])      # root colour
 HAIR_TIP = np.array([196.0, 150.0, 96.0])
@@ -70,14 +77,57 @@ def hair_colour(along):
     return HAIR[None] * (1 - a) + HAIR_TIP[None] * a
 
 
-def hair_layer(view, cards=None, strands=None, width=None):
+def card_opacity(cards, material=None):
+    """(2F,) opacity in [0, 1] of each card triangle (:attr:`Cards.triangles`) as a viewer draws it.
+
+    A triangle's vertex alpha (COLOR_0's A, the mean of its corners; 1 without colours) multiplies the
+    texture's alpha, as glTF says. With ``material.alpha_mode`` MASK (the default material when None: MASK
+    at 0.4) a texel is drawn where that product reaches the cutoff: the base cap's triangles (strand -1)
+    get the share of the atlas's cap island that passes, the strand cards that share relative to a
+    full-alpha card (a card's own strands are finer than a preview's pixel; its ribbon stays solid where
+    nothing fades it). BLEND: the cap, vertex alpha x the cap island's mean alpha; a card, its vertex alpha.
+    """
+    if material is None:
+        material = HairMaterial((0.2, 0.1, 0.05), (0.8, 0.6, 0.4))
+    tri = cards.triangles
+    alpha = np.ones(len(tri)) if cards.colors is None else \
+        np.clip(np.asarray(cards.colors, np.float64)[tri, 3].mean(1), 0.0, 1.0)
+    cap = np.repeat(np.asarray(cards.strand), 2) < 0
+    atlas = np.asarray(material.texture)[..., 3] / 255.0
+    u = np.asarray(cards.uv, np.float64)[tri, 0].mean(1) * ATLAS_WIDTH  # which island each triangle samples
+    out = alpha.copy()
+    for name, (x0, x1) in ISLAND_PIXELS.items():
+        here = (u >= x0) & (u < x1) & (cap if name == "cap" else ~cap)
+        if not here.any():
+            continue
+        texels = np.sort(atlas[:, x0:x1].ravel())
+        if material.alpha_mode != "MASK":
+            out[here] = alpha[here] * texels.mean() if name == "cap" else alpha[here]
+            continue
+
+        def passing(a):  # share of the island's texels t with t * a >= cutoff (those with t >= cutoff / a)
+            need = material.alpha_cutoff / np.maximum(a, 1e-6)
+            return 1.0 - np.searchsorted(texels, need, side="left") / len(texels)
+
+        full = 1.0 if name == "cap" else max(float(passing(np.ones(1))[0]), 1e-12)
+        out[here] = np.minimum(passing(alpha[here]) / full, 1.0)
+    return out
+
+
+def hair_layer(view, cards=None, strands=None, width=None, material=None):
     """The hair as an open :func:`render_meshes` layer: card triangles, or strands as ribbons facing the
-    viewer ``width`` mesh units wide; coloured root to tip. None when there is nothing to draw."""
+    viewer ``width`` mesh units wide; coloured root to tip. None when there is nothing to draw.
+
+    Cards carry an RGBA colour per triangle, A the opacity of :func:`card_opacity` (0 .. 255), and leave out
+    the triangles a viewer does not draw (opacity < 1 / 255)."""
     if cards is not None:
         if not len(cards.quads):
             return None
         tri = cards.triangles
-        return cards.vertices, tri, hair_colour(cards.uv[tri, 1].mean(1) / max(cards.uv[:, 1].max(), 1e-12)), False
+        rgb = hair_colour(cards.uv[tri, 1].mean(1) / max(cards.uv[:, 1].max(), 1e-12))
+        opacity = card_opacity(cards, material)
+        keep = opacity >= 1.0 / 255
+        return cards.vertices, tri[keep], np.concatenate([rgb, 255.0 * opacity[:, None]], 1)[keep], False
     if strands is None:
         return None
     s = np.asarray(strands, np.float64)
@@ -119,7 +169,8 @@ def framing_window(view, scalp_center, scalp_radius, cards=None, strands=None, h
     return u0, v0, side
 
 
-def render_view(view, scalp_center, scalp_radius, cards=None, strands=None, head=None, size=256, window=None):
+def render_view(view, scalp_center, scalp_radius, cards=None, strands=None, head=None, size=256, window=None,
+                material=None):
     """One view as a ``size`` x ``size`` RGB image: hair and head Lambert-shaded in depth order.
 
     Parameters
@@ -129,23 +180,26 @@ def render_view(view, scalp_center, scalp_radius, cards=None, strands=None, head
     strands : (S, P, 3) array, optional (drawn as thin ribbons when no cards are given)
     head : trimesh.Trimesh, optional (default: the scalp sphere)
     window : (u0, v0, side) view coordinates, optional (default :func:`framing_window`)
+    material : artcg.geometry.material.HairMaterial, optional: the cards' alpha (:func:`card_opacity`)
     """
     window = window or framing_window(view, scalp_center, scalp_radius, cards, strands, head)
-    layers = [hair_layer(view, cards, strands, width=2.0 * window[2] / size),
+    layers = [hair_layer(view, cards, strands, width=2.0 * window[2] / size, material=material),
               head_layer(head, scalp_center, scalp_radius)]
     return render_meshes(view, [layer for layer in layers if layer is not None], window, size)
 
 
 def render(scalp_center, scalp_radius, cards=None, strands=None, head=None, size=256, views=("front", "side"),
-           windows=None):
+           windows=None, material=None):
     """Views side by side: an RGB image ``size * len(views)`` wide and ``size`` high.
 
-    ``windows``: {view: (u0, v0, side)}, default :func:`framing_window` per view.
+    ``windows``: {view: (u0, v0, side)}, default :func:`framing_window` per view; ``material``: as
+    :func:`render_view`.
     """
     out = Image.new("RGB", (size * len(views), size), BACKGROUND)
     for k, view in enumerate(views):
         window = (windows or {}).get(view)
-        out.paste(render_view(view, scalp_center, scalp_radius, cards, strands, head, size, window), (k * size, 0))
+        out.paste(render_view(view, scalp_center, scalp_radius, cards, strands, head, size, window, material),
+                  (k * size, 0))
     return out
 
 
@@ -230,7 +284,8 @@ def render_meshes(view, layers, window, size=256, background=BACKGROUND):
     Parameters
     ----------
     view : a key of VIEWS
-    layers : list of (vertices (V, 3), faces (F, 3), colour (3,) or (F, 3), closed) tuples
+    layers : list of (vertices (V, 3), faces (F, 3), colour (3,), (F, 3) or (F, 4), closed) tuples
+        colours 0 .. 255; a 4th column is the opacity (255 opaque), blended over what is behind
         ``closed`` meshes (a head) are lit on their outward side only and their back
         faces are skipped (outward = away from the mesh's centroid, whatever the winding);
         open ones (hair cards) are lit on both sides.
@@ -247,7 +302,10 @@ def render_meshes(view, layers, window, size=256, background=BACKGROUND):
             continue
         corners = v[f]
         n = _face_normals(corners)
-        col = np.broadcast_to(np.asarray(colour, np.float64), (len(f), 3))
+        colour = np.asarray(colour, np.float64)
+        col = np.broadcast_to(colour, (len(f), colour.shape[-1]))
+        if col.shape[1] == 3:
+            col = np.concatenate([col, np.full((len(f), 1), 255.0)], 1)
         if closed:
             centre = corners.mean(1)
             if np.einsum("ij,ij->", centre - v.mean(0), n) < 0:
@@ -259,13 +317,16 @@ def render_meshes(view, layers, window, size=256, background=BACKGROUND):
             lit = 0.35 + 0.65 * np.abs(n @ light)
         polys.append(to_pixels(corners, view, window, size).reshape(len(corners), 6))
         depths.append(corners.mean(1) @ toward)
-        colours.append((col * lit[:, None]).clip(0, 255).astype(np.uint8))
+        shaded = np.concatenate([col[:, :3] * lit[:, None], col[:, 3:]], 1)
+        colours.append(shaded.clip(0, 255).round().astype(np.uint8))
     img = Image.new("RGB", (size, size), background)
     if not polys:
         return img
     polys, depths, colours = np.concatenate(polys), np.concatenate(depths), np.concatenate(colours)
     order = np.argsort(depths, kind="stable")
-    draw = ImageDraw.Draw(img)
+    draw = ImageDraw.Draw(img, "RGBA")  # RGBA fills blend over the RGB picture
     for tri, c in zip(polys[order].tolist(), map(tuple, colours[order].tolist())):
-        draw.polygon(tri, fill=c, outline=c)
+        # opaque: the outline too, so edge-on triangles still show; translucent: no outline (it would
+        # blend twice along the edges)
+        draw.polygon(tri, fill=c, outline=c if c[3] == 255 else None)
     return img

@@ -78,7 +78,7 @@ def target_image(generator, latent, size=256, views=("front", "side")):
     cards = generator.cards(latent, min_likelihood=0.0).cards  # a target is shown whatever its likelihood
     c, r, head = generator.scalp.center, generator.scalp.radius, generator.scalp.head
     windows = {v: framing_window(v, c, r, cards=cards, head=head, min_head=MIN_HEAD) for v in views}
-    return render(c, r, cards=cards, head=head, size=size, views=views, windows=windows)
+    return render(c, r, cards=cards, head=head, size=size, views=views, windows=windows, material=generator.material)
 
 
 def trial_figures(rec, image_size, target_likelihood=None):

@@ -65,7 +65,7 @@ def preview_points(source, k, at, grid=128):
     return window.to_latent(uv), uv
 
 
-def preview_sheet(source, manifold, uv, likelihood, cards, head, thumb, k, views=("front", "side")):
+def preview_sheet(source, manifold, uv, likelihood, cards, head, thumb, k, views=("front", "side"), material=None):
     """The preview sheet and its layout.
 
     Parameters
@@ -75,6 +75,8 @@ def preview_sheet(source, manifold, uv, likelihood, cards, head, thumb, k, views
     uv : (m, 2) image coordinates of the previewed points; likelihood : (m,)
     cards : list of m artcg.geometry.cards.Cards; head : trimesh.Trimesh or None
     thumb : view size, pixels; k : thumbnails per row
+    material : artcg.geometry.material.HairMaterial or None (MASK at 0.4): the cards' alpha as a viewer
+        draws it (artcg.geometry.render.card_opacity)
 
     Returns
     -------
@@ -113,7 +115,7 @@ def preview_sheet(source, manifold, uv, likelihood, cards, head, thumb, k, views
     thumbs = []
     for i, card in enumerate(cards):
         windows = {view: framing_window(view, c, r, cards=card, head=head, min_head=MIN_HEAD) for view in views}
-        img = render(c, r, cards=card, head=head, size=thumb, views=views, windows=windows)
+        img = render(c, r, cards=card, head=head, size=thumb, views=views, windows=windows, material=material)
         d = ImageDraw.Draw(img)
         d.text((4, 2), f"{i + 1}  L={likelihood[i]:.2f}", fill=(30, 90, 220), font=small)
         info = []
