@@ -161,12 +161,12 @@ def sheet(styles, pictures, size, title):
     """Rows of styles: the source's three views, then the cards'; a PIL image."""
     from PIL import Image, ImageDraw
 
-    label, top = 110, 22
+    label, top = 110, 36
     img = Image.new("RGB", (label + 6 * size + 8, top + size * len(styles)), (30, 30, 30))
     draw = ImageDraw.Draw(img)
     draw.text((4, 4), title, fill=(255, 255, 255))
     for j, head in enumerate([f"source {v}" for v in VIEWS] + [f"cards {v}" for v in VIEWS]):
-        draw.text((label + j * size + (8 if j >= 3 else 0) + 4, 8), head, fill=(220, 220, 220))
+        draw.text((label + j * size + (8 if j >= 3 else 0) + 4, 20), head, fill=(220, 220, 220))
     for i, name in enumerate(styles):
         y = top + i * size
         draw.text((4, y + 4), name, fill=(255, 255, 255))

@@ -78,7 +78,7 @@ def hair_colour(along):
 
 
 def card_opacity(cards, material=None):
-    """(2F,) opacity in [0, 1] of each card triangle (:attr:`Cards.triangles`) as a viewer draws it.
+    """(2F,) opacity in [0, 1] of each card triangle (:attr:`artcg.geometry.cards.Cards.triangles`) as a viewer draws it.
 
     A triangle's vertex alpha (COLOR_0's A, the mean of its corners; 1 without colours) multiplies the
     texture's alpha, as glTF says. With ``material.alpha_mode`` MASK (the default material when None: MASK
