@@ -71,7 +71,7 @@ def _levels(cards):
 
 def _write_gltf(cards, path, material):
     """One self-contained file (buffers and texture as data URIs): one atomic write, nothing beside it.
-    ``cards``: one :class:`Cards` or a list, one per level of detail, finest first (MSFT_lod)."""
+    ``cards``: one :class:`artcg.geometry.cards.Cards` or a list, one per level of detail, finest first (MSFT_lod)."""
     _write_bytes(path, gltf_text(_levels(cards), material))
 
 
