@@ -33,7 +33,20 @@ def plait_sets(tmp_path_factory):
 @pytest.mark.parametrize("kind", PLAIT_KINDS)
 @pytest.mark.parametrize("variant", ["plain", pytest.param("tri", marks=pytest.mark.slow)])
 def test_plaits_are_extracted_whole(plait_sets, variant, kind):
-    folder = plait_sets / variant / kind
+    _assert_extracted_whole(plait_sets / variant / kind)
+
+
+def test_plait_strands_from_under_the_cap(tmp_path):
+    """A nape plait whose strands start under the cap's last rows, more than repair.root_vicinity off the
+    head, where no cap line ends (seed 2: synth01's first strand starts 0.48-0.61 r off the head, the
+    nearest cap line's end 0.46 r from it): repair leaves its lines floating, and they were lost whole (no
+    extracted strand within 0.15 r of its middle or its tip; IoU 0.8956, completeness 0.049 r). A line
+    passing over a tube's start now goes on into it (selection.continue_lines): IoU 0.915, 0.036 r."""
+    write_set(tmp_path, 4, seed=2, kinds=("plait_nape",))
+    _assert_extracted_whole(tmp_path)
+
+
+def _assert_extracted_whole(folder):
     ds = artcg.extract([folder], head=folder / "head.obj")
     # every plait gives hair: a cap tied at the crown roots its lines at the tie, off the head, and
     # was lost whole ("no strand is rooted") before its lines grew back from the scalp

@@ -149,3 +149,32 @@ def test_lines_gathered_at_a_tie_spread_over_the_tail_they_go_on_along():
         taken.append(match[0])
     assert set(taken) == set(range(6))                  # the whole tail, and only the tail
     assert max(np.bincount(taken)) == 2                 # 8 lines over 6 pieces: none takes more than 2
+
+
+def test_a_line_passing_over_a_tube_start_goes_on_into_the_tube():
+    """A closed tube's line that starts off the head under a cap, where no line ends (a plait's foot under
+    the cap's last rows), goes on from the line passing over its start: the line is cut over the start and
+    joined to it. A strand that is not a tube's line is left alone, and so is a tube shorter than what the
+    line would leave behind."""
+    from artcg.extraction.selection import continue_lines
+
+    scalp, reach = Scalp(np.zeros(3), 1.0), 0.12
+    polar = np.radians(np.linspace(20.0, 130.0, 23))
+    cap = {0: 1.6 * np.stack([np.zeros_like(polar), np.cos(polar), -np.sin(polar)], 1)}  # down the back
+    foot = 1.4 * np.array([0.0, np.cos(np.radians(101.0)), -np.sin(np.radians(101.0))])  # 0.4 under the cap
+    tube = foot + np.linspace(0.0, 2.0, 12)[:, None] * np.array([0.0, -1.0, -0.2])
+    assert np.linalg.norm(cap[0][-1] - foot) > 3 * reach  # no line ends near it
+
+    out = continue_lines(cap, [], reach, 0.08, scalp, 0.05, floating=[tube])
+    joined = out[0]
+    assert np.allclose(joined[-len(tube):], tube)                   # it goes on along the whole tube
+    over = joined[-len(tube) - 1]                                   # from the cap's point over the foot
+    assert np.linalg.norm(scalp.project(over[None]) - scalp.project(foot[None])) <= reach
+    assert np.linalg.norm(over) == pytest.approx(1.6, abs=0.01)             # on the cap, above the foot
+    assert np.allclose(joined[:-len(tube) - 1], cap[0][:len(joined) - len(tube) - 1])
+
+    # the same strand given as ordinary rooted hair, not a tube's line: the cap stays as it is
+    assert np.array_equal(continue_lines(cap, [tube], reach, 0.08, scalp, 0.05)[0], cap[0])
+    # a tube shorter than the cap's rest beyond its foot (about 0.8): the cap is not cut short for it
+    short = tube[:4]
+    assert np.array_equal(continue_lines(cap, [], reach, 0.08, scalp, 0.05, floating=[short])[0], cap[0])

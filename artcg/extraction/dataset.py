@@ -101,15 +101,20 @@ def style_names(files):
     return names
 
 
-def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, surface=None, given=None):
+def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, surface=None, given=None,
+                      tubes=None):
     """Repaired strands -> ((S, P, 3) float, (S,) real, counts) for one mesh.
 
     ``given``: (strands (S, P, 3), taken (S,) bool), strands already on the grid (a groom's indexed guides,
     :func:`extract_curves`): the taken roots keep them as they are, and the steps below fill only the others.
+    ``tubes``: ((len(strands),) bool, the strands that are lines of the flow's closed tubes; the tube lines
+    repair left floating, off the head), for :func:`artcg.extraction.selection.continue_lines`.
 
     Each root takes, in this order: the streamline of the sheet over it (``flow``, a
     :class:`artcg.geometry.loops.HairFlow`; traced on the source and reflected when
-    ``mirrored``); a strand rooted within the selection vicinity (the selection
+    ``mirrored``; going on into a strand starting off the head where it ends, or into a tube's line
+    where it passes over its start: :func:`artcg.extraction.selection.continue_lines`); a strand rooted
+    within the selection vicinity (the selection
     operator); the rest of a strand passing over it; or, when the source
     ``surface`` ((N, 3) points) lies on the scalp over it (within
     ``repair.root_vicinity``), a strand interpolated from its neighbours. Roots
@@ -142,7 +147,8 @@ def _generative_input(strands, cfg, scalp, roots, flow=None, mirrored=False, sur
     if sel["pass_over"] and flow is not None:
         found = streamlines_over(flow, roots, real, scalp, vicinity, height, min_length, mirrored)
         attach = cfg["repair"]["attach_vicinity"] * r
-        take(continue_lines(found, strands, attach, min_length, scalp, flow.turn), "streamlines")
+        on_tube, floating = tubes if tubes is not None else (None, ())
+        take(continue_lines(found, strands, attach, min_length, scalp, flow.turn, on_tube, floating), "streamlines")
     near, near_real = select_strands(flat, roots, scalp, sel["operator"], vicinity)
     fill = near_real & ~real
     out[fill], real[fill] = near[fill], True
@@ -356,8 +362,12 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False, name=None):
     flow = HairFlow(mesh.vertices, mesh.quads, scalp)
     found = flow.pivotal_strands(loops)
     fix = RepairReport()
+    floating = []
     strands = repair(found, scalp.distance, rp["root_vicinity"] * r, rp["attach_vicinity"] * r,
-                     rp["min_length"] * r, fix)
+                     rp["min_length"] * r, fix, floating)
+    # lines of closed tubes, kept or left floating: a plait's strands may start off the head under its cap
+    on_tube = flow.on_tubes(strands)
+    floating = [s for s, t in zip(floating, flow.on_tubes(floating)) if t]
     if not strands:
         why = "".join(f"; {w}" for w in not_hair_warnings(mesh, 0, 0))
         raise MeshError(f"{path}: no strand is rooted within repair.root_vicinity "
@@ -369,13 +379,13 @@ def extract_mesh(path, cfg, scalp, roots, mirror=False, name=None):
     warnings = not_hair_warnings(mesh, len(strands), len(found))
     if name != mesh_name(path):
         warnings.append(f"another input is also named {mesh_name(path)!r}: this style is named {name!r}")
-    versions = [(name, strands, False, surface)]
+    versions = [(name, strands, False, surface, floating)]
     if mirror:
         versions.append((name + "_mirror", mirror_strands(strands, scalp.center), True,
-                         mirror_strands([surface], scalp.center)[0]))
+                         mirror_strands([surface], scalp.center)[0], mirror_strands(floating, scalp.center)))
     out = []
-    for name, ss, mirrored, surf in versions:
-        gen, real, counts = _generative_input(ss, cfg, scalp, roots, flow, mirrored, surf)
+    for name, ss, mirrored, surf, fl in versions:
+        gen, real, counts = _generative_input(ss, cfg, scalp, roots, flow, mirrored, surf, tubes=(on_tube, fl))
         report = _report(name, path, ss, real, counts, root_dist, fix, loops,
                          quads=int(len(mesh.quads)), quads_recovered=int(mesh.recovered),
                          degenerate_quads=int(mesh.degenerate), warnings=list(warnings),
@@ -649,8 +659,10 @@ def synthetic_dataset(folder, count=30, seed=0, config=None, progress=False):
 
 # bump when extraction changes the strands a mesh gives, so cached default data (synthetic_dataset) is
 # rebuilt: 2 = quad re-matching around broken counts and streamlines spread beside repeated ones;
-# 3 = closed edge loops count half when the flow family is chosen, strands rooted at a tip on the scalp
-EXTRACTION_VERSION = 4
+# 3 = closed edge loops count half when the flow family is chosen, strands rooted at a tip on the scalp;
+# 4 = a closed tube gives its centre line and its inner and outer side lines; 5 = a tube's line that starts
+# off the head goes on from a streamline passing over its start (a plait under its cap)
+EXTRACTION_VERSION = 5
 
 
 def save_dataset(path, ds: Dataset):

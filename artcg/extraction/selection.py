@@ -132,7 +132,7 @@ def pass_over(polylines, roots, real, scalp, vicinity, height, min_length):
     return out
 
 
-def continue_lines(lines, strands, reach, min_length, scalp, turn):
+def continue_lines(lines, strands, reach, min_length, scalp, turn, tubes=None, floating=()):
     """Lines that end where a strand begins off the scalp go on along it (a cap into its ponytail).
 
     A line's end may take a strand *starting* within ``reach`` of it, or within
@@ -150,6 +150,15 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
     already on a start counts ``reach`` more. Taking the nearest start only, the
     tail's pieces nearest the tie took every line and those behind them none.
 
+    A closed tube coming out from under a cap (the strands of a plait whose foot
+    lies under the cap's last rows, off the head) starts where no line ends, and
+    was lost whole when it started more than ``repair.root_vicinity`` off the
+    head. So each line of a tube that no line's end took goes on from one line
+    passing over its start (:func:`_over_starts`: seen from the head centre
+    within ``reach`` of it, above it, running its way, and going on into longer
+    hair than the line leaves behind), nearest pairs first, one line per start:
+    the line is cut there and joined to the tube's line.
+
     Parameters
     ----------
     lines : dict {key: (k, 3) polyline}
@@ -158,12 +167,21 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
     scalp : artcg.geometry.scalp.Scalp (its flow potential and distance to the head)
     turn : float, mesh units: the continued line is cut where its potential turns back
         down by more than this (:func:`artcg.geometry.loops.rising_part`)
+    tubes : (len(strands),) bool, optional: the strands that are lines of closed tubes
+        (:meth:`artcg.geometry.loops.HairFlow.on_tubes`)
+    floating : list of (k_i, 3) polylines, root first
+        Lines of tubes that start too far off the head to be rooted (:func:`artcg.geometry.strands.repair`'s
+        ``floating_out``): only a line going on into them keeps them.
 
     Returns
     -------
     dict {key: polyline}
     """
-    strands = [s_ for s_ in strands if len(s_) >= 2]
+    n = len(strands)
+    tube = np.concatenate([np.zeros(n, bool) if tubes is None else np.asarray(tubes, bool),
+                           np.ones(len(floating), bool)])
+    keep = [k for k, s_ in enumerate(list(strands) + list(floating)) if len(s_) >= 2]
+    strands, tube = [(list(strands) + list(floating))[k] for k in keep], tube[keep]
     if not lines or not strands:
         return lines
     starts = np.array([s_[0] for s_ in strands])
@@ -197,14 +215,87 @@ def continue_lines(lines, strands, reach, min_length, scalp, turn):
         c = cand[i]
         if not len(c):
             break  # (the rest have no start either: sorted by nearest, inf last)
-        line = lines[keys[i]]
         j = c[np.argmin(dist[i] + reach * taken[c])]
         taken[j] += 1
-        rest = strands[j]
-        if np.linalg.norm(rest[0] - line[-1]) <= 1e-12 * max(1.0, np.abs(line).max()):
-            rest = rest[1:]
-        joined = np.concatenate([line, rest])
-        out[keys[i]] = rising_part(joined, potential(joined), turn)
+        out[keys[i]] = _joined(lines[keys[i]], strands[j], potential, turn)
+    # tubes from under a cap: each tube line no end took goes on from a line passing over its start
+    left = {key: lines[key] for key, d in zip(keys, nearest) if not np.isfinite(d)}
+    orphans = ok[tube[ok] & (taken[ok] == 0)]
+    for key, j, k, q in _over_starts(left, starts[orphans], first_step[orphans], length[orphans], reach, scalp):
+        line = lines[key][:k + 1]
+        if np.linalg.norm(q - line[-1]) > 1e-12 * max(1.0, np.abs(line).max()):
+            line = np.concatenate([line, q[None]])
+        # the step down under the cap lowers the potential: only the tube's own run is cut where it turns
+        tube_line = strands[orphans[j]]
+        out[key] = np.concatenate([line, rising_part(tube_line, potential(tube_line), turn)])
+    return out
+
+
+def _joined(line, strand, potential, turn):
+    """``line`` going on along ``strand`` (the join point not repeated), up to where its potential turns back."""
+    if np.linalg.norm(strand[0] - line[-1]) <= 1e-12 * max(1.0, np.abs(line).max()):
+        strand = strand[1:]
+    joined = np.concatenate([line, strand])
+    return rising_part(joined, potential(joined), turn)
+
+
+def _over_starts(lines, starts, first_step, lengths, reach, scalp):
+    """Where lines pass over strand starts (see :func:`continue_lines`): at most one line per start and one
+    start per line, nearest pairs first (by the distance from the line's point over the start to the start).
+
+    A line passes over a start where one of its segments, both projected onto the scalp sphere, comes
+    within ``reach`` of the projected start; the line's point there lies farther from the head centre than
+    the start, the segment runs the strand's way (its ``first_step``), and what the line leaves behind from
+    there is shorter than the strand (``lengths``): it goes on into the longer hair.
+
+    Returns
+    -------
+    list of (line key, start index, segment index k, (3,) point on segment k over the start)
+    """
+    if not lines or not len(starts):
+        return []
+    c = scalp.center
+    keys = list(lines)
+    sizes = np.array([len(lines[key]) for key in keys])
+    begin, end = np.cumsum(sizes) - sizes, np.cumsum(sizes) - 1  # each line's first and last point
+    pts = np.concatenate([lines[key] for key in keys])
+    owner = np.repeat(np.arange(len(keys)), sizes)
+    seg = np.flatnonzero(np.arange(len(pts)) < end[owner])  # the first point of each segment
+    if not len(seg):
+        return []
+    a, b = pts[seg], pts[seg + 1]
+    seg_len = np.linalg.norm(b - a, axis=1)
+    run = np.zeros(len(pts))
+    run[seg + 1] = seg_len
+    run = np.cumsum(run)
+    run -= run[begin][owner]  # arc length from the line's first point
+    pa, pb = scalp.project(a), scalp.project(b)
+    tree = cKDTree(0.5 * (pa + pb))
+    ps = scalp.project(starts)
+    height = np.linalg.norm(starts - c, axis=1)
+    pairs = []
+    for j, near in enumerate(tree.query_ball_point(ps, reach + 0.5 * np.linalg.norm(pb - pa, axis=1).max())):
+        near = np.asarray(near, np.int64)
+        if not len(near):
+            continue
+        e = pb[near] - pa[near]
+        f = np.clip(np.einsum("ij,ij->i", ps[j] - pa[near], e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300),
+                    0.0, 1.0)
+        q = a[near] + f[:, None] * (b[near] - a[near])
+        rest = run[end[owner[seg[near]]]] - run[seg[near]] - f * seg_len[near]
+        fit = ((np.linalg.norm(pa[near] + f[:, None] * e - ps[j], axis=1) <= reach)
+               & (np.linalg.norm(q - c, axis=1) > height[j]) & ((b[near] - a[near]) @ first_step[j] > 0)
+               & (rest < lengths[j]))
+        for m, q_ in zip(near[fit], q[fit]):
+            pairs.append((float(np.linalg.norm(q_ - starts[j])), j, int(owner[seg[m]]),
+                          int(seg[m] - begin[owner[seg[m]]]), q_))
+    used_line, used_start, out = set(), set(), []
+    for _, j, line, k, q in sorted(pairs, key=lambda p_: p_[0]):
+        if line in used_line or j in used_start:
+            continue
+        used_line.add(line)
+        used_start.add(j)
+        out.append((keys[line], j, k, q))
     return out
 
 

@@ -576,6 +576,19 @@ class HairFlow:
         report.strands += len(strands)
         return strands
 
+    def on_tubes(self, strands):
+        """(n,) bool: the strands (root first, as :meth:`pivotal_strands` gives them and repair keeps them) that
+        are pieces of a closed tube's lines, every point on one of them."""
+        out = np.zeros(len(strands), bool)
+        if not self.tube_lines or not len(strands):
+            return out
+        pts = np.concatenate([lines.reshape(-1, 3) for lines in self.tube_lines])
+        tree = cKDTree(pts)
+        tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
+        for i, s in enumerate(strands):
+            out[i] = len(s) >= 2 and bool((tree.query(np.asarray(s, np.float64))[0] <= tol).all())
+        return out
+
     def over(self, points, vicinity, height):
         """The layers of hair over (R, 3) points: every sheet hit by the ray from the scalp
         centre through each point, among quads whose centres lie within ``vicinity`` (mesh

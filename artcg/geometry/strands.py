@@ -26,7 +26,7 @@ def polyline_length(points):
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
-def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, report=None):
+def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, report=None, floating_out=None):
     """Repair operator: root, attach floating segments, drop short strands.
 
     A strand is *rooted* when its first point lies within ``root_vicinity``
@@ -45,6 +45,10 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
     scalp_distance : callable, (N, 3) -> (N,) mesh units
     root_vicinity, attach_vicinity, min_length : float, mesh units
     report : RepairReport, optional
+    floating_out : list, optional
+        Receives the floating strands left (discarded), root first, at least ``min_length`` long: hair
+        that starts off the head, which a flow line may still run into
+        (:func:`artcg.extraction.selection.continue_lines`).
 
     Returns
     -------
@@ -68,6 +72,8 @@ def repair(strands, scalp_distance, root_vicinity, attach_vicinity, min_length, 
     report.rooted = len(rooted)
     rooted, floating = _attach_floating(rooted, floating, attach_vicinity, report)
     report.discarded_floating = len(floating)
+    if floating_out is not None:
+        floating_out.extend(s for s in floating if polyline_length(s) >= min_length)
     out = [s for s in rooted if polyline_length(s) >= min_length]
     report.dropped_short = len(rooted) - len(out)
     return out
