@@ -116,8 +116,18 @@ class Decoder(nn.Module):
             # sparse model's are k(x, Z) blend. They are made convex in the graph (gp.convex_weights).
             self.whitened = model.gplvm.kind == "gplvm"
             self.convex = post.convex
-            self.register_buffer("blend", (post.factor.T if self.whitened else post.blend).contiguous().to(dtype))
+            blend = post.factor.T if self.whitened else post.blend                        # (r, n)
             alpha = post.Y * model.scale                                                  # (n, d) the styles
+            if self.convex:  # one product gives the prior mean's weight too: 1 - sum(a) = w (-blend 1) + 1
+                blend = torch.cat([blend, -blend.sum(1, keepdim=True)], 1)
+                alpha = torch.cat([alpha, torch.zeros_like(alpha[:1])])                     # its row: 0
+                self.register_buffer("rest", torch.eye(blend.shape[1], dtype=dtype)[-1])
+            self.register_buffer("blend", blend.contiguous().to(dtype))
+            # a stationary kernel's k(x, x) is one constant: the graph need not build it per latent
+            probe = torch.linspace(-3.0, 3.0, 5 * model.latent_dim, dtype=torch.float64).reshape(5, -1)
+            diag = frozen_kernel(post.kernel).to(torch.float64).diag(probe)                # (5,)
+            self.constant_prior = bool((diag == diag[0]).all())
+            self.register_buffer("prior", diag[0].to(dtype))
             # the representation's linear part is applied here, once, to the mean and to alpha's rows,
             # so the products below yield lifted values and the graph runs only its non-linear finish;
             # one (alpha, mean) pair per lifted part, so the graph need not split one product's output
@@ -137,13 +147,19 @@ class Decoder(nn.Module):
     def forward(self, latent):
         Ks = self.kernel(latent, self.X)                                   # (B, n)
         w = Ks @ self.factor                                               # (B, r)
-        c = (w if self.whitened else Ks) @ self.blend                      # (B, n) weights on the styles
-        c = convex_weights(c) if self.convex else c
+        if self.convex:  # (B, n + 1) weights on the styles and the prior mean
+            c = convex_weights((w if self.whitened else Ks) @ self.blend + self.rest, with_rest=True)
+        else:            # (B, n) weights on the styles
+            c = (w if self.whitened else Ks) @ self.blend
         strands, plausibility = self.to_strands.finish_parts(
             *(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}") for i in range(self.parts)),
             plausibility=True)                                                     # (B, S, P, 3), (B,)
+        explained = (w * w).sum(-1)
+        if self.constant_prior:  # 1 - v / k(x, x) = explained / k(x, x) wherever v > 0
+            v = torch.relu(self.prior - explained)
+            return strands, v * self.scale2, torch.clamp(explained / self.prior, max=1.0), plausibility
         prior = self.kernel.diag(latent)
-        v = (prior - (w * w).sum(-1)).clamp_min(0.0)
+        v = (prior - explained).clamp_min(0.0)
         return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0), plausibility
 
 

@@ -294,7 +294,7 @@ class Posterior:
         return (1.0 - var / prior.clamp_min(1e-300)).clamp(0.0, 1.0)
 
 
-def convex_weights(a):
+def convex_weights(a, with_rest=False):
     """The GP mean's weights ``a`` (B, n) on the training styles, made a convex blend (B, n).
 
     In data units the GP mean is ``sum_i a_i F_i + (1 - sum_i a_i) mean``: an affine blend of the
@@ -306,10 +306,15 @@ def convex_weights(a):
     its root, and a style's own point, where the weights are one-hot to within the noise, decodes
     as before. Far from every style the weights fall to the prior mean. Returned without the prior
     mean's weight, which multiplies a zero row in normalised units.
+
+    ``with_rest``: ``a`` (B, n + 1) already holds the prior mean's weight ``1 - sum_i a_i`` last
+    (the exported decoder gets it from the same matrix product as the others), and all n + 1
+    weights are returned.
     """
-    rest = 1.0 - a.sum(-1, keepdim=True)
-    b = torch.cat([a, rest], -1).clamp_min(0.0)
-    return (b / b.sum(-1, keepdim=True))[..., :-1]
+    b = a if with_rest else torch.cat([a, 1.0 - a.sum(-1, keepdim=True)], -1)
+    b = b.clamp_min(0.0)
+    b = b / b.sum(-1, keepdim=True)
+    return b if with_rest else b[..., :-1]
 
 
 OBJECTIVES = ("distance", "density")

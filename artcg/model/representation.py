@@ -206,7 +206,6 @@ class FeatureDecoder(torch.nn.Module):
             self.register_buffer("rise_max", torch.as_tensor(rep.rise_max, dtype=dtype))
             self.register_buffer("rise_limit", torch.as_tensor(rep.rise_max + slack, dtype=dtype))
             self.register_buffer("length_limit", torch.as_tensor(rep.length_max + slack, dtype=dtype))
-            self.register_buffer("up", torch.tensor([0.0, 1.0, 0.0], dtype=dtype).reshape(1, 1, 3, 1))
         if rep.kind == "root_frame":
             P = rep.reach.shape[1] + 1
             self.P = P
@@ -280,24 +279,28 @@ class FeatureDecoder(torch.nn.Module):
         it (continuous in the input; strands within the bound are unchanged). Plausible: no longer than
         the longest training strand of the root's neighbourhood and rising no higher than the highest,
         by more than :data:`OVERSHOOT` scalp radii (../shared/fidelity.md). Point-major, so the graph
-        works on whole (P, S) planes: no slicing or concatenating along the last axis of 3."""
+        works on whole (P, S) planes: no slicing or concatenating along the last axis of 3; (B, 1, 1, S)
+        per strand, so nothing is unsqueezed to broadcast back."""
         if not self.bounded:
             return points, torch.ones(points.shape[0], dtype=points.dtype) if plausibility else None
-        y = points[:, :, 1]                                                                  # (B, P, S)
+        y = points[:, :, 1:2]                                                                # (B, P, 1, S)
         above = torch.relu(y - y[:, :1])
-        rise = above.amax(1)                                                                 # (B, S)
+        rise = above.amax(1, keepdim=True)                                                   # (B, 1, 1, S)
         share = None
         if plausibility:
             if lengths is None:
                 seg = points[:, 1:] - points[:, :-1]
-                length = torch.sqrt((seg * seg).sum(2)).sum(1)                              # (B, S)
+                length = torch.sqrt((seg * seg).sum(2, keepdim=True)).sum(1, keepdim=True)
             else:
-                length = lengths.sum((1, 2))
-            real = (length > 0).to(points.dtype)
-            over = ((length > self.length_limit) | (rise > self.rise_limit)).to(points.dtype) * real
-            share = 1.0 - over.sum(-1) / real.sum(-1).clamp_min(1.0)
-        keep = torch.clamp(self.rise_max / rise.clamp_min(1e-30), max=1.0)                 # (B, S)
-        return points - self.up * ((1.0 - keep)[:, None] * above)[:, :, None], share
+                length = lengths.sum(1, keepdim=True)                                        # (B, 1, 1, S)
+            real = torch.sign(length)                                                        # lengths >= 0
+            # both limits exceed 0.1 r, so a strand over one of them is real
+            over = ((length > self.length_limit) | (rise > self.rise_limit)).to(points.dtype)
+            share = 1.0 - over.sum((1, 2, 3)) / real.sum((1, 2, 3)).clamp_min(1.0)
+        drop = torch.relu(rise - self.rise_max) / rise.clamp_min(1e-30)                      # 1 - keep
+        # the height change as a (B, P, 3, S) plane padded with zeros for x and z: onnxruntime pads
+        # faster than it broadcasts a product with the up axis
+        return points - torch.nn.functional.pad(drop * above, (0, 0, 1, 1)), share
 
     def plausible_share(self, strands):
         """(B,) the share of real strands (length > 0) of strands (B, S, P, 3) within their roots'
