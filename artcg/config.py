@@ -35,7 +35,7 @@ DEFAULTS = {
               "layers": {
                   "under": {"guides": False, "density": 25.0, "width": 2.0, "length": 0.5, "islands": ["clump2"],
                             "clump": 0.0, "shade": 0.75, "segments": 4, "seed": 1},
-                  "main": {"guides": True, "density": 25.0, "width": 1.0, "length": 1.0,
+                  "main": {"guides": True, "density": 25.0, "width": 1.8, "length": 1.0,
                            "islands": ["clump", "clump2"], "clump": 0.25, "shade": 1.0, "segments": 0, "seed": 2},
                   "top": {"guides": False, "density": 6.0, "width": 0.4, "length": 1.0, "islands": ["sparse", "flyaway"],
                           "clump": 0.0, "shade": 1.0, "segments": 0, "seed": 3},
