@@ -97,8 +97,7 @@ def main():
         hair = gen.strands(z[0], min_likelihood=0.0)
         s = hair.strands
         cards = cards_from_config(s, gen.scalp.center, gen.scalp.radius, cfg)
-        alpha = cap_alpha(gen.cap, s, gen.scalp.center, gen.scalp.radius,
-                          has_hair(s, gen.scalp.radius, cfg["repair"]["min_length"]))
+        alpha = cap_alpha(gen.cap, s, gen.scalp.center, has_hair(s, gen.scalp.radius, cfg["repair"]["min_length"]))
         return concatenate([cards, cap_cards(gen.cap, alpha, ISLANDS["cap"])])
 
     ticks = cpu_ticks()

@@ -347,12 +347,41 @@ class _Sphere:
         self.scalp_center, self.scalp_radius = np.asarray(center, float), float(radius)
 
 
+def test_the_cap_ends_at_the_hairline_not_under_hair_lying_past_it():
+    """A fringe: roots on the crown (polar angle < 40 degrees), strands lying on the skin down to 80
+    degrees in front. The cap is opaque under the roots and ends within a few grid steps of the outermost
+    ones (closed, then a soft edge): the skin the fringe lies on gets no cap (it showed as a dark mask
+    between the fringe's cards), nor does a band beyond the roots."""
+    from artcg.config import resolved
+    from artcg.geometry.cap import POLAR, ROWS
+    from artcg.runtime.generator import Generator
+
+    rng = np.random.default_rng(3)
+    n, P = 60, 10
+    theta0 = np.radians(rng.uniform(5, 40, n))
+    phi = np.radians(rng.uniform(-40, 40, n))                  # the front, azimuth 0 = +Z
+    t = np.linspace(0, 1, P)[None, :]
+    theta = theta0[:, None] + (np.radians(80) - theta0[:, None]) * t  # down over the forehead
+    d = np.stack([np.sin(theta) * np.sin(phi)[:, None], np.cos(theta), np.sin(theta) * np.cos(phi)[:, None]], -1)
+    strands = C + R * 1.02 * d                                  # lying on the skin
+    cards = Generator(_Sphere(C, R), resolved(None)).card_mesh(strands)
+    k = np.unique(cards.quads[cards.strand < 0])
+    v = cards.vertices[k] - C
+    polar = np.degrees(np.arccos(np.clip(v[:, 1] / np.linalg.norm(v, axis=1), -1, 1)))
+    alpha = cards.colors[k, 3]
+    step = POLAR / ROWS
+    assert (alpha[polar < 35] == 1).mean() > 0.5                # under the roots
+    assert polar[alpha > 0.4].max() < 40 + 3 * step             # a visible cap ends near the outermost roots
+    assert polar[alpha > 0].max() < 40 + 5 * step               # its soft edge too: nothing down the forehead
+
 def test_the_card_mesh_has_a_base_cap_under_the_hair_with_a_soft_edge():
     from artcg.config import resolved
     from artcg.geometry.cap import MIN_ALPHA
     from artcg.runtime.generator import Generator
 
-    strands = hanging_strands()
+    # roots close enough to make patches of hair, as a style's roots do (a dozen scattered roots are
+    # islands: each one opaque vertex in a soft blob)
+    strands = hanging_strands(n=40)
     cfg = resolved(None)
     cards = Generator(_Sphere(C, R), cfg).card_mesh(strands)
     cap = np.unique(cards.quads[cards.strand < 0])

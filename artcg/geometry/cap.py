@@ -4,11 +4,12 @@ Its shape is fixed per scalp (:class:`CapGrid`, built once per generator): a pol
 ``ROWS`` x ``COLUMNS`` directions from the scalp centre, polar angle 0 .. ``POLAR`` degrees from +Y
 (azimuth 0 = +Z, as the root grid), each vertex on the head surface (or the scalp sphere) plus
 ``cards.cap_offset`` scalp radii, the crown closed by a strip of quads across the first ring. Per
-hairstyle only its alpha changes (:func:`cap_alpha`): the grid vertices near a real strand's root or
-under its points that lie on the scalp (within ``NEAR`` scalp radii of the sphere) are hair; the mark
-is dilated by ``GROW`` grid steps and softened by ``SOFT`` box blurs, so the cap ends in a soft
-hairline, not a helmet edge (the texture's streaks make the alpha-tested edge ragged). Quads whose
-four corners are all transparent are left out.
+hairstyle only its alpha changes (:func:`cap_alpha`): the grid vertices nearest a real strand's root
+are hair; the mark is closed (dilated by ``GROW`` grid steps, filling the gaps between roots, then
+eroded by one step less, so it ends within a step of the outermost roots) and softened by ``SOFT``
+box blurs, so the cap ends in a soft hairline where the hair grows, not a helmet edge beyond it (the
+texture's streaks make the alpha-tested edge ragged). Quads whose four corners are all transparent
+are left out.
 
 UVs point at the atlas's ``cap`` island (:mod:`artcg.geometry.material`): u around the head, v from
 the crown down. numpy only; the browser's ``hair.js`` ports it (on the sphere).
@@ -25,8 +26,7 @@ from .cards import FLOAT, Cards
 ROWS = 40          # rings from the crown down to POLAR
 COLUMNS = 64       # vertices per ring (even: the crown strip pairs them)
 POLAR = 130.0      # degrees from +Y: the cap reaches past the root grid's last row (115) to the nape
-NEAR = 0.25        # scalp radii: strand points this close to the sphere lie on the scalp
-GROW = 2           # grid steps the hair mark is dilated by (roots are ~2 steps apart)
+GROW = 2           # grid steps the hair mark is dilated by (roots are ~2 steps apart), then eroded by GROW - 1
 SOFT = 2           # 3 x 3 box blurs of the dilated mark: the soft edge
 MIN_ALPHA = 0.02   # quads with all corners below this are left out
 CAP_SHADE = 0.7    # the cap's vertex colour: an under layer in the cards' shadow
@@ -133,36 +133,33 @@ def cap_grid(scalp, offset, coarse=1):
     return CapGrid(verts, vn, uv.reshape(-1, 2), quads, dirs, down, rows, w - 1, dist, int(coarse))
 
 
-def cap_alpha(grid, strands, center, radius, real):
+def cap_alpha(grid, strands, center, real):
     """(V,) alpha of the cap's vertices for one hairstyle: 1 under the hair, a soft edge, 0 elsewhere.
 
     strands (S, P, 3) mesh units; real (S,) bool, the strands that have hair (get cards). The grid
-    vertices nearest each real strand's root and each of its points within ``NEAR`` r of the head (the
-    grid's ``surface`` in that direction; the sphere where the grid has none) are marked (a strand
-    passing over the sphere beside a narrower part of the head, e.g. hanging past the temples, lies off
-    the scalp there and marks nothing); the mark is dilated by ``GROW`` steps and blurred ``SOFT`` times (3 x 3, the azimuth
-    wrapping round), then doubled and clipped to [0, 1].
+    vertices nearest each real strand's root are marked; the mark is dilated by the grid's ``grow``
+    steps and eroded by one less (3 x 3, the azimuth wrapping round), blurred ``soft`` times, then
+    doubled and clipped to [0, 1]. Only roots mark it: strands lying on the skin past the hairline (a
+    fringe on the forehead) marked the face too, and the cap showed there as a dark mask between the
+    fringe's cards; the dilation alone put a dark band one step beyond the front roots.
     """
     rows, cols = grid.rows, grid.columns
     mark = np.zeros((rows, cols), np.float64)
     s = np.asarray(strands, np.float64)[np.asarray(real, bool)]
     if len(s):
-        p = s.reshape(-1, 3) - np.asarray(center, np.float64)
+        p = s[:, 0] - np.asarray(center, np.float64)                                   # the roots
         n = np.maximum(np.sqrt(np.einsum("ij,ij->i", p, p)), 1e-12)
         theta = np.degrees(np.arccos(np.clip(p[:, 1] / n, -1.0, 1.0)))
         phi = np.degrees(np.arctan2(p[:, 0], p[:, 2]))
         i = np.rint(theta / POLAR * rows - 0.5).astype(np.int64)
         j = np.rint((phi + 180.0) / 360.0 * cols).astype(np.int64) % cols
         keep = (i >= 0) & (i < rows)
-        surface = radius if grid.surface is None else \
-            np.asarray(grid.surface).reshape(rows, cols + 1)[np.clip(i, 0, rows - 1), j]
-        near = n < surface + NEAR * radius
-        near[::s.shape[1]] = True  # every root
-        keep &= near
         mark[i[keep], j[keep]] = 1.0
     grown = mark.copy()
     for _ in range(grid.grow):
         grown = _box(grown, np.maximum)
+    for _ in range(grid.grow - 1):  # erosion: the minimum, as the maximum of the complement
+        grown = 1.0 - _box(1.0 - grown, np.maximum)
     for _ in range(grid.soft):
         grown = _box(grown, None)
     alpha = np.clip(2.0 * grown, 0.0, 1.0)

@@ -155,7 +155,7 @@ class Generator:
         if c["cap"]:
             real = has_hair(s, radius, self.config["repair"]["min_length"])
             grid = self.cap_at(lod)
-            alpha = cap_alpha(grid, s, self.scalp.center, radius, real)
+            alpha = cap_alpha(grid, s, self.scalp.center, real)
             parts.append(cap_cards(grid, alpha, ISLANDS["cap"]))
         return concatenate(parts) if parts else no_cards(s.shape[1])
 

@@ -483,7 +483,7 @@ export const ISLANDS = { cap: island(0, 256), clump: island(256, 512), clump2: i
                          sparse: island(768, 896), flyaway: island(896, 1024) };
 
 // ---- artcg.geometry.cap on the scalp sphere: the base cap's grid, its alpha per hairstyle, its quads
-const CAP_FULL_ROWS = 40, CAP_FULL_COLUMNS = 64, CAP_POLAR = 130.0, CAP_NEAR = 0.25, CAP_GROW = 2, CAP_SOFT = 2;
+const CAP_FULL_ROWS = 40, CAP_FULL_COLUMNS = 64, CAP_POLAR = 130.0, CAP_GROW = 2, CAP_SOFT = 2;
 const CAP_MIN_ALPHA = 0.02, CAP_SHADE = 0.7;
 
 export function capGrid(C, R, offset, coarse = 1) {  // cap_grid(Scalp(C, R), offset, coarse): vertices, normals, ...
@@ -550,22 +550,19 @@ function capBox(a, rows, cols, max) {  // cap._box
   return out;
 }
 
-export function capAlpha(grid, x, S, P, C, R, real) {  // cap_alpha
+export function capAlpha(grid, x, S, P, C, real) {  // cap_alpha
   const rows = grid.rows, cols = grid.columns;
   let mark = new Float64Array(rows * cols);
   for (let s = 0; s < S; s++) {
     if (!real[s]) continue;
-    for (let k = 0; k < P; k++) {
-      const o = (s * P + k) * 3, px = x[o] - C[0], py = x[o + 1] - C[1], pz = x[o + 2] - C[2];
-      const n0 = Math.sqrt(px * px + py * py + pz * pz);
-      if (!(k === 0 || n0 < R * (1 + CAP_NEAR))) continue;
-      const n = Math.max(n0, 1e-12);
-      const theta = Math.acos(Math.min(Math.max(py / n, -1), 1)) * 180 / Math.PI, phi = Math.atan2(px, pz) * 180 / Math.PI;
-      const i = rintEven(theta / CAP_POLAR * rows - 0.5), j = ((rintEven((phi + 180) / 360 * cols) % cols) + cols) % cols;
-      if (i >= 0 && i < rows) mark[i * cols + j] = 1;
-    }
+    const o = s * P * 3, px = x[o] - C[0], py = x[o + 1] - C[1], pz = x[o + 2] - C[2];  // the root
+    const n = Math.max(Math.sqrt(px * px + py * py + pz * pz), 1e-12);
+    const theta = Math.acos(Math.min(Math.max(py / n, -1), 1)) * 180 / Math.PI, phi = Math.atan2(px, pz) * 180 / Math.PI;
+    const i = rintEven(theta / CAP_POLAR * rows - 0.5), j = ((rintEven((phi + 180) / 360 * cols) % cols) + cols) % cols;
+    if (i >= 0 && i < rows) mark[i * cols + j] = 1;
   }
   for (let g = 0; g < grid.grow; g++) mark = capBox(mark, rows, cols, true);
+  for (let g = 0; g < grid.grow - 1; g++) mark = capBox(mark.map((a) => 1 - a), rows, cols, true).map((a) => 1 - a);
   for (let g = 0; g < grid.soft; g++) mark = capBox(mark, rows, cols, false);
   const W = cols + 1, alpha = new Float64Array(rows * W);
   for (let i = 0; i < rows; i++) for (let j = 0; j < W; j++) alpha[i * W + j] = Math.min(Math.max(2 * mark[i * cols + j % cols], 0), 1);
@@ -669,7 +666,7 @@ export function layerCards(x, S, P, C, R, cards, minLength, plans) {  // layers.
 
 function capCards(x, S, P, C, R, cards, minLength, grid) {  // cap.cap_cards of cap.cap_alpha
   const real = hasHair(x, S, P, R, minLength);
-  const alpha = capAlpha(grid, x, S, P, C, R, real);
+  const alpha = capAlpha(grid, x, S, P, C, real);
   const keep = grid.quads.filter((q) => q.some((k) => alpha[k] >= CAP_MIN_ALPHA));
   const used = new Int32Array(alpha.length).fill(-1);
   for (const q of keep) for (const k of q) used[k] = 0;
