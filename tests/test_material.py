@@ -47,7 +47,7 @@ def test_strand_islands_keep_their_coverage_across_mip_levels():
         assert raw[island][0] == pytest.approx(baked[island][0])
         # no island fades at levels 1-5 (measured, baked: clumps >= 1.1 x level 0, sparse >= 0.64, flyaway >= 0.77)
         assert min(baked[island][1:6]) > 0.6 * baked[island][0], (island, baked[island])
-    # the clumps never fade, so they are left as drawn (their coverage grows at coarse levels: 0.41 -> 0.53)
+    # the clumps never fade, so they are left as drawn (their coverage grows at coarse levels: 0.48 -> 0.60)
     assert raw["clump"] == baked["clump"] and raw["clump2"] == baked["clump2"]
     # sparse strands: unbaked 0.195 -> 0.29 .. 0.06 at levels 1-5 (worst change 0.68 of level 0), baked within 0.36
     assert relative_change(baked["sparse"], range(1, 6)) < 0.4 < 0.6 < relative_change(raw["sparse"], range(1, 6))

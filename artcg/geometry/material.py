@@ -87,6 +87,15 @@ ISLANDS = {name: ((x0 + GUTTER) / ATLAS_WIDTH, 0.0, (x1 - GUTTER) / ATLAS_WIDTH,
 TEXTURE_WIDTH, TEXTURE_HEIGHT = ATLAS_WIDTH, ATLAS_HEIGHT
 
 
+# Where an island's strands end, as a share of the card from its root (each strand uniform in [this, 1]).
+# A dense lock's strands run nearly its whole length: ending anywhere past 55 % of it, the locks drew
+# their last 45 % as a grey see-through fringe and the cards' silhouettes stopped short of the strands'
+# tips (drawn IoU of the 8 MakeHuman styles 0.889 at 0.55, 0.908 at 0.85 for the clumps; long01's
+# strands reach its source's lowest point). Sparse strands and flyaways stay ragged (and their mip bake,
+# KEEP_COVERAGE, was chosen on them).
+SHORTEST = {"clump": 0.85, "clump2": 0.85, "sparse": 0.55, "flyaway": 0.55}
+
+
 @functools.lru_cache(maxsize=8)
 def hair_texture(color, tip_color, seed=0, cutoff=None):
     """The card atlas (ATLAS_WIDTH x ATLAS_HEIGHT RGBA Pillow image), the same for the same arguments.
@@ -116,7 +125,7 @@ def hair_texture(color, tip_color, seed=0, cutoff=None):
             count = {"clump": 150, "clump2": 150, "sparse": 24, "flyaway": 2}[name]
             spread = {"clump": 0.45, "clump2": 0.4, "sparse": 0.6, "flyaway": 0.2}[name]
             island = _strands_island(color, tip_color, w, ATLAS_HEIGHT, count, spread, rng,
-                                     thick=(1, 3) if name != "flyaway" else (2, 4))
+                                     thick=(1, 3) if name != "flyaway" else (2, 4), shortest=SHORTEST[name])
             if cutoff is not None and name in KEEP_COVERAGE:
                 rgba = np.asarray(island).copy()
                 alpha = keep_coverage(rgba[..., 3] / 255.0, cutoff, *KEEP_COVERAGE[name],
@@ -152,9 +161,10 @@ def _cap_island(color, tip_color, width, height, rng):
     return Image.fromarray((img * 255).round().astype(np.uint8), "RGBA")
 
 
-def _strands_island(color, tip_color, width, height, strands, spread, rng, thick=(1, 3)):
-    """Thin wavy strands with alpha, root colour at the bottom to tip colour at the top, ragged tips;
-    transparent pixels keep their row's colour (no dark fringe when filtered)."""
+def _strands_island(color, tip_color, width, height, strands, spread, rng, thick=(1, 3), shortest=0.55):
+    """Thin wavy strands with alpha, root colour at the bottom to tip colour at the top, ragged tips (each
+    strand ends between ``shortest`` and all of the island's height); transparent pixels keep their row's
+    colour (no dark fringe when filtered)."""
     from PIL import Image, ImageDraw
 
     rows = _rows(color, tip_color, height)
@@ -166,7 +176,7 @@ def _strands_island(color, tip_color, width, height, strands, spread, rng, thick
     for _ in range(int(strands)):
         # denser in the middle of the card, thin at its edges: a lock, not a flat sheet
         x0 = width * (0.5 + 0.42 * np.clip(rng.normal(0, spread), -1, 1))
-        length = rng.uniform(0.55, 1.0) * height                          # ragged tips
+        length = rng.uniform(shortest, 1.0) * height                      # ragged tips
         amp, period, phase = rng.uniform(0.5, 3.0), rng.uniform(150, 420), rng.uniform(0, 2 * np.pi)
         drift = rng.normal(0, 0.02) * width
         shade = rng.uniform(0.75, 1.2)
@@ -223,8 +233,8 @@ def mip_coverage(image, cutoff, levels=7):
 # minimised the mean relative change of coverage over levels 1 .. 6 at the cutoff 0.4 (:func:`mip_coverage`:
 # sparse 0.195 at level 0, levels 1-6 0.29 0.26 0.16 0.14 0.06 0 -> 0.17 0.16 0.17 0.17 0.13 0; flyaway
 # 0.026, then 0.04 0.04 0 0 0 0 -> 0.02 0.02 0.03 0.03 0.04 0).
-# The dense clumps are left as drawn: their coverage only grows at coarse levels (0.41 -> 0.41 .. 0.53),
-# it never fades. Thinned to their level-0 share too ((0.5, 1, 0.25, 0) for clump, (0.5, 8, 0.25, 0) for
+# The dense clumps are left as drawn: their coverage only grows at coarse levels (0.41 -> 0.41 .. 0.53;
+# with SHORTEST 0.85, 0.48 -> 0.47 .. 0.60), it never fades. Thinned to their level-0 share too ((0.5, 1, 0.25, 0) for clump, (0.5, 8, 0.25, 0) for
 # clump2 held levels 1-6 within 0.38 .. 0.45), the main layer hid less scalp from afar: show-through of
 # the 8 MakeHuman styles 0.67 -> 0.89 % at 512 x 512 and 0.77 -> 1.80 % (worst 2.65 %) at 64 x 64.
 KEEP_COVERAGE = {"sparse": (0.9, 16, 1.0, 2.0), "flyaway": (0.9, 16, 4.0, 2.0)}
