@@ -41,7 +41,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from benchmarks.showthrough import SHARED, _styles, host_config, measure, source_glb  # noqa: E402
+from benchmarks.showthrough import SHARED, measure, setup, source_glb  # noqa: E402
 
 
 def quad(corners, uv=None):
@@ -117,15 +117,8 @@ def main(argv=None):
 
     from artcg.geometry.material import hair_material, mip_coverage
     from artcg.geometry.mesh import load_mesh
-    from artcg.geometry.scalp import reference_head
-    from artcg.runtime.decoder import Runtime
-    from artcg.runtime.generator import Generator
 
-    rt = Runtime(args.decoder)
-    cfg = host_config(rt, args.set)
-    head = reference_head(args.head, cfg)
-    gen = Generator(rt, cfg, head)
-    styles = _styles(rt, args.meshes)
+    rt, cfg, head, gen, styles = setup(args)
     material = hair_material(cfg["cards"])
     report = {"decoder": os.path.abspath(args.decoder), "sizes": args.sizes,
               "atlas": mip_coverage(material.texture, material.alpha_cutoff), "styles": {}}

@@ -228,6 +228,19 @@ def host_config(rt, settings):
     return with_overrides(resolved(rt.meta["config"]), changes)
 
 
+def setup(args):
+    """(Runtime, config, head, Generator, styles) for ``args.decoder``, ``args.set``, ``args.head`` and
+    ``args.meshes``: the generator a host makes of that decoder, over the reference head."""
+    from artcg.geometry.scalp import reference_head
+    from artcg.runtime.decoder import Runtime
+    from artcg.runtime.generator import Generator
+
+    rt = Runtime(args.decoder)
+    cfg = host_config(rt, args.set)
+    head = reference_head(args.head, cfg)
+    return rt, cfg, head, Generator(rt, cfg, head), _styles(rt, args.meshes)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("decoder", nargs="?", default=os.path.join(ROOT, "runs", "mh", "decoder.onnx"))
@@ -241,15 +254,8 @@ def main(argv=None):
     args = p.parse_args(argv)
 
     from artcg.geometry.mesh import load_mesh
-    from artcg.geometry.scalp import reference_head
-    from artcg.runtime.decoder import Runtime
-    from artcg.runtime.generator import Generator
 
-    rt = Runtime(args.decoder)
-    cfg = host_config(rt, args.set)
-    head = reference_head(args.head, cfg)
-    gen = Generator(rt, cfg, head)
-    styles = _styles(rt, args.meshes)
+    rt, cfg, head, gen, styles = setup(args)
     if not styles:
         sys.exit(f"no source mesh in {args.meshes} for the decoder's training styles {rt.names}")
     os.makedirs(args.out, exist_ok=True)
