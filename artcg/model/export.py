@@ -23,6 +23,7 @@ import hashlib
 import io
 import json
 import logging
+import math
 import os
 import warnings
 
@@ -33,6 +34,7 @@ from torch import nn
 from .. import __version__
 from ..files import atomic_write
 from .gp import convex_weights
+from .kernels import RBF, Stationary
 from ..config import resolved
 from ..geometry.material import hair_material
 from .plots import manifold_image
@@ -120,45 +122,89 @@ class Decoder(nn.Module):
             alpha = post.Y * model.scale                                                  # (n, d) the styles
             if self.convex:  # one product gives the prior mean's weight too: 1 - sum(a) = w (-blend 1) + 1
                 blend = torch.cat([blend, -blend.sum(1, keepdim=True)], 1)
-                alpha = torch.cat([alpha, torch.zeros_like(alpha[:1])])                     # its row: 0
+                alpha = torch.cat([alpha, torch.zeros_like(alpha[:1])])                     # its row: 0 (+ mean)
                 self.register_buffer("rest", torch.eye(blend.shape[1], dtype=dtype)[-1])
-            self.register_buffer("blend", blend.contiguous().to(dtype))
             # a stationary kernel's k(x, x) is one constant: the graph need not build it per latent
             probe = torch.linspace(-3.0, 3.0, 5 * model.latent_dim, dtype=torch.float64).reshape(5, -1)
             diag = frozen_kernel(post.kernel).to(torch.float64).diag(probe)                # (5,)
             self.constant_prior = bool((diag == diag[0]).all())
-            self.register_buffer("prior", diag[0].to(dtype))
             # the representation's linear part is applied here, once, to the mean and to alpha's rows,
             # so the products below yield lifted values and the graph runs only its non-linear finish;
-            # one (alpha, mean) pair per lifted part, so the graph need not split one product's output
+            # one (alpha, mean) pair per lifted part, so the graph need not split one product's output.
+            # Convex weights sum to 1, so alpha's rows hold the styles' own lifted values (the mean
+            # added) and no mean is added after the product: a segment length is then a sum of
+            # non-negative products, never below 0 even in float32 (no Relu, no Add)
             self.to_strands = model.representation.decoder(dtype)                        # its finish: lifted -> world
             lift = model.representation.decoder(torch.float64).lift
-            alpha = lift(alpha.double(), offset=False)
+            mean = torch.from_numpy(np.asarray(model.mean, np.float64))
+            alpha = lift(alpha.double() + mean) if self.convex else lift(alpha.double(), offset=False)
             parts = self.to_strands.lifted_parts(alpha.shape[-1])
             alpha = alpha.split(parts, dim=-1)                                            # (n, part) each
-            mean = lift(torch.from_numpy(np.asarray(model.mean, np.float64))).split(parts)  # (part,) each
+            mean = lift(mean).split(parts)                                                # (part,) each
             self.parts = len(parts)
             for i, (a, m) in enumerate(zip(alpha, mean)):
                 self.register_buffer(f"alpha{i}", a.contiguous().to(dtype))
-                self.register_buffer(f"mean{i}", m.contiguous().to(dtype))
-            self.register_buffer("factor", post.factor.contiguous().to(dtype))            # (n, r)
+                if not self.convex:
+                    self.register_buffer(f"mean{i}", m.contiguous().to(dtype))
+            # the kernel's variance and the prior are folded into the constant matrices, so the graph
+            # multiplies by neither: Ks = variance * Ku (Ku: the kernel at variance 1), and with a
+            # constant prior k(x, x) w' = Ku (variance F / sqrt(k(x, x))) = w / sqrt(k(x, x)), so
+            # |w'|^2 is the explained share itself; the whitened blend takes w' back with
+            # blend sqrt(k(x, x)), the sparse one Ku with blend variance
+            gain = 1.0
+            if isinstance(self.kernel, Stationary):
+                gain = float(self.kernel.variance)
+                self.kernel.raw_variance.fill_(1.0)
+            unit = 1.0 / math.sqrt(float(diag[0])) if self.constant_prior else 1.0
+            factor = post.factor.double() * (gain * unit)
+            blend = blend.double() * (1.0 / unit if self.whitened else gain)  # blends w' / Ku
+            self.register_buffer("blend", blend.contiguous().to(dtype))
+            self.register_buffer("factor", factor.contiguous().to(dtype))                # (n, r)
+            self.register_buffer("prior_units", (diag[0] * model.scale ** 2).to(dtype))  # k(x, x) scale^2
             self.register_buffer("scale2", torch.tensor(model.scale ** 2, dtype=dtype))
+            # a stationary kernel's scaled distances as two products: latent (B, q) -> (B, n q)
+            # differences x / l - X / l by one Gemm, their squares summed per style by one MatMul,
+            # where broadcasting (B, 1, q) against (n, q) costs an Unsqueeze, a Sub, a Div and a
+            # ReduceSum; onnxruntime's time goes by nodes more than by arithmetic on these sizes.
+            # Exact: each output of the first product is one non-zero term
+            self.spread_distances = isinstance(self.kernel, Stationary)
+            if self.spread_distances:
+                n, q = self.X.shape
+                inv = 1.0 / self.kernel.lengthscale.double().expand(q)                   # (q,)
+                spread = torch.zeros(q, n, q, dtype=torch.float64)
+                spread[torch.arange(q), :, torch.arange(q)] = inv[:, None]
+                self.register_buffer("spread", spread.reshape(q, n * q).to(dtype))       # (q, n q)
+                self.register_buffer("X_scaled", (-(post.inputs.double() * inv)).reshape(-1).to(dtype))
+                gather = torch.eye(n, dtype=torch.float64).repeat_interleave(q, 0)         # (n q, n)
+                # RBF's profile exp(-r^2 / 2) with its -1/2 in the sum: one Mul fewer
+                self.rbf = type(self.kernel) is RBF
+                self.register_buffer("gather", (gather * (-0.5 if self.rbf else 1.0)).to(dtype))
+
+    def kernel_row(self, latent):
+        """k(latent, X) (B, n) at the folded variance (see ``__init__``)."""
+        if not self.spread_distances:
+            return self.kernel(latent, self.X)
+        d = latent @ self.spread + self.X_scaled                                        # (B, n q)
+        r2 = (d * d) @ self.gather
+        return torch.exp(r2) if self.rbf else self.kernel.profile(r2)
 
     def forward(self, latent):
-        Ks = self.kernel(latent, self.X)                                   # (B, n)
+        Ks = self.kernel_row(latent)                                       # (B, n), at the folded variance
         w = Ks @ self.factor                                               # (B, r)
         if self.convex:  # (B, n + 1) weights on the styles and the prior mean
             c = convex_weights((w if self.whitened else Ks) @ self.blend + self.rest, with_rest=True)
         else:            # (B, n) weights on the styles
             c = (w if self.whitened else Ks) @ self.blend
+        # convex weights blend the training lengths: no strand can be longer than its root's bound
         strands, plausibility = self.to_strands.finish_parts(
-            *(c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}") for i in range(self.parts)),
-            plausibility=True)                                                     # (B, S, P, 3), (B,)
+            *(c @ getattr(self, f"alpha{i}") if self.convex else c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}")
+              for i in range(self.parts)),
+            plausibility=True, lengths_within=self.convex)                        # (B, S, P, 3), (B,)
         explained = (w * w).sum(-1)
-        if self.constant_prior:  # 1 - v / k(x, x) = explained / k(x, x) wherever v > 0
-            v = torch.relu(self.prior - explained)
-            return strands, v * self.scale2, torch.clamp(explained / self.prior, max=1.0), plausibility
-        prior = self.kernel.diag(latent)
+        if self.constant_prior:  # explained / k(x, x) itself: v = k(x, x) (1 - likelihood) where v > 0
+            likelihood = torch.clamp(explained, max=1.0)
+            return strands, self.prior_units * (1.0 - likelihood), likelihood, plausibility
+        prior = self.kernel.diag(latent)  # not a stationary kernel: its variance was not folded
         v = (prior - explained).clamp_min(0.0)
         return strands, v * self.scale2, (1.0 - v / prior.clamp_min(1e-30)).clamp(0.0, 1.0), plausibility
 

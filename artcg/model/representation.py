@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from torch.nn import functional as F
 
 from ..geometry.scalp import root_frames
 from .plausibility import NEIGHBOURS, OVERSHOOT, neighbourhoods
@@ -204,6 +205,8 @@ class FeatureDecoder(torch.nn.Module):
         if self.bounded:  # the overshoot thresholds of a plausible strand, and the rise it is held to
             slack = OVERSHOOT * rep.radius
             self.register_buffer("rise_max", torch.as_tensor(rep.rise_max, dtype=dtype))
+            self.register_buffer("up", torch.tensor([0.0, 1.0, 0.0], dtype=dtype).reshape(3, 1))
+            self.register_buffer("rise_cap", torch.as_tensor(rep.rise_max + 1e-30, dtype=dtype))
             self.register_buffer("rise_limit", torch.as_tensor(rep.rise_max + slack, dtype=dtype))
             self.register_buffer("length_limit", torch.as_tensor(rep.length_max + slack, dtype=dtype))
         if rep.kind == "root_frame":
@@ -246,70 +249,96 @@ class FeatureDecoder(torch.nn.Module):
         parts = torch.split(lifted, self.lifted_parts(lifted.shape[-1]), dim=-1)
         return self.finish_parts(*parts, plausibility=plausibility)
 
-    def finish_parts(self, *parts, plausibility=False):
-        """:meth:`finish` of a lifted vector given as its :meth:`lifted_parts`, each (B, length)."""
+    def finish_parts(self, *parts, plausibility=False, lengths_within=False):
+        """:meth:`finish` of a lifted vector given as its :meth:`lifted_parts`, each (B, length).
+
+        ``lengths_within``: the caller knows every strand is within its root's length bound (the
+        lifted values are a convex blend of the training styles' and their mean's: a segment length
+        is then a convex blend of the training ones at its root, never longer than the longest nor
+        below 0), so the plausibility figure tests only the rise and the lengths need no Relu; the
+        figures are the same, with fewer graph nodes.
+        """
         B = parts[0].shape[0]
         if self.kind == "world":
             points = parts[0].reshape(B, self.S, -1, 3).permute(0, 2, 3, 1)                # (B, P, 3, S)
-            lengths = None
+            start, rel, lengths = points[:, :1], points[:, 1:] - points[:, :1], None
         else:
-            points, lengths = self._points(*parts)
-        points, share = self._held(points, lengths, plausibility)
+            start, rel, lengths = self._points(*parts, within=lengths_within)
+        points, share = self._held(start, rel, lengths, plausibility, lengths_within)
         strands = points.permute(0, 3, 1, 2)                                                 # (B, S, P, 3)
         return (strands, share) if plausibility else strands
 
-    def _points(self, start, t, lengths):
-        """Root-frame parts -> points (B, P, 3, S) and segment lengths (B, P-1, 1, S), point-major."""
+    def _points(self, start, t, lengths, within=False):
+        """Root-frame parts -> the first points (B, 1, 3, S), the others relative to them (B, P-1, 3,
+        S) and the segment lengths (B, P-1, 1, S), point-major."""
         B, S, P = start.shape[0], self.S, self.P
         start = start.reshape(B, 1, 3, S)
         t = t.reshape(B, P - 1, 3, S)                                        # log map, world components
-        lengths = torch.relu(lengths).reshape(B, P - 1, 1, S)
+        lengths = (lengths if within else torch.relu(lengths)).reshape(B, P - 1, 1, S)
         # |t| is the angle theta: the tangent axes are orthonormal. Clamped > 0, so sin(theta) / theta
         # stays finite (an added epsilon was dropped by the ONNX optimiser, giving 0 / 0 at bald roots)
         theta = torch.sqrt((t * t).sum(2, keepdim=True).clamp_min(1e-12))
-        # exp map at the typical direction d: u = t / theta * sin theta + d cos theta
-        seg = t * (torch.sin(theta) / theta * lengths) + (torch.cos(theta) * lengths) * self.typical
-        return torch.cumsum(torch.cat([start, seg], dim=1), dim=1), lengths
+        # exp map at the typical direction d: u = t / theta * sin theta + d cos theta, times the length
+        seg = (t * (torch.sin(theta) / theta) + self.typical * torch.cos(theta)) * lengths
+        return start, torch.cumsum(seg, dim=1), lengths
 
-    def _held(self, points, lengths=None, plausibility=False):
-        """Points (B, P, 3, S) held to the roots' bounds, and the share of real strands that were within
-        them (``plausibility``; else None). A strand rising above its root (its first point) higher than
-        the root's ``rise_max`` is squeezed vertically: every height above the root scaled by
-        rise_max / rise, so it keeps its shape and reaches exactly as high as the training strands around
-        it (continuous in the input; strands within the bound are unchanged). Plausible: no longer than
-        the longest training strand of the root's neighbourhood and rising no higher than the highest,
-        by more than :data:`OVERSHOOT` scalp radii (../shared/fidelity.md). Point-major, so the graph
-        works on whole (P, S) planes: no slicing or concatenating along the last axis of 3; (B, 1, 1, S)
-        per strand, so nothing is unsqueezed to broadcast back."""
+    def _held(self, start, rel, lengths=None, plausibility=False, lengths_within=False):
+        """Points (B, P, 3, S) from the first points ``start`` (B, 1, 3, S) and the others relative to
+        them ``rel`` (B, P-1, 3, S), held to the roots' bounds, and the share of real strands that
+        were within them (``plausibility``; else None). A strand rising above its root (its first
+        point) higher than the root's ``rise_max`` is squeezed vertically: every height above the
+        root scaled by rise_max / rise, so it keeps its shape and reaches exactly as high as the
+        training strands around it (continuous in the input; strands within the bound are
+        unchanged). Plausible: no longer than the longest training strand of the root's
+        neighbourhood and rising no higher than the highest, by more than :data:`OVERSHOOT` scalp
+        radii (../shared/fidelity.md); with ``lengths_within`` only the rise is tested (see
+        :meth:`finish_parts`). Point-major, so the graph works on whole (P, S) planes: no slicing or
+        concatenating along the last axis of 3; (B, 1, 1, S) per strand, so nothing is unsqueezed
+        to broadcast back."""
         if not self.bounded:
+            points = torch.cat([start, start + rel], 1)
             return points, torch.ones(points.shape[0], dtype=points.dtype) if plausibility else None
-        y = points[:, :, 1:2]                                                                # (B, P, 1, S)
-        above = torch.relu(y - y[:, :1])
-        rise = above.amax(1, keepdim=True)                                                   # (B, 1, 1, S)
+        B = rel.shape[0]
+        above = torch.relu(rel[:, :, 1:2])                                                   # (B, P-1, 1, S)
+        # the highest point as a (P-1, 1) max pool over (B, 1, P-1, S): onnxruntime's MaxPool is
+        # several times faster than its ReduceMax over a middle axis
+        rise = F.max_pool2d(above.reshape(B, 1, -1, self.S), (above.shape[1], 1))            # (B, 1, 1, S)
         share = None
         if plausibility:
             if lengths is None:
-                seg = points[:, 1:] - points[:, :-1]
+                seg = torch.cat([rel[:, :1], rel[:, 1:] - rel[:, :-1]], 1)
                 length = torch.sqrt((seg * seg).sum(2, keepdim=True)).sum(1, keepdim=True)
+            elif lengths_within:
+                # a convex blend's first segment is a convex blend of the training strands' first
+                # segments, positive exactly where one of the blended strands is real (the points
+                # of a real training strand are distinct): real by that segment, without a sum
+                length = lengths[:, :1]                                                      # (B, 1, 1, S)
             else:
                 length = lengths.sum(1, keepdim=True)                                        # (B, 1, 1, S)
             real = torch.sign(length)                                                        # lengths >= 0
             # both limits exceed 0.1 r, so a strand over one of them is real
-            over = ((length > self.length_limit) | (rise > self.rise_limit)).to(points.dtype)
-            share = 1.0 - over.sum((1, 2, 3)) / real.sum((1, 2, 3)).clamp_min(1.0)
-        drop = torch.relu(rise - self.rise_max) / rise.clamp_min(1e-30)                      # 1 - keep
-        # the height change as a (B, P, 3, S) plane padded with zeros for x and z: onnxruntime pads
-        # faster than it broadcasts a product with the up axis
-        return points - torch.nn.functional.pad(drop * above, (0, 0, 1, 1)), share
+            over = rise > self.rise_limit
+            if not lengths_within:
+                over = over | (length > self.length_limit)
+            share = 1.0 - over.to(rel.dtype).sum((1, 2, 3)) / real.sum((1, 2, 3)).clamp_min(1.0)
+        # rise_max / rise - 1 in [-1, 0] over the bound (-(1 - keep)), clipped to 0 within it; rise_cap
+        # is rise_max plus 1e-30, so a strand that does not rise (rise +0 or -0: Relu keeps a -0)
+        # gives +-inf, clipped to 0 or -1, each times heights of 0; never 0 / 0
+        shrink = ((self.rise_cap - rise) / rise).clamp(-1.0, 0.0)
+        # the height change on the y plane only: a product with the up axis (1, 3, 1), which
+        # onnxruntime broadcasts faster than it pads a (B, P-1, 1, S) plane with zeros for x and z
+        return torch.cat([start, start + (rel + (shrink * above) * self.up)], 1), share
 
     def plausible_share(self, strands):
         """(B,) the share of real strands (length > 0) of strands (B, S, P, 3) within their roots'
         bounds (:meth:`_held`); 1 for a model without bounds."""
-        return self._held(strands.permute(0, 2, 3, 1), plausibility=True)[1]
+        points = strands.permute(0, 2, 3, 1)
+        return self._held(points[:, :1], points[:, 1:] - points[:, :1], plausibility=True)[1]
 
     def bound(self, strands):
         """Strands (B, S, P, 3) held to their roots' rise bounds (:meth:`_held`)."""
-        return self._held(strands.permute(0, 2, 3, 1))[0].permute(0, 3, 1, 2)
+        points = strands.permute(0, 2, 3, 1)
+        return self._held(points[:, :1], points[:, 1:] - points[:, :1])[0].permute(0, 3, 1, 2)
 
     def forward(self, feats):
         return self.finish(self.lift(feats))
