@@ -149,50 +149,49 @@ _TOPOLOGY = {}
 def set_cards(obj, vertices, quads, uv=None, uv_loops=None, colors=None):
     """Card mesh (artcg frame) into a Mesh object, with a UV map (per vertex ``uv`` or per loop ``uv_loops``)
     and, given ``colors`` (V, 4) RGBA, the vertex colours (darker roots, the base cap's soft edge) as the
-    colour attribute ``COLOR_0`` the hair material reads."""
-    _set_cards(obj, vertices, quads, uv, uv_loops)
+    colour attribute ``COLOR_0`` the hair material reads.
+
+    Written through the mesh's attributes (``position``, ``.corner_vert``, the UV map's and the colour
+    attribute's ``foreach_set``): their arrays are copied whole, where ``vertices.foreach_set("co")``,
+    ``loops.foreach_set("vertex_index")`` and ``uv_layers[0].data.foreach_set("uv")`` go element by
+    element (on 16,000 vertices and 8,400 quads, 1.3, 3.0 and 1.4 ms against 0.02 ms each in Blender 5.0)."""
     mesh = obj.data
-    if colors is not None and len(vertices):
+    V, F = len(vertices), len(quads)
+    quads = np.asarray(quads, np.int32)
+    if uv_loops is None and F:
+        uv_loops = np.asarray(uv, np.float32)[quads.ravel()]
+    last = _TOPOLOGY.get(mesh.as_pointer())
+    same = (F and last is not None and last.shape == quads.shape and len(mesh.vertices) == V
+            and len(mesh.polygons) == F and len(mesh.loops) == 4 * F and len(mesh.uv_layers)
+            and np.array_equal(last, quads))
+    if not same:
+        _TOPOLOGY[mesh.as_pointer()] = quads.copy()
+        mesh.clear_geometry()
+        mesh.vertices.add(V)
+        mesh.loops.add(4 * F)
+        corner = mesh.attributes.get(".corner_vert")
+        if corner is not None:
+            corner.data.foreach_set("value", quads.ravel())
+        else:  # (a Blender that names it otherwise: the per-element path)
+            mesh.loops.foreach_set("vertex_index", quads.ravel())
+        mesh.polygons.add(F)
+        mesh.polygons.foreach_set("loop_start", np.arange(F, dtype=np.int32) * 4)
+        if F:
+            mesh.uv_layers.new(name="UVMap")
+    mesh.attributes["position"].data.foreach_set("vector", to_blender(vertices).astype(np.float32).ravel())
+    if F:
+        mesh.attributes[mesh.uv_layers[0].name].data.foreach_set("vector", np.asarray(uv_loops, np.float32).ravel())
+    if colors is not None and V:
         attr = mesh.color_attributes.get(COLOR_ATTRIBUTE)
         if attr is None or attr.domain != "POINT" or attr.data_type != "FLOAT_COLOR":
             if attr is not None:
                 mesh.color_attributes.remove(attr)
             attr = mesh.color_attributes.new(COLOR_ATTRIBUTE, "FLOAT_COLOR", "POINT")
         attr.data.foreach_set("color", np.asarray(colors, np.float32).ravel())
-        mesh.update()
+    mesh.update()
 
 
 COLOR_ATTRIBUTE = "COLOR_0"
-
-
-def _set_cards(obj, vertices, quads, uv=None, uv_loops=None):
-    mesh = obj.data
-    V, F = len(vertices), len(quads)
-    quads = np.asarray(quads, np.int32)
-    last = _TOPOLOGY.get(mesh.as_pointer())
-    if (F and last is not None and last.shape == quads.shape and len(mesh.vertices) == V
-            and len(mesh.polygons) == F and len(mesh.loops) == 4 * F and len(mesh.uv_layers)
-            and np.array_equal(last, quads)):
-        mesh.vertices.foreach_set("co", to_blender(vertices).astype(np.float32).ravel())
-        if uv_loops is None:
-            uv_loops = np.asarray(uv, np.float32)[quads.ravel()]
-        mesh.uv_layers[0].data.foreach_set("uv", np.asarray(uv_loops, np.float32).ravel())
-        mesh.update()
-        return
-    _TOPOLOGY[mesh.as_pointer()] = quads.copy()
-    mesh.clear_geometry()
-    mesh.vertices.add(V)
-    mesh.vertices.foreach_set("co", to_blender(vertices).astype(np.float32).ravel())
-    mesh.loops.add(4 * F)
-    mesh.loops.foreach_set("vertex_index", np.asarray(quads, np.int32).ravel())
-    mesh.polygons.add(F)
-    mesh.polygons.foreach_set("loop_start", np.arange(F, dtype=np.int32) * 4)
-    mesh.polygons.foreach_set("loop_total", np.full(F, 4, np.int32))
-    if F:
-        if uv_loops is None:
-            uv_loops = np.asarray(uv, np.float32)[np.asarray(quads).ravel()]
-        mesh.uv_layers.new(name="UVMap").data.foreach_set("uv", np.asarray(uv_loops, np.float32).ravel())
-    mesh.update()
 
 
 def get_cards(obj):
