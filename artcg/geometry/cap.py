@@ -188,7 +188,12 @@ def cap_cards(grid, alpha, island=None):
     vertices, UVs in ``island`` (u0, v0, u1, v1), colours grey ``CAP_SHADE`` with ``alpha`` (V,) in A,
     tangents down the head."""
     quads = grid.quads[visible_quads(grid, alpha)]
-    used, inverse = np.unique(quads, return_inverse=True)
+    # the vertices the visible quads use, in order, and the quads renumbered onto them: a mark and a
+    # running count over the grid's vertices (what np.unique gives, without its sort)
+    mark = np.zeros(len(grid.vertices), bool)
+    mark[quads.ravel()] = True
+    used = np.flatnonzero(mark)
+    inverse = (np.cumsum(mark) - 1)[quads]
     uv = grid.uv[used]
     if island is not None:
         u0, v0, u1, v1 = island

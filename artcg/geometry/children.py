@@ -179,7 +179,7 @@ def child_strands(strands, center, radius, count, seed=0, clump=0.0, min_length=
     return Children(child, guide, nb, w, t)
 
 
-def blend_children(strands, center, neighbours, weights, clump=0.0):
+def blend_children(strands, center, neighbours, weights, clump=0.0, parameter=True):
     """Children of guides at given places: steps 2 (the root), 3 (the shape) and 4 (the clump) above.
 
     The one blend every product of children uses (:func:`child_strands` for grooms, and the hair cards'
@@ -192,6 +192,8 @@ def blend_children(strands, center, neighbours, weights, clump=0.0):
     neighbours : (N, 3) int, the three guides each child is blended from
     weights : (N, 3) float, their barycentric weights (non-negative, summing to 1)
     clump : float in [0, 1], or (N,) per child: the pull toward the guide of largest weight, ``clump * t``
+    parameter : bool, also return t; else None in its place (a caller that resamples the children
+        anyway: the parameter of the clumped children is another arc-length pass)
 
     Returns
     -------
@@ -209,11 +211,12 @@ def blend_children(strands, center, neighbours, weights, clump=0.0):
     # the shape: the guides' offsets from their roots, blended
     child = root[:, None] + np.einsum("nk,nkpc->npc", w, g[nb] - roots[nb][:, :, None])
     guide = nb[np.arange(count), np.argmax(w, axis=1)]
-    t = arc_parameter(child)
     clump = np.asarray(clump, np.float64)
-    if (clump > 0).any():
+    clumped = bool((clump > 0).any())
+    t = arc_parameter(child) if clumped or parameter else None
+    if clumped:
         child += (clump.reshape(-1, 1) * t if clump.ndim else clump * t)[..., None] * (g[guide] - child)
-        t = arc_parameter(child)
+        t = arc_parameter(child) if parameter else None
     return child, guide, t
 
 
