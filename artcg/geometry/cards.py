@@ -327,7 +327,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     ----------
     strands : (S, P, 3) array, mesh units, root first
     scalp_center : (3,), scalp_radius : float, mesh units
-    width : float
+    width : float, or (S,) one per strand
         Card width at the root, scalp radii.
     tip : float
         Width at the tip as a fraction of the root width.
@@ -349,7 +349,7 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     root_shade : float in [0, 1], optional
         With it, vertex colours (grey root_shade at the root to 1 at 0.4 of the card, times ``shade``,
         alpha 1) and tangents along the strand are filled in.
-    shade : float in [0, 1]
+    shade : float in [0, 1], or (S,) one per strand
         A factor on the whole card's vertex colour (a layer in the others' shadow).
     root_width : float in [0, 1]
         The width at the root as a share of the asked width, widening to it over the first ``ROOT_RAMP``
@@ -370,7 +370,8 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
         return no_cards(k)
     tangent, side, normal = _frames(s)
     v, tex_v = _arc_v(seg, v_scale)
-    asked = float(width) * float(scalp_radius) * taper(v, profile, float(tip))                         # (k, n)
+    width = float(width) if np.ndim(width) == 0 else np.asarray(width, np.float64)[real]                # (n,) per card
+    asked = width * float(scalp_radius) * taper(v, profile, float(tip))                               # (k, n)
     if root_width != 1.0:
         asked *= root_ramp(v, float(root_width))
     ribbons = [(side, normal)] + ([(normal, -side)] if crossed else [])
@@ -385,7 +386,8 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     parts = [_ribbon(world, e, ee, across, facing, asked, seg, floor) for across, facing in ribbons]
     colors = tangents = None
     if root_shade is not None:
-        colors, tangents = _shade_and_tangents(v, tangent, float(root_shade), parts, float(shade))
+        shade = float(shade) if np.ndim(shade) == 0 else np.asarray(shade, np.float64)[real]
+        colors, tangents = _shade_and_tangents(v, tangent, float(root_shade), parts, shade)
     if len(parts) == 1:
         (verts, normals, w), = parts
         return Cards(verts, quad, uv, normals, owner, w, colors, tangents)
@@ -404,7 +406,9 @@ def _shade_and_tangents(v, tangent, root_shade, parts, shade=1.0):
     tangent (3, k, n) made orthogonal to each vertex normal, w = 1."""
     x = np.clip(v / ROOT_FADE, 0.0, 1.0)
     grey = (root_shade + (1.0 - root_shade) * x * x * (3.0 - 2.0 * x)).T                     # (n, k)
-    if shade != 1.0:
+    if np.ndim(shade):                                                                        # one per card
+        grey = grey * np.asarray(shade, FLOAT)[:, None]
+    elif shade != 1.0:
         grey = grey * FLOAT(shade)
     one = np.empty(grey.shape + (2, 4), FLOAT)
     one[..., :3] = grey[:, :, None, None]

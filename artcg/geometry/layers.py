@@ -134,23 +134,37 @@ def tuck_roots(strands, center, radius, tuck):
 
 
 def layer_cards(strands, center, radius, cards_cfg, min_length, plans):
-    """One :class:`artcg.geometry.cards.Cards` per layer of ``plans`` that has cards (:func:`card_plan`) for guides (S, P, 3):
-    each card's UVs in its island, widths tapered from ``cards.root_width`` at the root, vertex colours
-    ``cards.root_shade`` at the root times the layer's shade, roots tucked ``cards.tuck``."""
+    """:class:`artcg.geometry.cards.Cards` of the layers of ``plans`` that have cards (:func:`card_plan`) for guides
+    (S, P, 3): each card's UVs in its island, widths tapered from ``cards.root_width`` at the root, vertex colours
+    ``cards.root_shade`` at the root times the layer's shade, roots tucked ``cards.tuck``; the cards numbered in
+    layer order. Consecutive layers whose cards have as many points are built by one
+    :func:`artcg.geometry.cards.hair_cards` call (its work is per card; one call's fixed cost of some hundred
+    numpy calls is about 0.5 ms), so the list holds one part per run of such layers; with ``cards.v_scale``
+    "longest" (texel density set by the longest card of a call) each layer keeps its own call."""
     c = cards_cfg
     g = np.asarray(strands, np.float64)
     real = has_hair(g, radius, min_length)
     rects = np.asarray([ISLANDS[name] for name in ISLANDS])  # (islands, 4), in ISLANDS' order
     order = {name: i for i, name in enumerate(ISLANDS)}
-    out, cards = [], 0
+    runs = []  # [(strands, islands, width, shade) of each layer], one hair_cards call per run
     for plan in plans:
         s, isl = layer_strands(g, center, radius, plan, real)
         if len(s) == 0:  # (a layer with no cards adds nothing, not an empty part without colours)
             continue
         tuck_roots(s, center, radius, float(c["tuck"]))
-        island = rects[np.asarray([order[name] for name in plan.islands])[isl]]
-        part = hair_cards(s, center, radius, plan.width, c["tip"], c["profile"], None, c["crossed"], 0.0,
-                          c["v_scale"], island, c["root_shade"], plan.shade, c["root_width"])
+        layer = (s, rects[np.asarray([order[name] for name in plan.islands])[isl]], plan.width, plan.shade)
+        if runs and c["v_scale"] == "card" and runs[-1][-1][0].shape[1] == s.shape[1]:
+            runs[-1].append(layer)
+        else:
+            runs.append([layer])
+    out, cards = [], 0
+    for run in runs:
+        s = np.concatenate([x[0] for x in run])
+        island = np.concatenate([x[1] for x in run])
+        width = run[0][2] if len(run) == 1 else np.concatenate([np.full(len(x[0]), x[2]) for x in run])
+        shade = run[0][3] if len(run) == 1 else np.concatenate([np.full(len(x[0]), x[3]) for x in run])
+        part = hair_cards(s, center, radius, width, c["tip"], c["profile"], None, c["crossed"], 0.0,
+                          c["v_scale"], island, c["root_shade"], shade, c["root_width"])
         part.strand += cards  # numbered on from the layers before: one index per card in the whole mesh
         cards += len(s)
         out.append(part)
