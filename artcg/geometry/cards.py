@@ -437,7 +437,8 @@ def _any_perpendicular(n):
 
 def concatenate(parts):
     """One :class:`Cards` of several (cards, cap, layers), vertices renumbered; colours and tangents kept
-    when every part has them. ``width`` is the first part's (the guide cards')."""
+    when every part has them. ``width`` is the first part's (the first run of layers built by one call,
+    :func:`artcg.geometry.layers.layer_cards`)."""
     parts = [p for p in parts if p is not None]
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
     both = all(p.colors is not None and p.tangents is not None for p in parts)
