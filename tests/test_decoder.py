@@ -93,6 +93,22 @@ def test_float64_export_is_tighter(run_dir, tmp_path):
     assert Runtime(tmp_path / "b.onnx").decode(np.zeros(3))[0].dtype == np.float64
 
 
+@pytest.mark.parametrize("kernel", ["linear", "linear+bias"])
+def test_an_affine_kernel_exports_in_float32(kernel, tmp_path):
+    """k(x, X) of a linear kernel grows with |x| and the whitened factor with 1 / sqrt(noise): in float32
+    their products cancelled to weights in [0, 1] with 3.6e-3 r of error on the default data, and the
+    parity gate refused the export. The decoder composes those products at export instead."""
+    cfg = load_config(os.path.join(ROOT, "configs", "small.toml"))
+    cfg["train"].update(kernel=kernel, latent_dim=2, adam_iters=30, lbfgs_iters=100)
+    ds, _ = synthetic_dataset(tmp_path / "synth", 7, 5, cfg)
+    model, _ = train_model(ds.strands, ds.roots, ds.scalp_center, ds.scalp_radius, ds.names, cfg)
+    r = export(model, tmp_path / "a.onnx", "float32", manifold_png=False)
+    assert r["max_strand_error_radii"] <= 2e-5 and r["max_likelihood_error"] <= 1e-5
+    strands, _, lik = Runtime(tmp_path / "a.onnx").decode(model.X)
+    ref, _, ref_lik = model.predict(model.X)
+    assert np.abs(strands - ref).max() <= 2e-5 * model.scalp_radius and np.abs(lik - ref_lik).max() <= 1e-5
+
+
 def test_parity_gate_refuses_to_write(run_dir, tmp_path, capsys):
     out, model = run_dir
     target = tmp_path / "refused.onnx"

@@ -180,6 +180,23 @@ class Decoder(nn.Module):
                 self.rbf = type(self.kernel) is RBF
                 self.register_buffer("gather", (gather * (-0.5 if self.rbf else 1.0)).to(dtype))
 
+            # an affine kernel (linear, bias): k(x, X) = x A + k(0, X), so the products that follow it are
+            # composed once in float64, w = x (A F) + k(0, X) F and the mean's weights likewise: float32
+            # would otherwise add k(x, X) F's terms of size |x| |X| / sqrt(noise) to weights in [0, 1]
+            self.affine = bool(getattr(self.kernel, "affine", False)) and not self.spread_distances
+            if self.affine:
+                k64 = frozen_kernel(post.kernel).to(torch.float64)
+                X64 = post.inputs.double()
+                q = X64.shape[1]
+                k0 = k64(torch.zeros(1, q, dtype=torch.float64), X64)                       # (1, n)
+                A = k64(torch.eye(q, dtype=torch.float64), X64) - k0                          # (q, n)
+                wA, w0 = A @ factor, (k0 @ factor)[0]                                         # (q, r), (r,)
+                cA, c0 = (wA @ blend, w0 @ blend) if self.whitened else (A @ blend, k0[0] @ blend)
+                if self.convex:
+                    c0 = c0 + self.rest.double()
+                for name, value in (("w_slope", wA), ("w_offset", w0), ("c_slope", cA), ("c_offset", c0)):
+                    self.register_buffer(name, value.contiguous().to(dtype))
+
     def kernel_row(self, latent):
         """k(latent, X) (B, n) at the folded variance (see ``__init__``)."""
         if not self.spread_distances:
@@ -189,12 +206,17 @@ class Decoder(nn.Module):
         return torch.exp(r2) if self.rbf else self.kernel.profile(r2)
 
     def forward(self, latent):
-        Ks = self.kernel_row(latent)                                       # (B, n), at the folded variance
-        w = Ks @ self.factor                                               # (B, r)
-        if self.convex:  # (B, n + 1) weights on the styles and the prior mean
-            c = convex_weights((w if self.whitened else Ks) @ self.blend + self.rest, with_rest=True)
-        else:            # (B, n) weights on the styles
-            c = (w if self.whitened else Ks) @ self.blend
+        if self.affine:  # the kernel's row composed with the products that follow it (see __init__)
+            w = latent @ self.w_slope + self.w_offset                          # (B, r)
+            c = latent @ self.c_slope + self.c_offset
+            c = convex_weights(c, with_rest=True) if self.convex else c
+        else:
+            Ks = self.kernel_row(latent)                                   # (B, n), at the folded variance
+            w = Ks @ self.factor                                           # (B, r)
+            if self.convex:  # (B, n + 1) weights on the styles and the prior mean
+                c = convex_weights((w if self.whitened else Ks) @ self.blend + self.rest, with_rest=True)
+            else:            # (B, n) weights on the styles
+                c = (w if self.whitened else Ks) @ self.blend
         # convex weights blend the training lengths: no strand can be longer than its root's bound
         strands, plausibility = self.to_strands.finish_parts(
             *(c @ getattr(self, f"alpha{i}") if self.convex else c @ getattr(self, f"alpha{i}") + getattr(self, f"mean{i}")

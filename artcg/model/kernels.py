@@ -80,6 +80,8 @@ class Kernel(nn.Module):
     """Base class: ``forward(x1, x2)`` (n1, n2), ``diag(x)`` (n,), ``relevance()`` (q,) or None."""
 
     name = "kernel"
+    # k(x, X) is an affine function of x for fixed X (linear, bias; white between distinct points)
+    affine = False
 
     def diag(self, x):
         raise NotImplementedError
@@ -205,6 +207,7 @@ class Linear(Kernel):
     """``sum_j variance_j x_j x'_j`` (ARD: one variance per latent dimension)."""
 
     name = "linear"
+    affine = True
 
     def __init__(self, q, ard=True, variance=1.0):
         super().__init__()
@@ -252,6 +255,7 @@ class Bias(_ScalarVariance):
     """A constant offset ``variance`` shared by all points."""
 
     name = "bias"
+    affine = True
 
     def forward(self, x1, x2):
         return self.variance * torch.ones_like(x1[:, :1]) * torch.ones_like(x2[:, 0])
@@ -261,6 +265,7 @@ class White(_ScalarVariance):
     """Independent per-point variance: ``variance`` on K(X, X)'s diagonal, 0 between distinct inputs."""
 
     name = "white"
+    affine = True
 
     def __init__(self, q, ard=True, variance=1e-2):
         super().__init__(q, ard, variance)
@@ -282,6 +287,10 @@ class Sum(Kernel):
         for k in kernels:
             flat.extend(k.parts if isinstance(k, Sum) else [k])
         self.parts = nn.ModuleList(flat)
+
+    @property
+    def affine(self):
+        return all(k.affine for k in self.parts)
 
     def forward(self, x1, x2):
         return sum(k(x1, x2) for k in self.parts)
