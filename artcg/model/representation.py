@@ -259,12 +259,13 @@ class FeatureDecoder(torch.nn.Module):
         figures are the same, with fewer graph nodes.
         """
         B = parts[0].shape[0]
+        points = None
         if self.kind == "world":
             points = parts[0].reshape(B, self.S, -1, 3).permute(0, 2, 3, 1)                # (B, P, 3, S)
-            start, rel, lengths = points[:, :1], points[:, 1:] - points[:, :1], None
+            start = rel = lengths = None
         else:
             start, rel, lengths = self._points(*parts, within=lengths_within)
-        points, share = self._held(start, rel, lengths, plausibility, lengths_within)
+        points, share = self._held(start, rel, lengths, plausibility, lengths_within, points)
         strands = points.permute(0, 3, 1, 2)                                                 # (B, S, P, 3)
         return (strands, share) if plausibility else strands
 
@@ -282,7 +283,7 @@ class FeatureDecoder(torch.nn.Module):
         seg = (t * (torch.sin(theta) / theta) + self.typical * torch.cos(theta)) * lengths
         return start, torch.cumsum(seg, dim=1), lengths
 
-    def _held(self, start, rel, lengths=None, plausibility=False, lengths_within=False):
+    def _held(self, start, rel, lengths=None, plausibility=False, lengths_within=False, points=None):
         """Points (B, P, 3, S) from the first points ``start`` (B, 1, 3, S) and the others relative to
         them ``rel`` (B, P-1, 3, S), held to the roots' bounds, and the share of real strands that
         were within them (``plausibility``; else None). A strand rising above its root (its first
@@ -294,19 +295,26 @@ class FeatureDecoder(torch.nn.Module):
         radii (../shared/fidelity.md); with ``lengths_within`` only the rise is tested (see
         :meth:`finish_parts`). Point-major, so the graph works on whole (P, S) planes: no slicing or
         concatenating along the last axis of 3; (B, 1, 1, S) per strand, so nothing is unsqueezed
-        to broadcast back."""
+        to broadcast back. ``points`` (B, P, 3, S): the points whole, when the caller has them (world
+        points; ``start`` and ``rel`` are then None): heights, segments and the held points are taken
+        from them."""
         if not self.bounded:
-            points = torch.cat([start, start + rel], 1)
+            points = torch.cat([start, start + rel], 1) if points is None else points
             return points, torch.ones(points.shape[0], dtype=points.dtype) if plausibility else None
-        B = rel.shape[0]
-        above = torch.relu(rel[:, :, 1:2])                                                   # (B, P-1, 1, S)
+        if points is None:
+            B = rel.shape[0]
+            above = torch.relu(rel[:, :, 1:2])                                               # (B, P-1, 1, S)
+        else:  # heights above the root from the y plane alone
+            B, y = points.shape[0], points[:, :, 1:2]
+            above = torch.relu(y[:, 1:] - y[:, :1])
         # the highest point as a (P-1, 1) max pool over (B, 1, P-1, S): onnxruntime's MaxPool is
         # several times faster than its ReduceMax over a middle axis
         rise = F.max_pool2d(above.reshape(B, 1, -1, self.S), (above.shape[1], 1))            # (B, 1, 1, S)
         share = None
         if plausibility:
             if lengths is None:
-                seg = torch.cat([rel[:, :1], rel[:, 1:] - rel[:, :-1]], 1)
+                seg = (torch.cat([rel[:, :1], rel[:, 1:] - rel[:, :-1]], 1) if points is None
+                       else points[:, 1:] - points[:, :-1])
                 length = torch.sqrt((seg * seg).sum(2, keepdim=True)).sum(1, keepdim=True)
             elif lengths_within:
                 # a convex blend's first segment is a convex blend of the training strands' first
@@ -320,25 +328,27 @@ class FeatureDecoder(torch.nn.Module):
             over = rise > self.rise_limit
             if not lengths_within:
                 over = over | (length > self.length_limit)
-            share = 1.0 - over.to(rel.dtype).sum((1, 2, 3)) / real.sum((1, 2, 3)).clamp_min(1.0)
+            share = 1.0 - over.to(above.dtype).sum((1, 2, 3)) / real.sum((1, 2, 3)).clamp_min(1.0)
         # rise_max / rise - 1 in [-1, 0] over the bound (-(1 - keep)), clipped to 0 within it; rise_cap
         # is rise_max plus 1e-30, so a strand that does not rise (rise +0 or -0: Relu keeps a -0)
         # gives +-inf, clipped to 0 or -1, each times heights of 0; never 0 / 0
         shrink = ((self.rise_cap - rise) / rise).clamp(-1.0, 0.0)
         # the height change on the y plane only: a product with the up axis (1, 3, 1), which
         # onnxruntime broadcasts faster than it pads a (B, P-1, 1, S) plane with zeros for x and z
+        if points is not None:  # one pad: zeros for x and z, and a zero row for the root
+            return points + F.pad(shrink * above, (0, 0, 1, 1, 1, 0)), share
         return torch.cat([start, start + (rel + (shrink * above) * self.up)], 1), share
 
     def plausible_share(self, strands):
         """(B,) the share of real strands (length > 0) of strands (B, S, P, 3) within their roots'
         bounds (:meth:`_held`); 1 for a model without bounds."""
         points = strands.permute(0, 2, 3, 1)
-        return self._held(points[:, :1], points[:, 1:] - points[:, :1], plausibility=True)[1]
+        return self._held(None, None, plausibility=True, points=points)[1]
 
     def bound(self, strands):
         """Strands (B, S, P, 3) held to their roots' rise bounds (:meth:`_held`)."""
         points = strands.permute(0, 2, 3, 1)
-        return self._held(points[:, :1], points[:, 1:] - points[:, :1])[0].permute(0, 3, 1, 2)
+        return self._held(None, None, points=points)[0].permute(0, 3, 1, 2)
 
     def forward(self, feats):
         return self.finish(self.lift(feats))
