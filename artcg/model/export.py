@@ -34,7 +34,7 @@ from torch import nn
 from .. import __version__
 from ..files import atomic_write
 from .gp import convex_weights
-from .kernels import RBF, Stationary
+from .kernels import Stationary
 from ..config import resolved
 from ..geometry.material import hair_material
 from .plots import manifold_image
@@ -176,9 +176,9 @@ class Decoder(nn.Module):
                 self.register_buffer("spread", spread.reshape(q, n * q).to(dtype))       # (q, n q)
                 self.register_buffer("X_scaled", (-(post.inputs.double() * inv)).reshape(-1).to(dtype))
                 gather = torch.eye(n, dtype=torch.float64).repeat_interleave(q, 0)         # (n q, n)
-                # RBF's profile exp(-r^2 / 2) with its -1/2 in the sum: one Mul fewer
-                self.rbf = type(self.kernel) is RBF
-                self.register_buffer("gather", (gather * (-0.5 if self.rbf else 1.0)).to(dtype))
+                # the profile's constant (RBF's -1/2) folded into the sum: one Mul fewer
+                fold, self.profile = self.kernel.folded_profile()
+                self.register_buffer("gather", (gather * fold).to(dtype))
 
             # an affine kernel (linear, bias): k(x, X) = x A + k(0, X), so the products that follow it are
             # composed once in float64, w = x (A F) + k(0, X) F and the mean's weights likewise: float32
@@ -202,8 +202,7 @@ class Decoder(nn.Module):
         if not self.spread_distances:
             return self.kernel(latent, self.X)
         d = latent @ self.spread + self.X_scaled                                        # (B, n q)
-        r2 = (d * d) @ self.gather
-        return torch.exp(r2) if self.rbf else self.kernel.profile(r2)
+        return self.profile((d * d) @ self.gather)
 
     def forward(self, latent):
         if self.affine:  # the kernel's row composed with the products that follow it (see __init__)

@@ -144,6 +144,11 @@ class Stationary(Kernel):
     def forward(self, x1, x2):
         return self.variance * self.profile(self.scaled_sq_dist(x1, x2))
 
+    def folded_profile(self):
+        """(c, f) with ``profile(r2) == f(c * r2)``: a constant a caller can fold into its own product
+        of the squared distances (the exported decoder's), and what is left to apply."""
+        return 1.0, self.profile
+
     def diag(self, x):
         return self.variance * torch.ones_like(x[:, 0])
 
@@ -166,6 +171,9 @@ class RBF(Stationary):
 
     def profile(self, r2):
         return torch.exp(-0.5 * r2)
+
+    def folded_profile(self):
+        return -0.5, torch.exp
 
 
 class Exponential(Stationary):

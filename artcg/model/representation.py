@@ -313,8 +313,7 @@ class FeatureDecoder(torch.nn.Module):
         share = None
         if plausibility:
             if lengths is None:
-                seg = (torch.cat([rel[:, :1], rel[:, 1:] - rel[:, :-1]], 1) if points is None
-                       else points[:, 1:] - points[:, :-1])
+                seg = points[:, 1:] - points[:, :-1]                     # (world points: no lengths)
                 length = torch.sqrt((seg * seg).sum(2, keepdim=True)).sum(1, keepdim=True)
             elif lengths_within:
                 # a convex blend's first segment is a convex blend of the training strands' first
