@@ -240,6 +240,8 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
     import artcg.geometry.cards as cardmod
     from artcg.geometry.cards import MIN_WIDTH, hair_cards
 
+    # against the numpy path, the reference (tests/test_jit.py holds the compiled builder to it)
+    monkeypatch.setenv("ARTCG_NO_JIT", "1")
     halvings, solve = [], cardmod._halvings  # how often the fold-free pass halves folded quads, per case
 
     def counted(a, b, e):

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import jit
 from .cards import FLOAT, Cards
 
 ROWS = 40          # rings from the crown down to POLAR
@@ -144,6 +145,10 @@ def cap_alpha(grid, strands, center, real):
     fringe's cards; the dilation alone put a dark band one step beyond the front roots.
     """
     rows, cols = grid.rows, grid.columns
+    fast = jit.compiled("cap_jit")
+    if fast is not None:
+        return fast.cap_alpha(rows, cols, np.ascontiguousarray(np.asarray(strands, np.float64)[:, 0]),
+                              np.asarray(real, bool), np.asarray(center, np.float64), POLAR, grid.grow, grid.soft)
     mark = np.zeros((rows, cols), np.float64)
     s = np.asarray(strands, np.float64)[np.asarray(real, bool)]
     if len(s):
@@ -187,6 +192,12 @@ def cap_cards(grid, alpha, island=None):
     """The cap as :class:`artcg.geometry.cards.Cards` (strand -1, no widths): the visible quads and their
     vertices, UVs in ``island`` (u0, v0, u1, v1), colours grey ``CAP_SHADE`` with ``alpha`` (V,) in A,
     tangents down the head."""
+    fast = jit.compiled("cap_jit")
+    if fast is not None:
+        v, q, uv, nrm, colors, tangents = fast.cap_cards(
+            grid.quads, np.asarray(alpha, np.float64), MIN_ALPHA, grid.vertices, grid.normals, grid.tangents, grid.uv,
+            np.asarray((0.0, 0.0, 1.0, 1.0) if island is None else island, np.float64), CAP_SHADE)
+        return Cards(v, q, uv, nrm, np.full(len(q), -1, np.int64), np.zeros((0, 2), FLOAT), colors, tangents)
     quads = grid.quads[visible_quads(grid, alpha)]
     # the vertices the visible quads use, in order, and the quads renumbered onto them: a mark and a
     # running count over the grid's vertices (what np.unique gives, without its sort)

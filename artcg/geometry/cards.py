@@ -19,6 +19,7 @@ from typing import Optional
 
 import numpy as np
 
+from . import jit
 from .material import ISLANDS
 
 PROFILES = ("linear", "quadratic", "constant")
@@ -91,6 +92,10 @@ def arclength_fraction(strands, seg=None):
 def resample_arclength(strands, k, length=1.0):
     """Strands (S, P, 3) resampled to k points evenly spaced by arc length (vectorised), over the first
     ``length`` share of each strand's arc (1: the whole strand; a short under-layer card: less)."""
+    compiled = jit.compiled("cards_jit")
+    if compiled is not None:
+        return compiled.resample_arclength(np.ascontiguousarray(strands, np.float64),
+                                           np.linspace(0.0, 1.0, k) * float(length))
     S, P, _ = strands.shape
     seg = np.linalg.norm(np.diff(strands, axis=1), axis=-1)                   # (S, P-1)
     cum = np.concatenate([np.zeros((S, 1)), np.cumsum(seg, axis=1)], axis=1)  # (S, P)
@@ -364,6 +369,14 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
     Cards
     """
     strands = _checked(strands)
+    if profile not in PROFILES:
+        raise ValueError(f"unknown taper profile {profile!r}; use one of {', '.join(PROFILES)}")
+    if v_scale not in V_SCALES:
+        raise ValueError(f"unknown v_scale {v_scale!r}; use one of {', '.join(V_SCALES)}")
+    compiled = jit.compiled("cards_jit")
+    if compiled is not None:
+        return _compiled_cards(compiled, strands, scalp_center, scalp_radius, width, tip, profile, segments, crossed,
+                               min_length, v_scale, island, root_shade, shade, root_width)
     s, seg, real = _samples(strands, scalp_center, scalp_radius, segments, min_length)
     k, n = s.shape[1], s.shape[2]
     if n == 0:
@@ -397,7 +410,38 @@ def hair_cards(strands, scalp_center, scalp_radius, width=0.15, tip=0.25, profil
                  parts[0][2], colors, tangents)
 
 
+def _compiled_cards(compiled, strands, scalp_center, scalp_radius, width, tip, profile, segments, crossed,
+                    min_length, v_scale, island, root_shade, shade, root_width):
+    """:func:`hair_cards` by the compiled builder (:func:`artcg.geometry.cards_jit.hair_cards`): the same cards
+    to float32 rounding."""
+    S, k = len(strands), strands.shape[1] if segments is None else int(segments) + 1
+    if k < 2:
+        raise ValueError(f"segments must be >= 1, got {segments}")
+    # one value per strand (np.full and np.tile: np.broadcast_to's nditer costs some 50 us a call)
+    per_strand = [np.full(S, float(x)) if np.ndim(x) == 0 else np.ascontiguousarray(x, np.float64)
+                  for x in (width, shade)]
+    box = np.asarray((0.0, 0.0, 1.0, 1.0) if island is None else island, np.float64)
+    per_strand.append(np.tile(box, (S, 1)) if box.ndim == 1 else np.ascontiguousarray(box))
+    index = np.arange(S)
+    s = np.asarray(strands, np.float64)
+    if segments is not None:  # which strands are hair is decided before resampling (the numpy path's rule)
+        index = np.flatnonzero(_samples(strands, scalp_center, scalp_radius, None, min_length)[2])
+        s, per_strand = resample_arclength(s[index], k), [x[index] for x in per_strand]
+    v, q, uv, nrm, owner, w, colors, tangents = compiled.hair_cards(
+        np.ascontiguousarray(s), index, np.asarray(scalp_center, np.float64), float(scalp_radius), per_strand[0],
+        float(tip), PROFILES.index(profile), float(min_length), v_scale == "longest", per_strand[2],
+        np.nan if root_shade is None else float(root_shade), per_strand[1], float(root_width), bool(crossed),
+        MIN_WIDTH * float(scalp_radius), JIT_LIMITS)
+    if len(q) == 0:
+        return no_cards(k)
+    shaded = root_shade is not None
+    return Cards(v, q, uv, nrm, owner, w if np.ndim(width) else w.astype(FLOAT), colors if shaded else None,
+                 tangents if shaded else None)
+
+
 ROOT_FADE = 0.4  # the share of a card over which the root shade brightens to 1
+# the builder's constants as the compiled builder takes them (artcg.geometry.cards_jit: arguments, not globals)
+JIT_LIMITS = (TANGENT_BLEND, WIDTH_PER_LENGTH, CURL, FOLD_PASSES, NORMAL_PASSES, ROOT_FADE, ROOT_RAMP, _TINY)
 
 
 def _shade_and_tangents(v, tangent, root_shade, parts, shade=1.0):

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import jit
+
 NEIGHBOURS = 10     # nearest roots a root may share a triangle with (a grid root's 8 around it, and some slack)
 MIN_LENGTH = 0.08   # scalp radii: a shorter guide is "no hair" (config repair.min_length; cards use the same rule)
 
@@ -60,6 +62,9 @@ class Children:
 def has_hair(strands, radius, min_length=MIN_LENGTH):
     """(S,) bool: the strands (S, P, 3) at least ``min_length`` scalp radii long (``radius`` mesh units)."""
     s = np.asarray(strands, np.float64)
+    fast = jit.compiled("children_jit")
+    if fast is not None and s.ndim == 3 and s.shape[-1] == 3:
+        return fast.has_hair(np.ascontiguousarray(s), min_length * float(radius))
     return np.linalg.norm(np.diff(s, axis=1), axis=-1).sum(1) >= min_length * float(radius)
 
 
@@ -202,6 +207,13 @@ def blend_children(strands, center, neighbours, weights, clump=0.0, parameter=Tr
     g, c = strands, center
     nb, w = np.asarray(neighbours, np.int64), np.asarray(weights, np.float64)
     count = len(nb)
+    fast = jit.compiled("children_jit")
+    if fast is not None:
+        per_child = np.full(count, float(clump)) if np.ndim(clump) == 0 else np.ascontiguousarray(clump, np.float64)
+        child, guide, t = fast.blend_children(np.ascontiguousarray(g, np.float64), np.asarray(c, np.float64),
+                                              np.ascontiguousarray(nb), np.ascontiguousarray(w), per_child,
+                                              bool(parameter))
+        return child, guide, (t if parameter else None)
     roots = g[:, 0]
     # the root: the weighted point pushed out to the guide roots' weighted distance from the centre
     rel = roots[nb] - c                                                                     # (N, 3, 3)

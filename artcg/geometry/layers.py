@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import jit
 from .cards import hair_cards, resample_arclength
 from .children import blend_children, has_hair, sphere_places
 from .material import ISLANDS
@@ -118,7 +119,7 @@ def layer_strands(strands, center, radius, plan, real):
         islands.append(plan.child_island[keep])
     if not parts:
         return np.zeros((0,) + g.shape[1:]), np.zeros(0, np.int64)
-    s, isl = np.concatenate(parts), np.concatenate(islands)
+    s, isl = (parts[0], islands[0]) if len(parts) == 1 else (np.concatenate(parts), np.concatenate(islands))
     k = plan.segments + 1 if plan.segments else g.shape[1]
     if plan.length < 1.0 or k != g.shape[1]:
         s = resample_arclength(s, k, plan.length)
@@ -128,30 +129,37 @@ def layer_strands(strands, center, radius, plan, real):
 def tuck_roots(strands, center, radius, tuck):
     """Strands (n, k, 3) with each first point moved ``tuck`` scalp radii toward the centre (in place)."""
     if tuck > 0 and len(strands):
+        fast = jit.compiled("cards_jit")
+        if fast is not None and strands.dtype == np.float64 and strands.flags.c_contiguous:
+            return fast.tuck_roots(strands, np.asarray(center, np.float64), tuck * radius)
         d = strands[:, 0] - np.asarray(center, np.float64)
-        strands[:, 0] -= (tuck * radius / np.maximum(np.linalg.norm(d, axis=1), 1e-300))[:, None] * d
+        # (einsum, not np.linalg.norm: a norm over a last axis of 3 is some times slower)
+        strands[:, 0] -= (tuck * radius / np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-300))[:, None] * d
     return strands
 
 
-def layer_cards(strands, center, radius, cards_cfg, min_length, plans):
+_RECTS = np.asarray([ISLANDS[name] for name in ISLANDS])  # (islands, 4), in ISLANDS' order
+_ORDER = {name: i for i, name in enumerate(ISLANDS)}
+
+
+def layer_cards(strands, center, radius, cards_cfg, min_length, plans, real=None):
     """:class:`artcg.geometry.cards.Cards` of the layers of ``plans`` that have cards (:func:`card_plan`) for guides
     (S, P, 3): each card's UVs in its island, widths tapered from ``cards.root_width`` at the root, vertex colours
     ``cards.root_shade`` at the root times the layer's shade, roots tucked ``cards.tuck``; the cards numbered in
     layer order. Consecutive layers whose cards have as many points are built by one
     :func:`artcg.geometry.cards.hair_cards` call (its work is per card; one call's fixed cost of some hundred
     numpy calls is about 0.5 ms), so the list holds one part per run of such layers; with ``cards.v_scale``
-    "longest" (texel density set by the longest card of a call) each layer keeps its own call."""
+    "longest" (texel density set by the longest card of a call) each layer keeps its own call. ``real`` (S,)
+    bool: the guides with hair (:func:`artcg.geometry.children.has_hair`), when the caller has it already."""
     c = cards_cfg
     g = np.asarray(strands, np.float64)
-    real = has_hair(g, radius, min_length)
-    rects = np.asarray([ISLANDS[name] for name in ISLANDS])  # (islands, 4), in ISLANDS' order
-    order = {name: i for i, name in enumerate(ISLANDS)}
+    real = has_hair(g, radius, min_length) if real is None else np.asarray(real, bool)
+    rects, order = _RECTS, _ORDER
     runs = []  # [(strands, islands, width, shade) of each layer], one hair_cards call per run
     for plan in plans:
         s, isl = layer_strands(g, center, radius, plan, real)
         if len(s) == 0:  # (a layer with no cards adds nothing, not an empty part without colours)
             continue
-        tuck_roots(s, center, radius, float(c["tuck"]))
         layer = (s, rects[np.asarray([order[name] for name in plan.islands])[isl]], plan.width, plan.shade)
         if runs and c["v_scale"] == "card" and runs[-1][-1][0].shape[1] == s.shape[1]:
             runs[-1].append(layer)
@@ -159,7 +167,7 @@ def layer_cards(strands, center, radius, cards_cfg, min_length, plans):
             runs.append([layer])
     out, cards = [], 0
     for run in runs:
-        s = np.concatenate([x[0] for x in run])
+        s = tuck_roots(np.concatenate([x[0] for x in run]), center, radius, float(c["tuck"]))  # (per card: one call)
         island = np.concatenate([x[1] for x in run])
         width = run[0][2] if len(run) == 1 else np.concatenate([np.full(len(x[0]), x[2]) for x in run])
         shade = run[0][3] if len(run) == 1 else np.concatenate([np.full(len(x[0]), x[3]) for x in run])

@@ -151,9 +151,9 @@ class Generator:
         s = np.asarray(strands, np.float64)
         c, radius = self.config["cards"], self.scalp.radius
         plans = self.card_plan(lod, s[:, 0])
-        parts = layer_cards(s, self.scalp.center, radius, c, self.config["repair"]["min_length"], plans)
+        real = has_hair(s, radius, self.config["repair"]["min_length"])
+        parts = layer_cards(s, self.scalp.center, radius, c, self.config["repair"]["min_length"], plans, real)
         if c["cap"]:
-            real = has_hair(s, radius, self.config["repair"]["min_length"])
             grid = self.cap_at(lod)
             alpha = cap_alpha(grid, s, self.scalp.center, real)
             parts.append(cap_cards(grid, alpha, ISLANDS["cap"]))
