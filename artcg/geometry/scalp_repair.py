@@ -1,14 +1,19 @@
 """Scalp repair after prediction: decoded strands are moved out of the head (generation, not extraction).
 
 numpy only, so hosts (the Blender add-on vendors this file) repair strands the
-same way as ``artcg generate``. ``scalp`` is an :class:`artcg.geometry.scalp.Scalp` (or
-anything with its ``height``, ``height_and_normal``, ``inside``, ``outward``, ``center``, ``radius``
-and ``head``).
+same way as ``artcg generate``. Where numba is installed, the repair against the scalp sphere runs
+compiled (:mod:`artcg.geometry.scalp_repair_jit`, imported on first use by
+:func:`artcg.geometry.jit.compiled`, so this module needs numpy alone); ``ARTCG_NO_JIT=1`` in the
+environment keeps it on numpy, the reference.
+``scalp`` is an :class:`artcg.geometry.scalp.Scalp` (or anything with its ``height``,
+``height_and_normal``, ``inside``, ``outward``, ``center``, ``radius`` and ``head``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from . import jit
 
 
 SEGMENT_SAMPLES = 8   # points tested inside each segment (t = 1/9 .. 8/9)
@@ -57,8 +62,12 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     """
     x = np.array(strands, np.float64)
     shape = x.shape
-    x = x.reshape(-1, shape[-2], 3)
+    x = np.ascontiguousarray(x.reshape(-1, shape[-2], 3))
     m = margin * scalp.radius
+    compiled = jit.compiled("scalp_repair_jit") if getattr(scalp, "head", None) is None and x.size else None
+    if compiled is not None:  # the sphere, compiled: the same steps, in place, and the report's counts
+        inside, after, cut, shortened = compiled.push_sphere(x, scalp.center, scalp.radius, m, smooth)
+        return x.reshape(shape), _report(x.shape, inside, after, cut, shortened)
     # the repair works on coordinate planes (3, points, strands): every step is then a contiguous run over
     # the strands, also where it slices along them, instead of a strided view with a last axis of 3
     X = np.array(x.transpose(2, 1, 0), order="C")
@@ -74,11 +83,16 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
         after = np.count_nonzero(_heights(Y, scalp) < -scalp.radius * 1e-9)
         cut, shortened = np.count_nonzero(cut), np.count_nonzero(shortened)
     # (count_nonzero: a bool array's mean converts it to floats first)
-    n_points = max(x.shape[0] * x.shape[1], 1)
-    return x.reshape(shape), {"inside_before": inside / n_points,
-                              "inside_after": after / n_points,
-                              "segments_inside_after": cut / max(x.shape[0] * (x.shape[1] - 1), 1),
-                              "strands_shortened": shortened / max(len(x), 1)}
+    return x.reshape(shape), _report(x.shape, inside, after, cut, shortened)
+
+
+def _report(shape, inside, after, cut, shortened):
+    """push_outside's report for strands of shape (N, P, 3) from its counts."""
+    n_points = max(shape[0] * shape[1], 1)
+    return {"inside_before": inside / n_points,
+            "inside_after": after / n_points,
+            "segments_inside_after": cut / max(shape[0] * (shape[1] - 1), 1),
+            "strands_shortened": shortened / max(shape[0], 1)}
 
 
 def _from_center(X, scalp):
@@ -124,7 +138,8 @@ def _clear_of_sphere(X, scalp):
 
 def _repair(X, scalp, m, smooth):
     """The repair of strands, planes X (3, P, N): (repaired planes, (P-1, N) segments still cut,
-    (N,) shortened, how many points were inside)."""
+    (N,) shortened, how many points were inside). numpy, vectorised over the strands: the reference of
+    :func:`artcg.geometry.scalp_repair_jit.repair_sphere`."""
     Y, inside = _raise(X, scalp, m, count=True)
     # smoothing weight per strand: how far it was moved, up to the margin (0 for a strand left alone,
     # so the weight, and the repair, change continuously with the strand)
