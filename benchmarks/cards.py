@@ -12,11 +12,13 @@ takes the CPU away ("steal", read from /proc/stat on Linux and printed for the
 whole run) the wall clock grows while the CPU time the code needs does not.
 
 The rows that count: ``Generator.cards(latent, lod=K)`` (decode + repair + all layers + base cap, what
-every host runs) at each level of detail. Beside them, measured in the same run and so in the same
-machine state, the anchor: the previous card mesh (one card per guide strand, the clump island, the
-base cap: ``cards_from_config`` + the cap), whose time was 3.8 ms CPU when the machine was quiet; the
-ratio of a level's median to the anchor's says what the layers cost whatever the machine's load. And
-the dissertation's Blender pipeline: about 0.1 s per hairstyle (ten meshes a second, section 4.4).
+every host runs) at each level of detail, compiled where numba is installed (:mod:`artcg.geometry.jit`),
+and the finest and coarsest level again on the numpy path (``ARTCG_NO_JIT``: what a host without numba,
+the Blender add-on, runs). Beside them, measured in the same run and so in the same machine state, the
+anchor: the previous card mesh (one card per guide strand, the clump island, the base cap:
+``cards_from_config`` + the cap) on the numpy path, whose time was 3.8 ms CPU when the machine was
+quiet; the ratio of a level's median to the anchor's says what the layers cost whatever the machine's
+load. And the dissertation's Blender pipeline: about 0.1 s per hairstyle (ten meshes a second, section 4.4).
 
 Last line: ``cards: lod0_ms=<a> lod0_cpu_ms=<b> lod2_ms=<c> lod2_cpu_ms=<d> anchor_cpu_ms=<e> steal=<f>
 triangles=<lod0>/<lod1>/<lod2>`` (steal: the share of the machine's CPU time its host took during the run,
@@ -24,6 +26,7 @@ triangles=<lod0>/<lod1>/<lod2>`` (steal: the share of the machine's CPU time its
 """
 
 import argparse
+import contextlib
 import os
 import statistics
 import sys
@@ -58,6 +61,20 @@ def median_ms(f, latents, runs):
         wall.append(t1 - t0)
         cpu.append(c1 - c0)
     return statistics.median(wall) * 1e3, statistics.median(cpu) * 1e3
+
+
+@contextlib.contextmanager
+def numpy_path():
+    """The geometry on its numpy path (``ARTCG_NO_JIT``, :mod:`artcg.geometry.jit`) inside the block."""
+    was = os.environ.get("ARTCG_NO_JIT")
+    os.environ["ARTCG_NO_JIT"] = "1"
+    try:
+        yield
+    finally:
+        if was is None:
+            del os.environ["ARTCG_NO_JIT"]
+        else:
+            os.environ["ARTCG_NO_JIT"] = was
 
 
 def cpu_ticks():
@@ -103,10 +120,15 @@ def main():
     ticks = cpu_ticks()
     decode = median_ms(lambda z: rt.decode(z), latents, args.runs)
     repair = median_ms(lambda z: gen.strands(z[0], min_likelihood=0.0), latents, args.runs)
-    before = median_ms(anchor, latents, args.runs)
+    with numpy_path():
+        before = median_ms(anchor, latents, args.runs)
     levels = [median_ms(lambda z, k=k: gen.cards(z[0], min_likelihood=0.0, lod=k), latents, args.runs)
               for k in range(gen.lods)]
-    after = median_ms(anchor, latents, args.runs)  # again: the machine's state may change during the run
+    with numpy_path():  # what hosts without numba run (the Blender add-on), and the anchor again: the
+        # machine's state may change during the run
+        plain = [median_ms(lambda z, k=k: gen.cards(z[0], min_likelihood=0.0, lod=k), latents, args.runs)
+                 for k in (0, gen.lods - 1)]
+        after = median_ms(anchor, latents, args.runs)
     steal = steal_share(ticks, cpu_ticks())
     sample = [gen.cards(latents[0][0], min_likelihood=0.0, lod=k).cards for k in range(gen.lods)]
     triangles = [2 * len(c.quads) for c in sample]
@@ -117,9 +139,10 @@ def main():
               f"{triangles[k]} triangles ({2 * cap} of them the base cap)")
     a = 0.5 * (before[1] + after[1])
     rows = [("decode only (onnxruntime)", decode, None), ("decode + repair (sphere)", repair, None),
-            ("anchor: previous card mesh (1 card/guide + cap)", before, None)]
+            ("anchor: 1 card/guide + cap, numpy path", before, None)]
     rows += [(f"generator: decode + repair + all layers, LOD{k}", m, m[1] / a) for k, m in enumerate(levels)]
-    rows += [("anchor again", after, None)]
+    rows += [(f"  the same on the numpy path, LOD{k}", m, m[1] / a) for k, m in zip((0, gen.lods - 1), plain)]
+    rows += [("anchor again (numpy path)", after, None)]
     print(f"{'':<50} {'wall':>9}      {'per s':>8}   {'CPU':>9}   {'CPU / anchor':>12}")
     for name, (ms, cpu), ratio in rows:
         print(f"{name:<50} {ms:>9.3f} ms   {1e3 / ms:>8.0f} /s {cpu:>9.3f} ms   "
