@@ -46,7 +46,7 @@ DEFAULTS = {
                        {"density": 0.5, "width": 1.3, "segments": 5, "cap": 2},
                        {"density": 0.0, "width": 1.8, "segments": 3, "cap": 4}]},
     # generation: scalp repair margin (scalp radii) and the likelihood below which latents are refused
-    "generate": {"margin": 0.02, "smooth": 3, "min_likelihood": 0.0, "min_plausibility": 0.0},
+    "generate": {"margin": 0.02, "smooth": 3, "refine": 4, "min_likelihood": 0.0, "min_plausibility": 0.0},
     # strand grooms: child strands, widths (scalp radii), curve basis, units (artcg/geometry/groom.py)
     "groom": {"strands": 20000, "width": 0.002, "tip": 0.25, "basis": "catmull_rom", "seed": 0, "clump": 0.0,
               "meters_per_unit": 1.0, "head": True},
@@ -280,6 +280,9 @@ def _check_generate_and_scalp(cfg, fail):
     g = cfg["generate"]
     if not isinstance(g["smooth"], int) or isinstance(g["smooth"], bool) or not 0 <= g["smooth"] <= 100:
         fail(f"generate.smooth must be an integer in [0, 100], got {g['smooth']!r}")
+    if not isinstance(g["refine"], int) or isinstance(g["refine"], bool) or not 1 <= g["refine"] <= 16:
+        fail(f"generate.refine must be an integer in [1, 16] (pieces each strand segment is split in for the scalp "
+             f"repair), got {g['refine']!r}")
     if not _real(g["margin"], hi=1.0):
         fail(f"generate.margin must be a number in [0, 1] (scalp radii above the head), got {g['margin']!r}")
     for key in ("min_likelihood", "min_plausibility"):

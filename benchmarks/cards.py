@@ -16,7 +16,7 @@ every host runs) at each level of detail, compiled where numba is installed (:mo
 and the finest and coarsest level again on the numpy path (``ARTCG_NO_JIT``: what a host without numba,
 the Blender add-on, runs). Beside them, measured in the same run and so in the same machine state, the
 anchor: the previous card mesh (one card per guide strand, the clump island, the base cap:
-``cards_from_config`` + the cap) on the numpy path, whose time was 3.8 ms CPU when the machine was
+``cards_from_config`` + the cap, repaired on the strands' own segments) on the numpy path, whose time was 3.8 ms CPU when the machine was
 quiet; the ratio of a level's median to the anchor's says what the layers cost whatever the machine's
 load. And the dissertation's Blender pipeline: about 0.1 s per hairstyle (ten meshes a second, section 4.4).
 
@@ -110,8 +110,11 @@ def main():
         gen.card_plan(k)
     gen.cap  # noqa: B018
 
+    # the anchor's repair as it was, on the strands' own segments (generate.refine = 1)
+    before_refine = Generator(rt, {**cfg, "generate": {**cfg["generate"], "refine": 1}})
+
     def anchor(z):  # the previous card mesh: one card per guide, then the base cap
-        hair = gen.strands(z[0], min_likelihood=0.0)
+        hair = before_refine.strands(z[0], min_likelihood=0.0)
         s = hair.strands
         cards = cards_from_config(s, gen.scalp.center, gen.scalp.radius, cfg)
         alpha = cap_alpha(gen.cap, s, gen.scalp.center, has_hair(s, gen.scalp.radius, cfg["repair"]["min_length"]))

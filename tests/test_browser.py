@@ -21,7 +21,7 @@ from artcg.hosts import activity
 from artcg.config import resolved
 from artcg.runtime.generator import Generator
 from artcg.geometry.scalp import Scalp
-from artcg.geometry.scalp_repair import push_outside
+from artcg.geometry.scalp_repair import REFINE, push_outside
 from artcg.hosts.serve import VENDOR, ServeError, check_selection, make_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -143,7 +143,8 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     cfg = resolved(rt.meta["config"])
     r = rt.scalp_radius
     scalp = Scalp(rt.scalp_center, r)
-    ours, report = push_outside(page.astype(np.float64)[0], scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"])
+    ours, report = push_outside(page.astype(np.float64)[0], scalp, cfg["generate"]["margin"], cfg["generate"]["smooth"],
+                                cfg["generate"]["refine"])
     assert report["inside_before"] > 0  # the repair had something to do at this latent
     repaired = np.asarray(st["repaired"]).reshape(ours.shape)
     assert np.abs(repaired - ours).max() <= 1e-4 * r
@@ -158,7 +159,7 @@ def test_page_decodes_like_python_and_logs(server, run_dir, tmp_path):
     assert np.abs(np.asarray(got["tangents"]).reshape(-1, 4) - cards.tangents).max() <= 1e-3
     # and the comparison catches a port that drifts: a margin 0.01 r off is seen
     drifted, _ = push_outside(page.astype(np.float64)[0], scalp, cfg["generate"]["margin"] + 0.01,
-                              cfg["generate"]["smooth"])
+                              cfg["generate"]["smooth"], cfg["generate"]["refine"])
     assert np.abs(repaired - drifted).max() > 1e-4 * r
     assert st["path"] == 60 and st["cards"]["quads"] > 0 and st["obj_lines"] > st["cards"]["vertices"]
     assert out["posts"] == [200] and "kept and logged" in out["status"]
@@ -275,7 +276,7 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
     cases = [
         {"margin": 0.02, "smooth": 3, "min_length": 0.08,
          "cards": {"width": 0.15, "tip": 0.25, "profile": "linear", "segments": 0, "crossed": False, "v_scale": "card"}},
-        {"margin": 0.05, "smooth": 0, "min_length": 0.01,
+        {"margin": 0.05, "smooth": 0, "min_length": 0.01, "refine": 1,  # the repair on the strands' own segments
          "cards": {"width": 0.3, "tip": 0.5, "profile": "quadratic", "segments": 4, "crossed": True,
                    "v_scale": "longest"}},
         # hair-thin cards: their tips fall under cards.MIN_WIDTH and end in points
@@ -305,7 +306,7 @@ def test_page_hair_port_matches_python_on_hard_cases(tmp_path, monkeypatch):
                           str(tmp_path / "out.json")], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     for case, got in zip(cases, json.loads((tmp_path / "out.json").read_text())):
-        ours, report = push_outside(hang, Scalp(C, R), case["margin"], case["smooth"])
+        ours, report = push_outside(hang, Scalp(C, R), case["margin"], case["smooth"], case.get("refine", REFINE))
         assert report["inside_before"] > 0.05
         assert np.abs(np.asarray(got["repaired"]).reshape(ours.shape) - ours).max() <= 1e-9
         for key in ("inside_before", "inside_after", "segments_inside_after", "strands_shortened"):

@@ -347,6 +347,33 @@ class _Sphere:
         self.scalp_center, self.scalp_radius = np.asarray(center, float), float(radius)
 
 
+def test_coarse_levels_repair_on_a_coarser_curve():
+    """Generator.refine_at: the repair's pieces per segment as fine against a level's quads as level 0's
+    against the strand's segments (the default levels: 9, 5 and 3 quads -> 4, 2 and 1 pieces), and
+    Generator.cards at a level repairs that way."""
+    from artcg.config import resolved
+    from artcg.geometry.scalp import Scalp
+    from artcg.runtime.generator import Generator
+
+    cfg = resolved(None)
+    gen = Generator(_Sphere(C, R), cfg)
+    assert [gen.refine_at(k, 10) for k in range(gen.lods)] == [4, 2, 1]
+    assert gen.refine_at(2, 2) == gen.refine_at(0, 10) == cfg["generate"]["refine"] == 4
+    # strands lying on the sphere 0.9 r apart, from roots around the crown: their chords dip into it
+    u = np.random.default_rng(2).normal(size=(30, 3))
+    u[:, 1] = np.abs(u[:, 1]) + 2.0
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    down = np.cross(np.cross(u, [0.0, -1.0, 0.0]), u)
+    down /= np.linalg.norm(down, axis=1, keepdims=True)
+    a = 0.9 * np.arange(10)[None, :, None] / 1.005
+    s = C + R * 1.005 * (np.cos(a) * u[:, None] + np.sin(a) * down[:, None])
+    for k, pieces in enumerate((4, 2, 1)):
+        got, _ = gen.repair(s, k)
+        want, _ = push_outside(s, Scalp(C, R), cfg["generate"]["margin"], cfg["generate"]["smooth"], pieces)
+        np.testing.assert_array_equal(got, want)
+    assert not np.array_equal(gen.repair(s, 0)[0], gen.repair(s, 2)[0])
+
+
 def test_the_cap_ends_at_the_hairline_not_under_hair_lying_past_it():
     """A fringe: roots on the crown (polar angle < 40 degrees), strands lying on the skin down to 80
     degrees in front. The cap is opaque under the roots and ends within a few grid steps of the outermost

@@ -100,7 +100,7 @@ def test_segment_repair_leaves_no_segment_through_the_head():
     strands = a[:, None] + t * (b - a)[:, None]
     sub, _ = _segment_samples(strands)
     assert scalp.inside(sub.reshape(-1, 3)).any()  # the test has something to repair
-    fixed, report = push_outside(strands, scalp, margin=0.02, smooth=0)
+    fixed, report = push_outside(strands, scalp, margin=0.02, smooth=0, refine=1)
     sub, _ = _segment_samples(fixed)
     assert not scalp.inside(sub.reshape(-1, 3)).any()
     assert report["segments_inside_after"] == 0.0 and report["inside_after"] == 0.0
@@ -123,7 +123,7 @@ def test_a_strand_the_lifts_cannot_clear_ends_before_the_head(monkeypatch):
     pts = [root, root + 0.3 * R * side + 0.05 * R * up, C + R * (1.02 * np.array([0.8, 0.62, 0.0])),
            C + R * 1.02 * np.array([-0.8, 0.62, 0.0]), C + R * 1.02 * np.array([-0.95, 0.35, 0.0])]
     strand = np.array(pts)[None]
-    fixed, report = push_outside(strand, scalp, margin=0.02, smooth=0)
+    fixed, report = push_outside(strand, scalp, margin=0.02, smooth=0, refine=1)
     sub, _ = _segment_samples(fixed)
     assert not scalp.inside(sub.reshape(-1, 3)).any() and report["segments_inside_after"] == 0.0
     assert report["strands_shortened"] == 1.0
@@ -131,8 +131,52 @@ def test_a_strand_the_lifts_cannot_clear_ends_before_the_head(monkeypatch):
     np.testing.assert_allclose(fixed[0, 0], root)
     # with the passes back, the same strand is bent around the head, not shortened
     monkeypatch.setattr(repair, "SEGMENT_PASSES", 60)
-    bent, report = push_outside(strand, scalp, margin=0.02, smooth=0)
+    bent, report = push_outside(strand, scalp, margin=0.02, smooth=0, refine=1)
     assert report["strands_shortened"] == 0.0 and report["segments_inside_after"] == 0.0
+
+
+def test_the_repair_on_a_finer_curve_wraps_long_strands_round_the_head():
+    """Long hair sampled 1 r apart over a curved scalp: each chord from point to point dips under it. On
+    the strands' own segments (refine 1) the lifts clear every chord by standing the strand off the head;
+    on the finer curve (the default) its pieces rise to the surface and the strand's points stay on it,
+    with chords no deeper than a chord of that length on the scalp, and every point outside."""
+    import artcg.geometry.scalp_repair as repair
+
+    scalp = Scalp(C, R)
+    rng = np.random.default_rng(3)
+    n = 40
+    u = rng.normal(size=(n, 3))
+    u[:, 1] = np.abs(u[:, 1]) + 2.0                                   # roots around the crown
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    down = np.cross(np.cross(u, [0.0, -1.0, 0.0]), u)                 # along the scalp, toward the neck
+    down /= np.linalg.norm(down, axis=1, keepdims=True)
+    # each strand: along a great circle at 1.005 r, 0.9 r of arc per segment, from its root on the surface
+    angle = 0.9 * np.arange(5) / 1.005
+    pts = C + R * 1.005 * (np.cos(angle)[None, :, None] * u[:, None] + np.sin(angle)[None, :, None] * down[:, None])
+    pts[:, 0] = C + R * u
+    sub, _ = _segment_samples(pts)
+    assert scalp.inside(sub.reshape(-1, 3)).mean() > 0.5             # the chords dip
+    coarse, report1 = push_outside(pts, scalp, margin=0.02, smooth=3, refine=1)
+    fine, report4 = push_outside(pts, scalp, margin=0.02, smooth=3)
+    assert repair.REFINE == 4 and report1["segments_inside_after"] == report4["segments_inside_after"] == 0.0
+    h1 = np.linalg.norm(coarse - C, axis=-1) / R - 1
+    h4 = np.linalg.norm(fine - C, axis=-1) / R - 1
+    assert h1[:, 1:].max() > 0.08                                    # the chords cleared: standing off
+    assert (h4 >= -1e-9).all() and h4[:, 1:].max() < 0.03            # on the head, at about the margin
+    np.testing.assert_array_equal(fine[:, 0], pts[:, 0])
+    # its chords: no deeper than a chord of their length between two points on the sphere
+    sub, t = _segment_samples(fine)
+    depth = 1 - np.linalg.norm(sub - C, axis=-1) / R                               # (n, P-1, k)
+    length = np.linalg.norm(np.diff(fine, axis=1), axis=-1) / R                    # (n, P-1)
+    natural = 1 - np.sqrt(1 - t * (1 - t) * length[..., None] ** 2)
+    assert depth.max() > 0.05 and (depth <= natural + 1e-9).all()
+    # continuous: a strand moved by 1e-6 r moves its repair by about as much; one left outside is not moved
+    nudged, _ = push_outside(pts + 1e-6 * R, scalp, margin=0.02, smooth=3)
+    assert np.abs(nudged - fine).max() < 1e-4 * R
+    out = C + np.linspace(1.1, 2.0, 5)[None, :, None] * u[:, None]
+    np.testing.assert_array_equal(push_outside(out, scalp)[0], out)
+    with pytest.raises(ValueError, match="refine"):
+        push_outside(pts, scalp, refine=0)
 
 
 def test_window_maps_latent_and_pixels_both_ways():

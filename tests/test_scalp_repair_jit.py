@@ -108,13 +108,19 @@ def test_the_kernel_repairs_as_numpy_does(monkeypatch, P):
     moved = np.abs(Y - planes(x)).max((0, 1)) > 0
     assert moved.sum() > 100  # most strands were repaired ...
     assert (~moved).sum() > 0  # ... not all
-    # push_outside: the same strands and the same report, and nothing inside
-    (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=3)
+    # push_outside on the strands' own segments: the same strands and the same report, and nothing inside
+    (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=3, refine=1)
     assert np.abs(fixedj - fixed).max() <= TOL
     assert reportj == report and report["inside_before"] > 0
     assert_outside(fixedj, reportj)
     np.testing.assert_array_equal(fixedj[:, 0], x[:, 0])  # roots on the surface stay
     np.testing.assert_array_equal(fixedj[~moved], x[~moved])
+    # and on the finer curve (the default): the same on both paths, every point outside
+    (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=3)
+    assert np.abs(fixedj - fixed).max() <= TOL and reportj == report
+    assert np.linalg.norm(fixedj - CENTER, axis=-1).min() >= RADIUS * (1 - 1e-9)
+    assert report["inside_after"] == 0.0 and report["segments_inside_after"] == 0.0
+    np.testing.assert_array_equal(fixedj[:, 0], x[:, 0])
 
 
 @pytest.mark.parametrize("passes", [0, 1, repair.NEAREST_PASSES + 1])
@@ -139,7 +145,7 @@ def test_the_last_resort_shortens_the_same_strands(monkeypatch, passes):
         # a shortened strand ends at one point: the start of its first cut segment
         ends = Yj[:, -1, shortenedj]
         assert (np.abs(Yj[:, -2, shortenedj] - ends) == 0).all()
-        (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=3)
+        (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=3, refine=1)
         assert np.abs(fixedj - fixed).max() <= TOL and reportj == report
         assert report["strands_shortened"] > 0
         assert_outside(fixedj, reportj)
@@ -149,10 +155,10 @@ def test_the_last_resort_shortens_the_same_strands(monkeypatch, passes):
 def test_a_batch_is_repaired_as_its_strands(monkeypatch):
     rng = np.random.default_rng(7)
     x = dipping_strands(rng, 10, count=240).reshape(2, 120, 10, 3)
-    (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=2)
+    (fixed, report), (fixedj, reportj) = both_push(monkeypatch, x, margin=MARGIN, smooth=2, refine=1)
     assert fixedj.shape == x.shape and np.abs(fixedj - fixed).max() <= TOL and reportj == report
     assert_outside(fixedj, reportj)
-    one, _ = push_outside(x[1], Scalp(CENTER, RADIUS), margin=MARGIN, smooth=2)
+    one, _ = push_outside(x[1], Scalp(CENTER, RADIUS), margin=MARGIN, smooth=2, refine=1)
     np.testing.assert_array_equal(fixedj[1], one)  # strand by strand: the batch changes nothing
     # float32 input, as a decoder gives: the same float64 repair
     (f32, r32), (f32j, r32j) = both_push(monkeypatch, x.astype(np.float32), margin=MARGIN, smooth=2)

@@ -16,6 +16,7 @@ import numpy as np
 from . import jit
 
 
+REFINE = 4            # the repair works on each strand split into REFINE times as many segments (below)
 SEGMENT_SAMPLES = 8   # points tested inside each segment (t = 1/9 .. 8/9)
 SEGMENT_PASSES = 60   # lifts of segments that still cut through the head (most need 1-3)
 RISE = 10.0           # a point at depth h inside rises to min(margin, RISE * h) above the surface
@@ -23,8 +24,24 @@ SOFT_POWER = 4        # soft maximum of lifts: weights |lift|^(2 * SOFT_POWER) (
 NEAREST_PASSES = 6    # ... the first of them along the nearest normal, the rest radially
 
 
-def push_outside(strands, scalp, margin=0.02, smooth=3):
-    """Scalp repair after prediction: no strand point below the margin, and no strand segment inside the head.
+def push_outside(strands, scalp, margin=0.02, smooth=3, refine=REFINE):
+    """Scalp repair after prediction: no strand point below the margin, and no strand inside the head.
+
+    The repair works on a finer curve: each strand's segments split in ``refine`` equal pieces. A
+    strand of 10 points samples long hair about 1 r apart, and the straight chord between two such
+    samples on a curved head (a crown root and a point 48 degrees further down) passes up to 0.1 r
+    under the scalp: for that chord to clear the head, its far end would have to stand some 0.5 r off
+    it. On the finer curve the pieces in the head rise to the surface and the curve wraps the head,
+    as the hair it samples does. The strand returned keeps its P points: they are put back on the
+    repaired curve at the arc-length fractions they had on the strand (:func:`at_fractions`), so a
+    strand the repair left alone comes back exactly, and its chords pass under the scalp no deeper
+    than a chord of a curve lying on the head does (under the base cap, where cards are tucked too).
+    ``refine`` = 1 repairs the strand's own segments (every chord clear of the head). (The decoded strands
+    of a MakeHuman long hairstyle: with ``refine`` 1, 30 % of them moved over 0.2 r, 0.145 r on average,
+    standing off the side of the head, and the drawn silhouette IoU of their cards fell from 0.873
+    unrepaired to 0.809; with 4, 2.9 % moved over 0.2 r, 0.045 r on average, IoU 0.863.)
+
+    On that curve:
 
     Every point inside the head moves out along the surface normal to
     ``margin`` (scalp radii) above it (less when it is barely inside: RISE
@@ -52,22 +69,101 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
     ----------
     strands : (S, P, 3) or (B, S, P, 3) array, mesh units
     scalp : Scalp (with a head mesh: tested against the head surface)
+    margin : float, scalp radii; smooth : int, smoothing passes
+    refine : int >= 1, pieces each segment is split in for the repair
 
     Returns
     -------
     (repaired strands, same shape; report dict with ``inside_before`` and
     ``inside_after`` (fractions of all points inside the head),
     ``segments_inside_after`` (fraction of all segments with a sample inside)
-    and ``strands_shortened`` (fraction of strands ended early, the last resort))
+    and ``strands_shortened`` (fraction of strands ended early, the last resort), all of them counted
+    on the finer curve)
     """
+    refine = int(refine)
+    if refine < 1:
+        raise ValueError(f"refine must be an integer >= 1 (pieces per segment), got {refine}")
     x = np.array(strands, np.float64)
     shape = x.shape
     x = np.ascontiguousarray(x.reshape(-1, shape[-2], 3))
+    if refine == 1 or shape[-2] < 2:
+        y, report = _push_outside(x, scalp, margin, smooth)
+        return y.reshape(shape), report
+    compiled = jit.compiled("scalp_repair_jit") if getattr(scalp, "head", None) is None and x.size else None
+    if compiled is not None:  # the sphere, compiled: the same steps (its kernels' docstrings name them)
+        counts = compiled.push_sphere_refined(x, scalp.center, scalp.radius, margin * scalp.radius, smooth, refine)
+        return x.reshape(shape), _report((len(x), refine * (shape[-2] - 1) + 1), *counts)
+    fine = subdivide(x, refine)
+    y, report = _push_outside(fine.copy(), scalp, margin, smooth)
+    # the others come back exactly as they were (and a strand with a NaN or infinite point, a broken decode,
+    # as it came: it has no arc length to put its points back by)
+    moved = np.flatnonzero((y != fine).any(axis=(1, 2)) & np.isfinite(x).all(axis=(1, 2)))
+    if len(moved):
+        placed = at_fractions(y[moved], arc_fractions(x[moved]))
+        # a point put between two samples of a piece can sit a hair under the surface: raised as any point is
+        x[moved] = _raise(placed.transpose(2, 1, 0), scalp, margin * scalp.radius).transpose(2, 1, 0)
+    return x.reshape(shape), report
+
+
+def subdivide(strands, pieces):
+    """(N, pieces (P - 1) + 1, 3): strands (N, P, 3) with every segment split in ``pieces`` equal parts
+    (the strand's own points kept, every ``pieces``-th)."""
+    x = np.asarray(strands, np.float64)
+    n, p = x.shape[:2]
+    t = np.arange(pieces) / pieces
+    a = x[:, :-1, None]
+    out = np.empty((n, pieces * (p - 1) + 1, 3))
+    out[:, :-1] = (a + t[None, None, :, None] * (x[:, 1:, None] - a)).reshape(n, -1, 3)
+    out[:, -1] = x[:, -1]
+    return out
+
+
+def arc_fractions(strands):
+    """(N, P) arc length from the root over the total (0 at the root, 1 at the tip; a strand with no
+    length: evenly spaced) of strands (N, P, 3)."""
+    x = np.asarray(strands, np.float64)
+    cum = np.zeros(x.shape[:2])
+    np.cumsum(_lengths(x), axis=1, out=cum[:, 1:])
+    total = cum[:, -1:]
+    even = np.linspace(0.0, 1.0, x.shape[1])[None]
+    return np.where(total > 0, cum / np.where(total > 0, total, 1.0), even)
+
+
+def at_fractions(curves, fractions):
+    """(N, k, 3) points of polylines ``curves`` (N, K, 3) at arc-length fractions (N, k) of each (0: its
+    first point, 1: its last)."""
+    c = np.asarray(curves, np.float64)
+    n, K = c.shape[:2]
+    cum = np.zeros((n, K))
+    np.cumsum(_lengths(c), axis=1, out=cum[:, 1:])
+    s = np.asarray(fractions, np.float64) * cum[:, -1:]                                     # (N, k) arc wanted
+    # the segment each lands in: the last point at or before it (a curve with no length: its first), by one
+    # search over the rows laid end to end (each row's arcs lifted above the row before's)
+    lift = np.arange(n)[:, None] * (cum[:, -1:].max() + 1.0)
+    j = np.searchsorted((cum + lift).ravel(), (s + lift).ravel(), side="right").reshape(s.shape) - 1
+    rows = np.arange(n)[:, None]
+    j = np.clip(j - rows * K, 0, K - 2)
+    lo, hi = cum[rows, j], cum[rows, j + 1]
+    t = np.clip(np.where(hi > lo, (s - lo) / np.where(hi > lo, hi - lo, 1.0), 0.0), 0.0, 1.0)
+    a = c[rows, j]
+    return a + t[..., None] * (c[rows, j + 1] - a)
+
+
+def _lengths(x):
+    """(N, P - 1) segment lengths of polylines x (N, P, 3) (an einsum: np.linalg.norm over a last axis of 3
+    costs several times as much)."""
+    d = np.diff(x, axis=1)
+    return np.sqrt(np.einsum("npc,npc->np", d, d))
+
+
+def _push_outside(x, scalp, margin, smooth):
+    """The repair of strands x (N, P, 3) (C-contiguous float64, repaired in place where compiled):
+    (repaired (N, P, 3), report)."""
     m = margin * scalp.radius
     compiled = jit.compiled("scalp_repair_jit") if getattr(scalp, "head", None) is None and x.size else None
     if compiled is not None:  # the sphere, compiled: the same steps, in place, and the report's counts
         inside, after, cut, shortened = compiled.push_sphere(x, scalp.center, scalp.radius, m, smooth)
-        return x.reshape(shape), _report(x.shape, inside, after, cut, shortened)
+        return x, _report(x.shape, inside, after, cut, shortened)
     # the repair works on coordinate planes (3, points, strands): every step is then a contiguous run over
     # the strands, also where it slices along them, instead of a strided view with a last axis of 3
     X = np.array(x.transpose(2, 1, 0), order="C")
@@ -83,7 +179,7 @@ def push_outside(strands, scalp, margin=0.02, smooth=3):
         after = np.count_nonzero(_heights(Y, scalp) < -scalp.radius * 1e-9)
         cut, shortened = np.count_nonzero(cut), np.count_nonzero(shortened)
     # (count_nonzero: a bool array's mean converts it to floats first)
-    return x.reshape(shape), _report(x.shape, inside, after, cut, shortened)
+    return x, _report(x.shape, inside, after, cut, shortened)
 
 
 def _report(shape, inside, after, cut, shortened):

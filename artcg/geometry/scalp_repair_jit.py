@@ -454,6 +454,108 @@ def push_sphere(x, center, radius, m, smooth):
     return tuple(int(v) for v in counts)
 
 
+def push_sphere_refined(x, center, radius, m, smooth, pieces):
+    """:func:`artcg.geometry.scalp_repair.push_outside` with ``refine`` = ``pieces`` > 1 against the sphere,
+    compiled, on strands x (N, P >= 2, 3) float64 C-contiguous, repaired in place: the strands that surely
+    keep clear of the sphere are left as they are (their finer curve is clear too: its pieces lie on their
+    segments); the others are split (:func:`subdivide`), repaired (:func:`push_sphere`) and put back on
+    their repaired curve (:func:`put_back`). Returns push_sphere's four counts on the finer curves (the
+    clear strands' are 0)."""
+    c = np.asarray(center, np.float64).reshape(3)
+    todo = _not_clear(x, float(c[0]), float(c[1]), float(c[2]), float(radius))
+    if not len(todo):
+        return 0, 0, 0, 0
+    part = np.ascontiguousarray(x[todo])
+    fine = subdivide(part, int(pieces))
+    before = fine.copy()
+    counts = push_sphere(fine, c, radius, m, smooth)
+    put_back(part, before, fine, c, float(radius), float(m), _constants()[0])
+    x[todo] = part
+    return counts
+
+
+@_jit
+def _not_clear(x, cx, cy, cz, r):
+    """(n,) int64: the strands of x (N, P >= 2, 3) that :func:`_clear` cannot clear."""
+    out = np.empty(x.shape[0], np.int64)
+    n = 0
+    for i in range(x.shape[0]):
+        if not _clear(x, i, cx, cy, cz, r):
+            out[n] = i
+            n += 1
+    return out[:n]
+
+
+@_jit
+def subdivide(x, pieces):
+    """(N, pieces (P - 1) + 1, 3): strands x (N, P, 3) with every segment split in ``pieces`` equal parts
+    (:func:`artcg.geometry.scalp_repair.subdivide`)."""
+    N, P = x.shape[0], x.shape[1]
+    K = pieces * (P - 1) + 1
+    out = np.empty((N, K, 3))
+    for n in range(N):
+        for k in range(P - 1):
+            for j in range(pieces):
+                t = j / pieces
+                for c in range(3):
+                    out[n, k * pieces + j, c] = x[n, k, c] + t * (x[n, k + 1, c] - x[n, k, c])
+        for c in range(3):
+            out[n, K - 1, c] = x[n, P - 1, c]
+    return out
+
+
+@_jit
+def put_back(x, before, after, center, radius, m, rise):
+    """The strands x (N, P, 3) whose finer curve the repair moved (``before`` and ``after`` (N, K, 3)) put
+    back on it, in place: each point at the arc-length fraction it had on its strand
+    (:func:`artcg.geometry.scalp_repair.at_fractions` of :func:`~artcg.geometry.scalp_repair.arc_fractions`),
+    then raised as any point is (:func:`_raise`); a strand with a NaN or infinite point is left as it came.
+    Returns how many strands were put back."""
+    N, P, K = x.shape[0], x.shape[1], after.shape[1]
+    own = np.empty(P)
+    cum = np.empty(K)
+    cx, cy, cz = center[0], center[1], center[2]
+    step = 1.0 / (P - 1)
+    count = 0
+    for n in range(N):
+        moved = False
+        for j in range(K):
+            for c in range(3):
+                if after[n, j, c] != before[n, j, c]:
+                    moved = True
+        for k in range(P):  # (a strand with a NaN or infinite point comes back as it came)
+            for c in range(3):
+                if not math.isfinite(x[n, k, c]):
+                    moved = False
+        if not moved:
+            continue
+        count += 1
+        own[0] = 0.0
+        for k in range(1, P):
+            d0, d1, d2 = x[n, k, 0] - x[n, k - 1, 0], x[n, k, 1] - x[n, k - 1, 1], x[n, k, 2] - x[n, k - 1, 2]
+            own[k] = own[k - 1] + math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        cum[0] = 0.0
+        for j in range(1, K):
+            d0 = after[n, j, 0] - after[n, j - 1, 0]
+            d1 = after[n, j, 1] - after[n, j - 1, 1]
+            d2 = after[n, j, 2] - after[n, j - 1, 2]
+            cum[j] = cum[j - 1] + math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        total = own[P - 1]
+        for k in range(P):
+            want = (own[k] / total if total > 0 else k * step) * cum[K - 1]
+            j = 0
+            while j + 1 < K and cum[j + 1] <= want:
+                j += 1
+            j = min(j, K - 2)
+            lo, hi = cum[j], cum[j + 1]
+            t = (want - lo) / (hi - lo) if hi > lo else 0.0
+            t = min(max(t, 0.0), 1.0)
+            for c in range(3):
+                x[n, k, c] = after[n, j, c] + t * (after[n, j + 1, c] - after[n, j, c])
+        _raise(x[n], cx, cy, cz, radius, m, rise)
+    return count
+
+
 def _constants():
     """scalp_repair's RISE, NEAREST_PASSES, SEGMENT_PASSES and SAMPLE_AT (k,) as the kernels take them: read
     from that module on every call, as its numpy path reads them (a test may set SEGMENT_PASSES)."""

@@ -102,11 +102,21 @@ class Generator:
                              "coordinates")
         return tuple(np.asarray(a, np.float64) for a in self.decoder.decode(z, plausibility))
 
-    def repair(self, strands):
+    def repair(self, strands, lod=0):
         """Scalp repair of strands (S, P, 3) or (B, S, P, 3) with the config's ``generate`` margin and
-        smoothing: (repaired, report)."""
+        smoothing, on the finer curve of :meth:`refine_at` ``lod``: (repaired, report)."""
         g = self.config["generate"]
-        return push_outside(strands, self.scalp, g["margin"], g["smooth"])
+        return push_outside(strands, self.scalp, g["margin"], g["smooth"], self.refine_at(lod, np.shape(strands)[-2]))
+
+    def refine_at(self, lod, points):
+        """The scalp repair's pieces per strand segment (``generate.refine``) for cards at level ``lod`` of
+        strands of ``points`` points: as fine against the level's quads as level 0's against the strand's
+        segments, so a coarse level (``cards.lods[k].segments`` quads along a card, fewer than the strand's
+        segments) repairs on a coarser curve (1 at least), which its cards could not follow anyway."""
+        g, quads = self.config["generate"], int(self.config["cards"]["lods"][lod]["segments"])
+        if not quads or points < 2:
+            return int(g["refine"])
+        return max(1, min(int(g["refine"]), round(g["refine"] * quads / (points - 1))))
 
     @property
     def cap(self):
@@ -159,8 +169,9 @@ class Generator:
             parts.append(cap_cards(grid, alpha, ISLANDS["cap"]))
         return concatenate(parts) if parts else no_cards(s.shape[1])
 
-    def strands(self, latent, min_likelihood=None):
-        """One latent point (q,) -> :class:`Hair` with repaired strands and no cards.
+    def strands(self, latent, min_likelihood=None, lod=0):
+        """One latent point (q,) -> :class:`Hair` with repaired strands (for cards at level ``lod``:
+        :meth:`refine_at`) and no cards.
 
         ``min_likelihood`` (default: the config's ``generate.min_likelihood``): a latent whose
         normalised likelihood is below it raises :class:`LikelihoodError`.
@@ -178,14 +189,14 @@ class Generator:
             raise LikelihoodError(f"latent {z.tolist()} has plausibility {plausibility[0]:.3f} < "
                                   f"{g['min_plausibility']:g}: the decoder had to hold strands here to what "
                                   "the training styles do; pick a point away from the shaded regions")
-        repaired, report = self.repair(strands[0])
+        repaired, report = self.repair(strands[0], lod)
         t2 = time.perf_counter()
         return Hair(z, repaired, float(likelihood[0]), float(variance[0]), report, None,
                     {"decode": t1 - t0, "repair": t2 - t1, "cards": 0.0}, float(plausibility[0]))
 
     def cards(self, latent, min_likelihood=None, lod=0):
         """One latent point (q,) -> :class:`Hair` with repaired strands and their cards at level ``lod``."""
-        hair = self.strands(latent, min_likelihood)
+        hair = self.strands(latent, min_likelihood, lod)
         t = time.perf_counter()
         hair.cards = self.card_mesh(hair.strands, lod)
         hair.lod = lod

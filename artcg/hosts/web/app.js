@@ -4,7 +4,7 @@ import * as ort from "/vendor/ort.wasm.min.mjs";
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFExporter } from "three/addons/exporters/GLTFExporter.js";
-import { capGrid, cardMesh, pushOutside } from "/hair.js";
+import { REFINE, capGrid, cardMesh, pushOutside } from "/hair.js";
 
 ort.env.wasm.wasmPaths = "/vendor/";
 ort.env.wasm.numThreads = 1; // no cross-origin isolation needed
@@ -92,6 +92,10 @@ resize();
 // the level of detail (?lod=K, default 0) and its card layers' plans (children's places, islands) from the server
 const lod = Math.min(Math.max(Number(new URLSearchParams(location.search).get("lod")) || 0, 0), meta.card_plans.length - 1);
 state.lod = lod;
+// Generator.refine_at: the repair's pieces per segment, as fine against this level's quads as level 0's
+const halfEven = (x) => { const f = Math.floor(x), d = x - f; return d > 0.5 ? f + 1 : d < 0.5 ? f : f % 2 ? f + 1 : f; };
+const baseRefine = gen.refine ?? REFINE, quads = cardsCfg.lods[lod].segments;
+const refine = !quads || P < 2 ? baseRefine : Math.max(1, Math.min(baseRefine, halfEven(baseRefine * quads / (P - 1))));
 // the base cap's fixed grid at that level (artcg.geometry.cap), built once
 const cap = capGrid(C, R, cardsCfg.cap_offset, cardsCfg.lods[lod].cap);
 function draw(repaired) {
@@ -125,7 +129,7 @@ async function update(u, v) {
   const latent = pixelToLatent(u, v);
   const d = await decode(latent);
   const t1 = performance.now();
-  const repaired = pushOutside(d.strands, S, P, C, R, gen.margin, gen.smooth).strands;
+  const repaired = pushOutside(d.strands, S, P, C, R, gen.margin, gen.smooth, refine).strands;
   draw(repaired);
   const t2 = performance.now();
   Object.assign(state, { latent, strands: d.strands, repaired, likelihood: d.likelihood, variance: d.variance });

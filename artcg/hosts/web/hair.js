@@ -90,7 +90,57 @@ function clearOfSphere(x, o0, P, C, R) {
   return true;
 }
 
-export function pushOutside(src, S, P, C, R, margin, smooth) {
+export const REFINE = 4;  // scalp_repair.REFINE: each segment split in this many pieces for the repair
+
+export function pushOutside(src, S, P, C, R, margin, smooth, refine = REFINE) {
+  // push_outside: the repair on every strand's segments split in `refine` pieces, then each strand's P
+  // points put back on its repaired curve at the arc-length fractions they had (those left alone: as they were)
+  if (refine === 1 || P < 2) return repairStrands(src, S, P, C, R, margin, smooth);
+  const F = 3 * (refine * (P - 1) + 1), fine = new Float64Array(S * F);
+  for (let s = 0; s < S; s++) {
+    const o = s * P * 3, f = s * F;
+    for (let k = 0; k < P - 1; k++) {
+      for (let j = 0; j < refine; j++) {
+        const t = j / refine, q = f + 3 * (k * refine + j);
+        for (let c = 0; c < 3; c++) fine[q + c] = src[o + 3 * k + c] + t * (src[o + 3 * k + 3 + c] - src[o + 3 * k + c]);
+      }
+    }
+    for (let c = 0; c < 3; c++) fine[f + F - 3 + c] = src[o + 3 * (P - 1) + c];
+  }
+  const { strands: y, report } = repairStrands(fine, S, F / 3, C, R, margin, smooth);
+  const out = Float64Array.from(src), K = F / 3, cum = new Float64Array(K), own = new Float64Array(P);
+  for (let s = 0; s < S; s++) {
+    const o = s * P * 3, f = s * F;
+    let moved = false;
+    for (let j = 0; j < F && !moved; j++) moved = y[f + j] !== fine[f + j];
+    for (let j = 0; j < 3 * P && moved; j++) moved = Number.isFinite(src[o + j]);  // (a broken decode: as it came)
+    if (!moved) continue;
+    own[0] = 0;  // arc_fractions of the strand
+    for (let k = 1; k < P; k++) {
+      const q = o + 3 * k;
+      own[k] = own[k - 1] + Math.hypot(src[q] - src[q - 3], src[q + 1] - src[q - 2], src[q + 2] - src[q - 1]);
+    }
+    cum[0] = 0;  // at_fractions on the repaired curve
+    for (let j = 1; j < K; j++) {
+      const q = f + 3 * j;
+      cum[j] = cum[j - 1] + Math.hypot(y[q] - y[q - 3], y[q + 1] - y[q - 2], y[q + 2] - y[q - 1]);
+    }
+    const total = own[P - 1];
+    for (let k = 0; k < P; k++) {
+      const want = (total > 0 ? own[k] / total : k / (P - 1)) * cum[K - 1];
+      let j = 0;
+      while (j + 1 < K && cum[j + 1] <= want) j++;
+      j = Math.min(j, K - 2);
+      const lo = cum[j], hi = cum[j + 1];
+      const t = Math.min(Math.max(hi > lo ? (want - lo) / (hi - lo) : 0, 0), 1), q = f + 3 * j;
+      for (let c = 0; c < 3; c++) out[o + 3 * k + c] = y[q + c] + t * (y[q + 3 + c] - y[q + c]);
+      raiseAt(out, o + 3 * k, C, R, margin * R);  // (a hair under the surface between two samples of a piece)
+    }
+  }
+  return { strands: out, report };
+}
+
+function repairStrands(src, S, P, C, R, margin, smooth) {  // the repair of push_outside on the strands as given
   const m = margin * R, out = Float64Array.from(src);
   let inside = 0, insideAfter = 0, cutCount = 0, shortened = 0;
   const y = new Float64Array(3 * P), z = new Float64Array(3 * P);
