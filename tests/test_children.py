@@ -4,7 +4,7 @@ guides, clump, bald roots."""
 import numpy as np
 import pytest
 
-from artcg.geometry.children import arc_parameter, child_strands, has_hair, scalp_triangles
+from artcg.geometry.children import PARTING, arc_parameter, child_strands, has_hair, scalp_triangles
 from artcg.geometry.scalp import root_directions
 
 C, R = np.array([0.0, 1.6, 0.1]), 0.1
@@ -42,9 +42,15 @@ def test_children_are_blends_of_their_neighbouring_guides():
     ch = child_strands(g, C, R, 400, seed=0)
     w = ch.weights
     assert (w >= 0).all() and np.allclose(w.sum(1), 1)
-    # shape relative to the root = the weighted guides' shapes relative to theirs
+    # shape relative to the root = the weighted guides' shapes relative to theirs, where the three guides'
+    # shapes agree (closer than PARTING[0] scalp radii: no parting between them)
     shape = g - g[:, :1]
-    assert np.allclose(ch.strands - ch.strands[:, :1], np.einsum("nk,nkpc->npc", w, shape[ch.neighbours]))
+    own = shape[ch.guide]
+    apart = np.linalg.norm(shape[ch.neighbours] - own[:, None], axis=-1).max(-1).max(-1)
+    agree = apart <= PARTING[0] * R
+    assert agree.sum() >= 20 and not agree.all()  # (and some have a parting between their guides)
+    blend = np.einsum("nk,nkpc->npc", w, shape[ch.neighbours])
+    assert np.allclose((ch.strands - ch.strands[:, :1])[agree], blend[agree])
     # the root lies inside its triangle's cone from the centre: barycentric in the triangle of unit directions
     rel = g[ch.neighbours, 0] - C
     x = np.linalg.solve(np.transpose(rel, (0, 2, 1)), (ch.strands[:, 0] - C)[..., None])[..., 0]
@@ -122,3 +128,39 @@ def test_bad_guides_are_refused():
 def test_arc_parameter():
     s = np.array([[[0, 0, 0], [1, 0, 0], [3, 0, 0]], [[1, 1, 1]] * 3], float)
     assert np.allclose(arc_parameter(s), [[0, 1 / 3, 1], [0, 0.5, 1]])
+
+
+def test_children_do_not_blend_across_a_parting():
+    """Guides combed to +x on one side of the head and to -x on the other: a child between the two sides
+    follows its own guide's side (a plain blend hangs straight down the middle, off every guide), and the
+    shapes change smoothly as the two sides turn apart."""
+    d = root_directions((10.0, 100.0), 10, (-180.0, 180.0), 24)
+    s = np.linspace(0.0, 1.0, 10)[None, :, None]
+
+    def combed(spread):
+        side = np.where(d[:, :1] >= 0, 1.0, -1.0)                      # the parting: the plane x = 0
+        way = np.concatenate([side * np.sin(spread), -np.cos(spread) * np.ones_like(side), 0 * side], 1)
+        return C + R * (d[:, None] * (1 + 0.05 * s) + 1.5 * s * way[:, None])
+
+    g = combed(1.2)                                                    # the sides 137 degrees apart
+    ch = child_strands(g, C, R, 2000, seed=4)
+    sides = np.where(d[ch.neighbours, 0] >= 0, 1.0, -1.0)              # (N, 3) the side of each guide
+    across = (sides != sides[:, :1]).any(1)
+    assert across.sum() > 50
+    own = np.where(d[ch.guide, 0] >= 0, 1.0, -1.0)
+    tip = (ch.strands[:, -1] - ch.strands[:, 0]) / R
+    # on the parting, each child's tip goes its own guide's way, as far as its guide's does
+    assert (own[across] * tip[across, 0] > 0.9 * 1.5 * np.sin(1.2)).all()
+    # a plain blend (no partings) would hang some of them down the middle
+    w, shape = ch.weights, g - g[:, :1]
+    plain = np.einsum("nk,nkpc->npc", w, shape[ch.neighbours])[:, -1] / R
+    assert (np.abs(plain[across, 0]) < 0.5).mean() > 0.3
+    # continuous: the sides turning apart a little moves the children a little
+    a = child_strands(combed(0.30), C, R, 2000, seed=4).strands
+    b = child_strands(combed(0.30 + 1e-6), C, R, 2000, seed=4).strands
+    assert np.abs(a - b).max() < 1e-4 * R
+    # ... and sides close enough blend as before
+    g = combed(0.1)
+    ch = child_strands(g, C, R, 500, seed=4)
+    np.testing.assert_allclose(ch.strands - ch.strands[:, :1],
+                               np.einsum("nk,nkpc->npc", ch.weights, (g - g[:, :1])[ch.neighbours]), atol=1e-12)

@@ -18,7 +18,7 @@ pytest.importorskip("numba", reason="numba is not installed (pip install -e '.[f
 from artcg.geometry import jit  # noqa: E402
 from artcg.geometry.cap import cap_alpha, cap_cards, cap_grid  # noqa: E402
 from artcg.geometry.cards import hair_cards, resample_arclength  # noqa: E402
-from artcg.geometry.children import blend_children, has_hair, scalp_triangles  # noqa: E402
+from artcg.geometry.children import PARTING, blend_children, has_hair, scalp_triangles  # noqa: E402
 from artcg.geometry.material import ISLANDS  # noqa: E402
 from artcg.geometry.scalp import Scalp  # noqa: E402
 
@@ -125,9 +125,14 @@ def test_compiled_children_resampling_and_hair_test_are_the_numpy_ones(monkeypat
     tri = scalp_triangles(g[:, 0], CENTER)
     nb = tri[rng.integers(len(tri), size=300)]
     w = rng.dirichlet(np.ones(3), 300)
+    # the partings are reached: guides that lend fully, partly (fading) and not at all
+    shape = g - g[:, :1]
+    apart = np.linalg.norm(shape[nb] - shape[nb[np.arange(300), w.argmax(1)]][:, None], axis=-1).max(-1) / RADIUS
+    assert all(((apart > lo) & (apart < hi)).sum() > 20 for lo, hi in
+               ((1e-9, PARTING[0]), (PARTING[0], PARTING[1]), (PARTING[1], np.inf)))
     for clump in (0.0, 0.6, rng.uniform(0, 1, 300)):
         for parameter in (True, False):
-            a, b = both(monkeypatch, lambda: blend_children(g, CENTER, nb, w, clump, parameter))
+            a, b = both(monkeypatch, lambda: blend_children(g, CENTER, RADIUS, nb, w, clump, parameter))
             assert np.array_equal(a[1], b[1])
             assert np.abs(a[0] - b[0]).max() <= 1e-9 * RADIUS
             assert (a[2] is None and b[2] is None) or np.abs(a[2] - b[2]).max() <= 1e-9

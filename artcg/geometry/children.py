@@ -15,9 +15,15 @@ How a child is made:
    pushed onto the sphere through the guide roots' mean distance from the centre.
 3. Its shape is the weighted blend of the three guides' shapes relative to their roots (point minus
    root, in mesh units), added to its root.
-4. ``clump`` in [0, 1] pulls each point toward the child's guide (the triangle corner of largest
-   weight) by ``clump * t``, t the root-to-tip parameter (0 at the root, 1 at the tip, by arc length of
-   the blended strand): with ``clump = 1`` every tip lands on its guide's tip and the root stays put.
+   Partings: a guide whose shape differs from the child's own guide's (the triangle corner of largest
+   weight) by more than ``PARTING`` scalp radii at some point lends it nothing (between the two bounds,
+   its weight fades smoothly to 0). Hair on the two sides of a parting, or of the edge of a ponytail's
+   bundle, goes two ways, and their blend goes neither: it hangs in the air between them (on the 8
+   MakeHuman styles, of the children whose guides' shapes differ by over 1 r, 45-85 % lie over 0.15 r
+   from the source hair; under 0.5 r, 0-1 %).
+4. ``clump`` in [0, 1] pulls each point toward the child's guide by ``clump * t``, t the root-to-tip
+   parameter (0 at the root, 1 at the tip, by arc length of the blended strand): with ``clump = 1`` every
+   tip lands on its guide's tip and the root stays put.
 
 Seeded by ``seed`` (numpy's default generator): the same guides, count and seed give the same children.
 """
@@ -31,6 +37,7 @@ import numpy as np
 from . import jit
 
 NEIGHBOURS = 10     # nearest roots a root may share a triangle with (a grid root's 8 around it, and some slack)
+PARTING = (0.5, 1.0)  # scalp radii: a guide this far from the child's own guide's shape starts / ends lending it none
 MIN_LENGTH = 0.08   # scalp radii: a shorter guide is "no hair" (config repair.min_length; cards use the same rule)
 
 
@@ -180,12 +187,13 @@ def child_strands(strands, center, radius, count, seed=0, clump=0.0, min_length=
     a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
     w = np.stack([1 - a - b, a, b], axis=1)                                                # (N, 3)
     nb = tri[pick]                                                                          # (N, 3)
-    child, guide, t = blend_children(g, c, nb, w, clump)
+    child, guide, t = blend_children(g, c, radius, nb, w, clump)
     return Children(child, guide, nb, w, t)
 
 
-def blend_children(strands, center, neighbours, weights, clump=0.0, parameter=True):
-    """Children of guides at given places: steps 2 (the root), 3 (the shape) and 4 (the clump) above.
+def blend_children(strands, center, radius, neighbours, weights, clump=0.0, parameter=True):
+    """Children of guides at given places: steps 2 (the root), 3 (the shape, with its partings) and 4 (the
+    clump) above.
 
     The one blend every product of children uses (:func:`child_strands` for grooms, and the hair cards'
     layers, :mod:`artcg.geometry.layers`, which place their children once per scalp).
@@ -194,6 +202,7 @@ def blend_children(strands, center, neighbours, weights, clump=0.0, parameter=Tr
     ----------
     strands : (S, P, 3) float64, the guides, mesh units, root first
     center : (3,) float, scalp centre, mesh units
+    radius : float, scalp radius, mesh units (the unit of :data:`PARTING`)
     neighbours : (N, 3) int, the three guides each child is blended from
     weights : (N, 3) float, their barycentric weights (non-negative, summing to 1)
     clump : float in [0, 1], or (N,) per child: the pull toward the guide of largest weight, ``clump * t``
@@ -212,7 +221,8 @@ def blend_children(strands, center, neighbours, weights, clump=0.0, parameter=Tr
         per_child = np.full(count, float(clump)) if np.ndim(clump) == 0 else np.ascontiguousarray(clump, np.float64)
         child, guide, t = fast.blend_children(np.ascontiguousarray(g, np.float64), np.asarray(c, np.float64),
                                               np.ascontiguousarray(nb), np.ascontiguousarray(w), per_child,
-                                              bool(parameter))
+                                              bool(parameter), PARTING[0] * float(radius),
+                                              PARTING[1] * float(radius))
         return child, guide, (t if parameter else None)
     roots = g[:, 0]
     # the root: the weighted point pushed out to the guide roots' weighted distance from the centre
@@ -220,9 +230,14 @@ def blend_children(strands, center, neighbours, weights, clump=0.0, parameter=Tr
     mix = np.einsum("nk,nkc->nc", w, rel)
     dist = np.einsum("nk,nk->n", w, np.linalg.norm(rel, axis=2))
     root = c + mix * (dist / np.maximum(np.linalg.norm(mix, axis=1), 1e-300))[:, None]
-    # the shape: the guides' offsets from their roots, blended
-    child = root[:, None] + np.einsum("nk,nkpc->npc", w, g[nb] - roots[nb][:, :, None])
-    guide = nb[np.arange(count), np.argmax(w, axis=1)]
+    # the shape: the guides' offsets from their roots, blended by the weights left after the partings
+    shapes = g[nb] - roots[nb][:, :, None]                                                  # (N, 3, P, 3)
+    own = np.argmax(w, axis=1)
+    guide = nb[np.arange(count), own]
+    apart = np.sqrt(((shapes - shapes[np.arange(count), own][:, None]) ** 2).sum(-1)).max(-1)  # (N, 3)
+    x = np.clip((apart - PARTING[0] * radius) / ((PARTING[1] - PARTING[0]) * radius), 0.0, 1.0)
+    lent = w * (1.0 - x * x * (3.0 - 2.0 * x))                          # (the own guide keeps its weight)
+    child = root[:, None] + np.einsum("nk,nkpc->npc", lent / lent.sum(1, keepdims=True), shapes)
     clump = np.asarray(clump, np.float64)
     clumped = bool((clump > 0).any())
     t = arc_parameter(child) if clumped or parameter else None

@@ -29,10 +29,11 @@ def _arc_parameter(x, t):
 
 
 @numba.njit(cache=True, nogil=True)
-def blend_children(g, c, nb, w, clump, parameter):
+def blend_children(g, c, nb, w, clump, parameter, part0, part1):
     """Children of guides g (S, P, 3) float64 blended at neighbours nb (N, 3) int64 with weights w (N, 3),
-    clumped by clump (N,) toward the guide of largest weight: (child (N, P, 3), guide (N,) int64, t (N, P),
-    or (0, P) unless ``parameter``)."""
+    a guide's weight fading to 0 as its shape departs from the own guide's by part0 .. part1 (mesh units,
+    the partings), clumped by clump (N,) toward the guide of largest weight: (child (N, P, 3), guide (N,)
+    int64, t (N, P), or (0, P) unless ``parameter``)."""
     N, P = nb.shape[0], g.shape[1]
     child = np.empty((N, P, 3))
     guide = np.empty(N, np.int64)
@@ -54,13 +55,27 @@ def blend_children(g, c, nb, w, clump, parameter):
         # the root: the weighted point pushed out to the guide roots' weighted distance from the centre
         scale = dist / max(math.sqrt(mix0 * mix0 + mix1 * mix1 + mix2 * mix2), 1e-300)
         root = (c[0] + mix0 * scale, c[1] + mix1 * scale, c[2] + mix2 * scale)
+        # the partings: each guide's weight times how far its shape stays from the own guide's
+        b = nb[n, best]
+        lent = np.empty(3)
+        for j in range(3):
+            s = nb[n, j]
+            apart = 0.0
+            for p in range(P):
+                e0 = (g[s, p, 0] - g[s, 0, 0]) - (g[b, p, 0] - g[b, 0, 0])
+                e1 = (g[s, p, 1] - g[s, 0, 1]) - (g[b, p, 1] - g[b, 0, 1])
+                e2 = (g[s, p, 2] - g[s, 0, 2]) - (g[b, p, 2] - g[b, 0, 2])
+                apart = max(apart, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+            x = min(max((apart - part0) / (part1 - part0), 0.0), 1.0)
+            lent[j] = w[n, j] * (1.0 - x * x * (3.0 - 2.0 * x))
+        total = lent[0] + lent[1] + lent[2]
         # the shape: the guides' offsets from their roots, blended
         for p in range(P):
             for q in range(3):
                 off = 0.0
                 for j in range(3):
                     s = nb[n, j]
-                    off += w[n, j] * (g[s, p, q] - g[s, 0, q])
+                    off += lent[j] / total * (g[s, p, q] - g[s, 0, q])
                 child[n, p, q] = root[q] + off
         guide[n] = nb[n, best]
         if clump[n] > 0:

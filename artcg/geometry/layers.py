@@ -113,8 +113,8 @@ def layer_strands(strands, center, radius, plan, real):
         islands.append(plan.guide_island[real])
     keep = real[plan.neighbours].all(1) if len(plan.neighbours) else np.zeros(0, bool)
     if keep.any():
-        child, _, _ = blend_children(g, np.asarray(center, np.float64), plan.neighbours[keep], plan.weights[keep],
-                                     plan.clump, parameter=False)
+        child, _, _ = blend_children(g, np.asarray(center, np.float64), radius, plan.neighbours[keep],
+                                     plan.weights[keep], plan.clump, parameter=False)
         parts.append(child)
         islands.append(plan.child_island[keep])
     if not parts:

@@ -643,7 +643,9 @@ function arcParameter(y, P, t) {  // children.arc_parameter for one strand y (P 
   for (let k = 0; k < P; k++) t[k] = total > 0 ? t[k] / total : P > 1 ? k / (P - 1) : 0;
 }
 
-export function blendChildren(x, P, C, nb, w, clump, out, o0) {
+const PARTING = [0.5, 1.0];  // children.PARTING, scalp radii
+
+export function blendChildren(x, P, C, R, nb, w, clump, out, o0) {
   // children.blend_children for one child: guides nb[0..2] with weights w[0..2], into out from o0 (P x 3)
   let mx = 0, my = 0, mz = 0, dist = 0;
   for (let j = 0; j < 3; j++) {
@@ -651,21 +653,34 @@ export function blendChildren(x, P, C, nb, w, clump, out, o0) {
     mx += w[j] * rx; my += w[j] * ry; mz += w[j] * rz; dist += w[j] * Math.hypot(rx, ry, rz);
   }
   const f = dist / Math.max(Math.hypot(mx, my, mz), 1e-300), root = [C[0] + mx * f, C[1] + my * f, C[2] + mz * f];
+  let g = 0;  // the own guide: the neighbour of largest weight (the first of equals, as argmax)
+  for (let j = 1; j < 3; j++) if (w[j] > w[g]) g = j;
+  const lent = [0, 0, 0], go = nb[g] * P * 3;  // the partings: weights fade as a guide's shape departs from g's
+  for (let j = 0; j < 3; j++) {
+    const o = nb[j] * P * 3;
+    let apart = 0;
+    for (let k = 0; k < P; k++) {
+      const e0 = (x[o + 3 * k] - x[o]) - (x[go + 3 * k] - x[go]), e1 = (x[o + 3 * k + 1] - x[o + 1]) - (x[go + 3 * k + 1] - x[go + 1]);
+      const e2 = (x[o + 3 * k + 2] - x[o + 2]) - (x[go + 3 * k + 2] - x[go + 2]);
+      apart = Math.max(apart, Math.sqrt(e0 * e0 + e1 * e1 + e2 * e2));
+    }
+    const a = Math.min(Math.max((apart - PARTING[0] * R) / ((PARTING[1] - PARTING[0]) * R), 0), 1);
+    lent[j] = w[j] * (1 - a * a * (3 - 2 * a));
+  }
+  const total = lent[0] + lent[1] + lent[2];
   for (let k = 0; k < P; k++) for (let c = 0; c < 3; c++) {
     let v = 0;
-    for (let j = 0; j < 3; j++) { const o = nb[j] * P * 3; v += w[j] * (x[o + 3 * k + c] - x[o + c]); }
+    for (let j = 0; j < 3; j++) { const o = nb[j] * P * 3; v += lent[j] / total * (x[o + 3 * k + c] - x[o + c]); }
     out[o0 + 3 * k + c] = root[c] + v;
   }
   if (clump > 0) {
-    let g = 0;  // the guide: the neighbour of largest weight (the first of equals, as argmax)
-    for (let j = 1; j < 3; j++) if (w[j] > w[g]) g = j;
-    const y = out.subarray(o0, o0 + 3 * P), t = new Float64Array(P), go = nb[g] * P * 3;
+    const y = out.subarray(o0, o0 + 3 * P), t = new Float64Array(P);
     arcParameter(y, P, t);
     for (let k = 0; k < P; k++) for (let c = 0; c < 3; c++) y[3 * k + c] += clump * t[k] * (x[go + 3 * k + c] - y[3 * k + c]);
   }
 }
 
-function layerStrands(x, S, P, C, plan, real) {  // layers.layer_strands: [flat strands, n, k, islands (n)]
+function layerStrands(x, S, P, C, R, plan, real) {  // layers.layer_strands: [flat strands, n, k, islands (n)]
   const parts = [], islands = [];
   if (plan.guides) for (let s = 0; s < S; s++) if (real[s]) { parts.push(x.subarray(s * P * 3, (s + 1) * P * 3)); islands.push(plan.guide_island[s]); }
   const N = plan.child_island.length;
@@ -673,7 +688,7 @@ function layerStrands(x, S, P, C, plan, real) {  // layers.layer_strands: [flat 
     const nb = plan.neighbours.slice(3 * i, 3 * i + 3);
     if (!(real[nb[0]] && real[nb[1]] && real[nb[2]])) continue;
     const y = new Float64Array(3 * P);
-    blendChildren(x, P, C, nb, plan.weights.slice(3 * i, 3 * i + 3), plan.clump, y, 0);
+    blendChildren(x, P, C, R, nb, plan.weights.slice(3 * i, 3 * i + 3), plan.clump, y, 0);
     parts.push(y); islands.push(plan.child_island[i]);
   }
   const k = plan.segments ? plan.segments + 1 : P, resample = plan.length < 1 || k !== P;
@@ -702,7 +717,7 @@ export function concatCards(parts) {  // cards.concatenate
 export function layerCards(x, S, P, C, R, cards, minLength, plans) {  // layers.layer_cards: one card set per layer
   const real = hasHair(x, S, P, R, minLength), out = [];
   for (const plan of plans) {
-    const [s, n, k, isl] = layerStrands(x, S, P, C, plan, real);
+    const [s, n, k, isl] = layerStrands(x, S, P, C, R, plan, real);
     for (let i = 0; i < n; i++) {  // tuck_roots
       const o = i * k * 3, dx = s[o] - C[0], dy = s[o + 1] - C[1], dz = s[o + 2] - C[2];
       const f = cards.tuck * R / Math.max(Math.hypot(dx, dy, dz), 1e-300);
