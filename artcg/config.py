@@ -30,7 +30,7 @@ DEFAULTS = {
     "cards": {"width": 0.15, "tip": 0.5, "profile": "linear", "segments": 0, "crossed": False,
               "v_scale": "card", "color": "#3b2619", "tip_color": "#8c6a48", "alpha_mode": "MASK",
               "alpha_cutoff": 0.4, "roughness": 0.65, "cap": True, "cap_offset": 0.01, "root_shade": 0.55,
-              "anisotropy": 0.6, "tuck": 0.03, "root_width": 0.6,
+              "anisotropy": 0.6, "tuck": 0.03, "root_width": 0.6, "tip_reach": 0.05,
               # layers of cards (artcg/geometry/layers.py), drawn in this order; width is a factor on cards.width
               "layers": {
                   "under": {"guides": False, "density": 25.0, "width": 2.0, "length": 0.5, "islands": ["clump2"],
@@ -199,7 +199,7 @@ def _check_cards(cfg, fail):
     if not isinstance(c["cap"], bool):
         fail(f"cards.cap must be true (a base cap under the cards) or false, got {c['cap']!r}")
     for key, lo, hi in (("alpha_cutoff", 0.0, 1.0), ("roughness", 0.0, 1.0), ("cap_offset", 0.0, 0.2),
-                        ("root_shade", 0.0, 1.0), ("anisotropy", 0.0, 1.0), ("tuck", 0.0, 0.2),
+                        ("root_shade", 0.0, 1.0), ("anisotropy", 0.0, 1.0), ("tuck", 0.0, 0.2), ("tip_reach", 0.0, 0.5),
                         ("root_width", 0.0, 1.0)):
         v = c[key]
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not lo <= v <= hi:  # NaN fails too

@@ -71,7 +71,8 @@ def test_a_negative_latent_in_scientific_notation_parses(decoder, tmp_path):
     ("selection", "vicinity", math.nan), ("selection", "vicinity", math.inf), ("repair", "min_length", -1.0),
     ("scalp", "fit_top_fraction", -2.0), ("scalp", "fit_top_fraction", math.nan), ("train", "adam_lr", math.nan),
     ("train", "noise_floor", math.inf), ("train", "lengthscale_min", math.nan), ("cards", "roughness", math.nan),
-    ("generate", "smooth", 10 ** 6), ("cards", "segments", True),
+    ("generate", "smooth", 10 ** 6), ("cards", "segments", True), ("generate", "refine", 0),
+    ("generate", "refine", 2.5), ("cards", "tip_reach", -0.1), ("cards", "tip_reach", math.nan),
 ])
 def test_config_numbers_reject_nan_inf_and_out_of_range(table, key, value):
     with pytest.raises(ConfigError, match=f"{table}.{key}"):

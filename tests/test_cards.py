@@ -523,14 +523,21 @@ def test_layers_children_and_levels_of_detail():
         assert set(np.unique(isl)) <= set(range(len(layer["islands"])))
         if len(layer["islands"]) > 1:
             assert len(np.unique(isl)) == len(layer["islands"])  # the draw uses them all
-        # length: the share of the blended strand's arc the layer's cards cover
+        # length: the share of the blended strand's arc the layer's cards cover, and the tip's reach past it
+        # along the last segment (cards.tip_reach of that)
         full = np.linalg.norm(np.diff(guides[real][:1], axis=1), axis=-1).sum()
+        assert plan.reach == cfg["cards"]["tip_reach"] > 0
         if layer["guides"]:
             got = np.linalg.norm(np.diff(strands[:1], axis=1), axis=-1).sum()
-            assert got == pytest.approx(layer["length"] * full, rel=1e-6)
+            assert got == pytest.approx(layer["length"] * full * (1 + plan.reach), rel=1e-6)
+            short, _ = layer_strands(guides, C, R, dataclasses.replace(plan, reach=0.0), real)
+            np.testing.assert_array_equal(short[:, :-1], strands[:, :-1])
+            step = strands[:, -1] - short[:, -1]
+            last = short[:, -1] - short[:, -2]
+            np.testing.assert_allclose(np.cross(step, last), 0.0, atol=1e-9 * R)  # on along the last segment
         assert strands.shape[1] == (layer["segments"] or 9) + 1
     # the clump pulls children's tips toward their guide's tip
-    main = plans[names.index("main")]
+    main = dataclasses.replace(plans[names.index("main")], reach=0.0)
     keep = real[main.neighbours].all(1)
     loose = dataclasses.replace(main, clump=0.0)
     a, _ = layer_strands(guides, C, R, main, real)

@@ -536,3 +536,22 @@ def tuck_roots(strands, center, amount):
         strands[n, 0, 1] -= f * d1
         strands[n, 0, 2] -= f * d2
     return strands
+
+
+@_jit
+def reach_tips(strands, reach):
+    """Strands (n, k >= 2, 3) float64, in place: each last point carried on along its last segment by
+    ``reach`` times the strand's length (:func:`artcg.geometry.layers.layer_strands`)."""
+    n, k = strands.shape[0], strands.shape[1]
+    for i in range(n):
+        length = 0.0
+        last = 0.0
+        for j in range(k - 1):
+            d0 = strands[i, j + 1, 0] - strands[i, j, 0]
+            d1 = strands[i, j + 1, 1] - strands[i, j, 1]
+            d2 = strands[i, j + 1, 2] - strands[i, j, 2]
+            last = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            length += last
+        f = reach * length / max(last, 1e-300)
+        for c in range(3):
+            strands[i, k - 1, c] += f * (strands[i, k - 1, c] - strands[i, k - 2, c])

@@ -48,7 +48,8 @@ class LayerPlan:
     name : str; guides : bool, a card on every guide with hair; width : float, scalp radii at the root
     (``cards.width`` x the layer's x the level's); length : float in (0, 1], the share of the strand the
     card covers; clump : float in [0, 1]; shade : float in [0, 1]; segments : int, quads along each card
-    (0: one per strand segment); islands : tuple of atlas island names;
+    (0: one per strand segment); islands : tuple of atlas island names; reach : float >= 0, the card runs on
+    past its strand's tip by this share of the strand's length (``cards.tip_reach``);
     guide_island (S,) int, the island (index into ``islands``) of each guide's card;
     neighbours (N, 3) int and weights (N, 3) float, the children's guides and barycentric weights;
     child_island (N,) int, each child's island.
@@ -62,6 +63,7 @@ class LayerPlan:
     shade: float
     segments: int
     islands: tuple
+    reach: float
     guide_island: np.ndarray
     neighbours: np.ndarray
     weights: np.ndarray
@@ -71,6 +73,7 @@ class LayerPlan:
         """Plain JSON values (the browser page's metadata: ``hair.js`` builds the same cards from them)."""
         return {"name": self.name, "guides": self.guides, "width": self.width, "length": self.length,
                 "clump": self.clump, "shade": self.shade, "segments": self.segments, "islands": list(self.islands),
+                "reach": self.reach,
                 "guide_island": self.guide_island.tolist(), "neighbours": self.neighbours.ravel().tolist(),
                 "weights": self.weights.ravel().tolist(), "child_island": self.child_island.tolist()}
 
@@ -97,7 +100,7 @@ def card_plan(roots, center, radius, cards_cfg, triangles, lod=0):
         plans.append(LayerPlan(name, bool(layer["guides"]), float(c["width"] * layer["width"] * level["width"]),
                                float(layer["length"]), float(layer["clump"]), float(layer["shade"]),
                                int(level["segments"] or layer["segments"] or c["segments"]), islands,
-                               guide_island, nb, w, child_island))
+                               float(c["tip_reach"]), guide_island, nb, w, child_island))
     return plans
 
 
@@ -105,7 +108,9 @@ def layer_strands(strands, center, radius, plan, real):
     """The strands (n, k, 3) one layer's cards are built on, and their islands (n,) (indices into
     ``plan.islands``): the guides with hair (``real`` (S,) bool), then the children of guides that all
     have hair; cut to ``plan.length`` of their arc and resampled to ``plan.segments`` + 1 points (when
-    either asks), roots not yet tucked."""
+    either asks), the last point carried on along the last segment by ``plan.reach`` of the strand's length
+    (the atlas's strands end at 85-100 % of a card: so their ragged ends straddle the strand's tip instead of
+    stopping short of it), roots not yet tucked."""
     g = np.asarray(strands, np.float64)
     parts, islands = [], []
     if plan.guides:
@@ -123,6 +128,13 @@ def layer_strands(strands, center, radius, plan, real):
     k = plan.segments + 1 if plan.segments else g.shape[1]
     if plan.length < 1.0 or k != g.shape[1]:
         s = resample_arclength(s, k, plan.length)
+    fast = jit.compiled("cards_jit") if plan.reach > 0 and k > 1 else None
+    if fast is not None:
+        fast.reach_tips(s, float(plan.reach))
+    elif plan.reach > 0 and k > 1:  # (s is this function's own array: indexed, blended or resampled)
+        d = np.diff(s, axis=1)
+        piece = np.sqrt(np.einsum("npc,npc->np", d, d))
+        s[:, -1] += (plan.reach * piece.sum(1) / np.maximum(piece[:, -1], 1e-300))[:, None] * d[:, -1]
     return s, isl
 
 

@@ -694,6 +694,19 @@ function layerStrands(x, S, P, C, R, plan, real) {  // layers.layer_strands: [fl
   const k = plan.segments ? plan.segments + 1 : P, resample = plan.length < 1 || k !== P;
   const out = new Float64Array(parts.length * 3 * k);
   parts.forEach((p, i) => out.set(resample ? resampleArclength(p, k, plan.length) : p, i * 3 * k));
+  if (plan.reach > 0 && k > 1) {  // the last point on along the last segment by reach x the strand's length
+    for (let i = 0; i < parts.length; i++) {
+      const o = i * 3 * k, e = o + 3 * (k - 1);
+      let length = 0;
+      for (let j = 0; j < k - 1; j++) {
+        const q = o + 3 * j;
+        length += Math.sqrt((out[q + 3] - out[q]) ** 2 + (out[q + 4] - out[q + 1]) ** 2 + (out[q + 5] - out[q + 2]) ** 2);
+      }
+      const lx = out[e] - out[e - 3], ly = out[e + 1] - out[e - 2], lz = out[e + 2] - out[e - 1];
+      const f = plan.reach * length / Math.max(Math.sqrt(lx * lx + ly * ly + lz * lz), 1e-300);
+      out[e] += f * lx; out[e + 1] += f * ly; out[e + 2] += f * lz;
+    }
+  }
   return [out, parts.length, k, islands];
 }
 
