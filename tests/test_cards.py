@@ -406,9 +406,14 @@ def test_the_card_mesh_has_a_base_cap_under_the_hair_with_a_soft_edge():
     from artcg.geometry.cap import MIN_ALPHA
     from artcg.runtime.generator import Generator
 
-    # roots close enough to make patches of hair, as a style's roots do (a dozen scattered roots are
-    # islands: each one opaque vertex in a soft blob)
-    strands = hanging_strands(n=40)
+    from artcg.geometry.scalp import root_directions
+
+    # roots as close as a style's on its root grid, some 10 degrees apart, over a patch of the head (a
+    # dozen scattered roots are islands, each a faint blob: the mark is closed, so it grows no further than
+    # its roots)
+    d = root_directions((10.0, 80.0), 7, (-180.0, 90.0), 27)
+    t = np.linspace(0, 1, 10)[None, :, None]
+    strands = C + R * (d[:, None] * (1 + 2.0 * t) + np.array([0, -1.0, 0]) * t)
     cfg = resolved(None)
     cards = Generator(_Sphere(C, R), cfg).card_mesh(strands)
     cap = np.unique(cards.quads[cards.strand < 0])
@@ -417,12 +422,13 @@ def test_the_card_mesh_has_a_base_cap_under_the_hair_with_a_soft_edge():
     np.testing.assert_allclose(d, 1 + cfg["cards"]["cap_offset"], atol=1e-5)  # just above the scalp
     alpha = cards.colors[cap, 3]
     assert (alpha == 1).mean() > 0.15 and ((alpha > MIN_ALPHA) & (alpha < 1)).mean() > 0.1  # a core and a soft edge
-    # under every real strand's root the cap is opaque; far from all hair it is left out
+    # under every real strand's root the cap is (nearly) opaque; far from all hair it is left out
     roots = strands[:, 0] - C
     roots /= np.linalg.norm(roots, axis=1, keepdims=True)
     near = np.argmax((cards.vertices[cap] - C) @ roots.T / np.linalg.norm(cards.vertices[cap] - C, axis=1)[:, None],
                      axis=0)
-    assert (alpha[near] == 1).all()
+    # (opaque under the roots inside the patch; at its corners, where the closed mark turns, nearly)
+    assert (alpha[near] >= 0.85).all() and (alpha[near] == 1).mean() > 0.9
     off = Generator(_Sphere(C, R), {**cfg, "cards": {**cfg["cards"], "cap": False}}).card_mesh(strands)
     assert (off.strand >= 0).all() and len(off.quads) == (cards.strand >= 0).sum()
     # darker roots in COLOR_0, tangents along the strand

@@ -6,9 +6,13 @@ Its shape is fixed per scalp (:class:`CapGrid`, built once per generator): a pol
 ``cards.cap_offset`` scalp radii, the crown closed by a strip of quads across the first ring. Per
 hairstyle only its alpha changes (:func:`cap_alpha`): the grid vertices nearest a real strand's root
 are hair; the mark is closed (dilated by ``GROW`` grid steps, filling the gaps between roots, then
-eroded by one step less, so it ends within a step of the outermost roots) and softened by ``SOFT``
-box blurs, so the cap ends in a soft hairline where the hair grows, not a helmet edge beyond it (the
-texture's streaks make the alpha-tested edge ragged). Quads whose four corners are all transparent
+eroded as many, so it ends at the outermost roots) and softened by ``SOFT`` box blurs, so the cap ends
+in a soft hairline where the hair grows, not a helmet edge beyond it (the texture's streaks make the
+alpha-tested edge ragged). Eroded one step less, it ended a step (some 0.06 r) past the hairline's
+roots: a dark band of bare cap in front of the hair at the forehead and the temples, and a rim of cap
+beside the ears where the source has none (the 8 MakeHuman styles: drawn silhouette IoU 0.924 -> 0.929
+mean, afro01 0.878 -> 0.888, short01 0.922 -> 0.935; scalp show-through 0.46 -> 0.71 % mean, 1.15 ->
+1.84 % worst, short02). Quads whose four corners are all transparent
 are left out.
 
 UVs point at the atlas's ``cap`` island (:mod:`artcg.geometry.material`): u around the head, v from
@@ -27,7 +31,7 @@ from .cards import FLOAT, Cards
 ROWS = 40          # rings from the crown down to POLAR
 COLUMNS = 64       # vertices per ring (even: the crown strip pairs them)
 POLAR = 130.0      # degrees from +Y: the cap reaches past the root grid's last row (115) to the nape
-GROW = 2           # grid steps the hair mark is dilated by (roots are ~2 steps apart), then eroded by GROW - 1
+GROW = 2           # grid steps the hair mark is dilated by (roots are ~2 steps apart), then eroded by as many
 SOFT = 2           # 3 x 3 box blurs of the dilated mark: the soft edge
 MIN_ALPHA = 0.02   # quads with all corners below this are left out
 CAP_SHADE = 0.7    # the cap's vertex colour: an under layer in the cards' shadow
@@ -139,7 +143,7 @@ def cap_alpha(grid, strands, center, real):
 
     strands (S, P, 3) mesh units; real (S,) bool, the strands that have hair (get cards). The grid
     vertices nearest each real strand's root are marked; the mark is dilated by the grid's ``grow``
-    steps and eroded by one less (3 x 3, the azimuth wrapping round), blurred ``soft`` times, then
+    steps and eroded by as many (3 x 3, the azimuth wrapping round), blurred ``soft`` times, then
     doubled and clipped to [0, 1]. Only roots mark it: strands lying on the skin past the hairline (a
     fringe on the forehead) marked the face too, and the cap showed there as a dark mask between the
     fringe's cards; the dilation alone put a dark band one step beyond the front roots.
@@ -163,7 +167,7 @@ def cap_alpha(grid, strands, center, real):
     grown = mark.copy()
     for _ in range(grid.grow):
         grown = _box(grown, np.maximum)
-    for _ in range(grid.grow - 1):  # erosion: the minimum, as the maximum of the complement
+    for _ in range(grid.grow):  # erosion: the minimum, as the maximum of the complement
         grown = 1.0 - _box(1.0 - grown, np.maximum)
     for _ in range(grid.soft):
         grown = _box(grown, None)

@@ -39,7 +39,7 @@ def _box(a, out, mean):
 def cap_alpha(rows, cols, roots, real, center, polar, grow, soft):
     """(rows x (cols + 1),) alpha of the cap grid's vertices for the roots (S, 3) of the strands with hair
     (``real`` (S,) bool): each root's cell (by its polar angle over ``polar`` degrees and its azimuth) marked,
-    the mark dilated ``grow`` times, eroded ``grow`` - 1 times, blurred ``soft`` times, doubled and clipped
+    the mark dilated ``grow`` times, eroded ``grow`` times, blurred ``soft`` times, doubled and clipped
     to [0, 1], the seam column repeating column 0."""
     a = np.zeros((rows, cols))
     for m in range(roots.shape[0]):
@@ -57,7 +57,7 @@ def cap_alpha(rows, cols, roots, real, center, polar, grow, soft):
     for _ in range(grow):
         _box(a, b, False)
         a, b = b, a
-    for _ in range(grow - 1):  # erosion: the minimum, as the maximum of the complement
+    for _ in range(grow):  # erosion: the minimum, as the maximum of the complement
         for r in range(rows):
             for c in range(cols):
                 a[r, c] = 1.0 - a[r, c]

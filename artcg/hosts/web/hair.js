@@ -612,7 +612,7 @@ export function capAlpha(grid, x, S, P, C, real) {  // cap_alpha
     if (i >= 0 && i < rows) mark[i * cols + j] = 1;
   }
   for (let g = 0; g < grid.grow; g++) mark = capBox(mark, rows, cols, true);
-  for (let g = 0; g < grid.grow - 1; g++) mark = capBox(mark.map((a) => 1 - a), rows, cols, true).map((a) => 1 - a);
+  for (let g = 0; g < grid.grow; g++) mark = capBox(mark.map((a) => 1 - a), rows, cols, true).map((a) => 1 - a);
   for (let g = 0; g < grid.soft; g++) mark = capBox(mark, rows, cols, false);
   const W = cols + 1, alpha = new Float64Array(rows * W);
   for (let i = 0; i < rows; i++) for (let j = 0; j < W; j++) alpha[i * W + j] = Math.min(Math.max(2 * mark[i * cols + j % cols], 0), 1);
