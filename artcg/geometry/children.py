@@ -79,11 +79,12 @@ def arc_parameter(strands):
     """(N, P) root-to-tip parameter of strands (N, P, 3): arc-length fraction, 0 at the root, 1 at the tip
     (a strand with no length: evenly spaced)."""
     s = np.asarray(strands, np.float64)
-    n, p = s.shape[:2]
-    seg = np.linalg.norm(np.diff(s, axis=1), axis=-1)
-    cum = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+    d = np.diff(s, axis=1)
+    cum = np.zeros(s.shape[:2])
+    # (an einsum: np.linalg.norm over a last axis of 3 costs several times as much)
+    np.cumsum(np.sqrt(np.einsum("npc,npc->np", d, d)), axis=1, out=cum[:, 1:])
     total = cum[:, -1:]
-    even = np.broadcast_to(np.linspace(0.0, 1.0, p), (n, p))
+    even = np.linspace(0.0, 1.0, s.shape[1])[None]
     return np.where(total > 0, cum / np.where(total > 0, total, 1.0), even)
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import jit
+from .children import arc_parameter
 
 
 REFINE = 4            # the repair works on each strand split into REFINE times as many segments (below)
@@ -99,7 +100,7 @@ def push_outside(strands, scalp, margin=0.02, smooth=3, refine=REFINE):
     # as it came: it has no arc length to put its points back by)
     moved = np.flatnonzero((y != fine).any(axis=(1, 2)) & np.isfinite(x).all(axis=(1, 2)))
     if len(moved):
-        placed = at_fractions(y[moved], arc_fractions(x[moved]))
+        placed = at_fractions(y[moved], arc_parameter(x[moved]))
         # a point put between two samples of a piece can sit a hair under the surface: raised as any point is
         x[moved] = _raise(placed.transpose(2, 1, 0), scalp, margin * scalp.radius).transpose(2, 1, 0)
     return x.reshape(shape), report
@@ -116,17 +117,6 @@ def subdivide(strands, pieces):
     out[:, :-1] = (a + t[None, None, :, None] * (x[:, 1:, None] - a)).reshape(n, -1, 3)
     out[:, -1] = x[:, -1]
     return out
-
-
-def arc_fractions(strands):
-    """(N, P) arc length from the root over the total (0 at the root, 1 at the tip; a strand with no
-    length: evenly spaced) of strands (N, P, 3)."""
-    x = np.asarray(strands, np.float64)
-    cum = np.zeros(x.shape[:2])
-    np.cumsum(_lengths(x), axis=1, out=cum[:, 1:])
-    total = cum[:, -1:]
-    even = np.linspace(0.0, 1.0, x.shape[1])[None]
-    return np.where(total > 0, cum / np.where(total > 0, total, 1.0), even)
 
 
 def at_fractions(curves, fractions):

@@ -508,7 +508,7 @@ def subdivide(x, pieces):
 def put_back(x, before, after, center, radius, m, rise):
     """The strands x (N, P, 3) whose finer curve the repair moved (``before`` and ``after`` (N, K, 3)) put
     back on it, in place: each point at the arc-length fraction it had on its strand
-    (:func:`artcg.geometry.scalp_repair.at_fractions` of :func:`~artcg.geometry.scalp_repair.arc_fractions`),
+    (:func:`artcg.geometry.scalp_repair.at_fractions` of :func:`~artcg.geometry.children.arc_parameter`),
     then raised as any point is (:func:`_raise`); a strand with a NaN or infinite point is left as it came.
     Returns how many strands were put back."""
     N, P, K = x.shape[0], x.shape[1], after.shape[1]

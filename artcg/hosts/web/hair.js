@@ -115,7 +115,7 @@ export function pushOutside(src, S, P, C, R, margin, smooth, refine = REFINE) {
     for (let j = 0; j < F && !moved; j++) moved = y[f + j] !== fine[f + j];
     for (let j = 0; j < 3 * P && moved; j++) moved = Number.isFinite(src[o + j]);  // (a broken decode: as it came)
     if (!moved) continue;
-    own[0] = 0;  // arc_fractions of the strand
+    own[0] = 0;  // children.arc_parameter of the strand
     for (let k = 1; k < P; k++) {
       const q = o + 3 * k;
       own[k] = own[k - 1] + Math.hypot(src[q] - src[q - 3], src[q + 1] - src[q - 2], src[q + 2] - src[q - 1]);
